@@ -1,0 +1,56 @@
+# BTC — Bidirectional Thrust Control. `make test` and `make demo` set everything up on a fresh clone.
+SHELL := /bin/bash
+.SHELLFLAGS := -eo pipefail -c
+ROOT := $(CURDIR)
+VENV := $(ROOT)/.venv
+PY ?= python3
+WS := $(ROOT)/ros2_ws
+ENV := source $(ROOT)/tools/env.sh
+VENV_STAMP := $(VENV)/.stamp-requirements
+BUILD_STAMP := $(WS)/install/.stamp-build
+SRC_FILES := $(shell find src -type f \( -name '*.py' -o -name '*.msg' -o -name '*.srv' -o -name '*.yaml' \
+	-o -name 'package.xml' -o -name 'CMakeLists.txt' -o -name 'setup.cfg' -o -name '*.pt' \) 2>/dev/null) \
+	$(wildcard ros2_ws/colcon/*)
+PYTEST_ARGS ?=
+
+.PHONY: setup venv build test lint demo bench clean distclean help
+
+help:
+	@echo "make setup   create .venv (pinned wheels from requirements.txt) and colcon-build ros2_ws"
+	@echo "make test    setup if needed, then ruff + pytest over tests/ (real DDS, random ROS_DOMAIN_ID)"
+	@echo "make demo    setup if needed, then run Exp 1 and Exp 2 through the node graph (bags + figures in out/)"
+	@echo "make bench   run every benchmark in bench/ and print one table"
+	@echo "make clean   remove the colcon build/install/log; make distclean also removes .venv"
+
+setup: $(BUILD_STAMP)
+venv: $(VENV_STAMP)
+
+$(VENV_STAMP): requirements.txt
+	@test -x $(VENV)/bin/python || $(PY) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade "pip==26.3" "setuptools==79.0.1"
+	$(VENV)/bin/python -m pip install --quiet -r requirements.txt
+	@touch $@
+
+build: $(BUILD_STAMP)
+$(BUILD_STAMP): $(VENV_STAMP) $(SRC_FILES)
+	cd $(WS) && unset AMENT_PREFIX_PATH CMAKE_PREFIX_PATH COLCON_PREFIX_PATH && $(ENV) && colcon build
+	@touch $@
+
+lint: $(VENV_STAMP)
+	$(ENV) && ruff check .
+
+test: $(BUILD_STAMP) lint
+	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( (RANDOM % 100) + 1 ))} \
+	  && echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID" && python -m pytest $(PYTEST_ARGS)
+
+demo: $(BUILD_STAMP)
+	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( (RANDOM % 100) + 1 ))} && python -m btc_bringup.demo --out out/demo
+
+bench: $(BUILD_STAMP)
+	$(ENV) && python bench/run_all.py
+
+clean:
+	rm -rf $(WS)/build $(WS)/install $(WS)/log
+
+distclean: clean
+	rm -rf $(VENV)

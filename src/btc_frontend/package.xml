@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>btc_frontend</name>
+  <version>0.1.0</version>
+  <description>BTC learned frontend: roll-over risk from a 1-s window of state and ESO disturbance estimates (GRU + temporal attention), Monte Carlo dataset generation, training, evaluation and the risk node.</description>
+  <maintainer email="btc@example.org">BTC developers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>btc_msgs</exec_depend>
+  <exec_depend>btc_dynamics_sim</exec_depend>
+  <exec_depend>btc_controller</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,31 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "btc_frontend"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/models", glob("models/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="BTC developers",
+    maintainer_email="btc@example.org",
+    description="BTC learned risk frontend: dataset generation, training, evaluation, risk node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "risk_node = btc_frontend.risk_node:main",
+            "generate_dataset = btc_frontend.generate_dataset:main",
+            "train = btc_frontend.train:main",
+            "evaluate = btc_frontend.evaluate:main",
+        ],
+    },
+)
