@@ -33,7 +33,7 @@ $(VENV_STAMP): requirements.txt
 
 build: $(BUILD_STAMP)
 $(BUILD_STAMP): $(VENV_STAMP) $(SRC_FILES)
-	cd $(WS) && unset AMENT_PREFIX_PATH CMAKE_PREFIX_PATH COLCON_PREFIX_PATH && $(ENV) && colcon build
+	cd $(WS) && unset AMENT_PREFIX_PATH CMAKE_PREFIX_PATH COLCON_PREFIX_PATH && $(ENV) && flock $(WS)/.build.lock colcon build
 	@touch $@
 
 lint: $(VENV_STAMP)

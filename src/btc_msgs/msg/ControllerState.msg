@@ -12,12 +12,14 @@ uint8 DEGRADED=4   # risk stream stale: flight continues, rule-based flip trigge
 uint8 CHART_N=0    # north chart, singular at c = -1
 uint8 CHART_S=1    # south chart, singular at c = +1
 
+# Current mode (one of the mode constants above).
 uint8 mode
 # Human-readable cause of the last mode transition (e.g. "risk 0.93 >= 0.80").
 string mode_cause
 
 # Thrust direction: +1 upright, -1 inverted (reversed rotors).
 int8 eta
+# Hopf chart in use by the flip controller (CHART_N or CHART_S).
 uint8 chart
 
 # ESO total-disturbance estimates (z3) of roll, pitch and yaw channels, rad/s^2.

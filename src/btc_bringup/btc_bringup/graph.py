@@ -1,0 +1,112 @@
+"""The node graph description (config/graph.yaml): which executables, params files, overrides, remaps.
+
+One YAML describes the whole graph; the launcher (here) and the standard launch file (launch/, for a
+real Jazzy install) are both built from it. No rclpy import.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from btc_dynamics_sim.params_io import ParameterError
+
+from .processes import resolve_executable, ros_args
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    name: str
+    package: str
+    executable: str
+    params_files: tuple[str, ...] = ()  # 'pkg:relative/path' in the package share dir, or a path
+    parameters: dict[str, Any] = field(default_factory=dict)
+    remaps: dict[str, str] = field(default_factory=dict)
+    ready_topics: tuple[str, ...] = ()  # topics the node publishes; it is up once they are discovered
+    required: bool = True  # a required node that exits ends the whole graph
+
+    def resolved_params_files(self) -> list[Path]:
+        return [resolve_share_path(f) for f in self.params_files]
+
+    def argv(self) -> list[str]:
+        exe = resolve_executable(self.package, self.executable)
+        return [str(exe), *ros_args(self.name, self.resolved_params_files(), self.parameters, self.remaps)]
+
+
+@dataclass(frozen=True)
+class GraphSpec:
+    nodes: tuple[NodeSpec, ...]
+    use_sim_time: bool
+
+    def node(self, name: str) -> NodeSpec:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(f"no node '{name}' in the graph (nodes: {', '.join(n.name for n in self.nodes)})")
+
+    def with_parameters(self, overrides: dict[str, dict[str, Any]]) -> GraphSpec:
+        """Overrides per node name: {'sim_node': {'lockstep': True}}."""
+        names = {n.name for n in self.nodes}
+        for key in overrides:
+            if key not in names:
+                raise ParameterError(key, f"no such node in the graph (nodes: {', '.join(sorted(names))})")
+        nodes = tuple(replace(n, parameters={**n.parameters, **overrides.get(n.name, {})}) for n in self.nodes)
+        return replace(self, nodes=nodes)
+
+    def without(self, *names: str) -> GraphSpec:
+        return replace(self, nodes=tuple(n for n in self.nodes if n.name not in names))
+
+
+_NODE_KEYS = {"name", "package", "executable", "params_files", "parameters", "remaps", "ready_topics", "required"}
+
+
+def resolve_share_path(spec: str) -> Path:
+    """'pkg:config/x.yaml' -> <share of pkg>/config/x.yaml; anything else is a filesystem path."""
+    if ":" in spec and not spec.startswith("/"):
+        pkg, rel = spec.split(":", 1)
+        from ament_index_python.packages import get_package_share_directory
+
+        path = Path(get_package_share_directory(pkg)) / rel
+    else:
+        path = Path(spec)
+    if not path.is_file():
+        raise ParameterError(spec, f"params file {path} does not exist")
+    return path
+
+
+def load_graph(path: str | Path) -> GraphSpec:
+    doc = yaml.safe_load(Path(path).read_text())
+    if not isinstance(doc, dict) or set(doc) - {"nodes", "use_sim_time"} or "nodes" not in doc:
+        raise ParameterError(str(path), "graph file needs 'nodes' (and optionally 'use_sim_time') only")
+    use_sim_time = bool(doc.get("use_sim_time", False))
+    nodes = []
+    for i, raw in enumerate(doc["nodes"]):
+        where = f"nodes[{i}]"
+        if not isinstance(raw, dict):
+            raise ParameterError(where, "must be a mapping")
+        unknown = set(raw) - _NODE_KEYS
+        if unknown:
+            valid = ", ".join(sorted(_NODE_KEYS))
+            raise ParameterError(f"{where}.{sorted(unknown)[0]}", f"unknown key (valid: {valid})")
+        for key in ("name", "package", "executable"):
+            if not isinstance(raw.get(key), str) or not raw[key]:
+                raise ParameterError(f"{where}.{key}", "missing or not a string")
+        params = dict(raw.get("parameters") or {})
+        if use_sim_time and raw["name"] != "sim_node":
+            params.setdefault("use_sim_time", True)
+        nodes.append(NodeSpec(
+            name=raw["name"], package=raw["package"], executable=raw["executable"],
+            params_files=tuple(raw.get("params_files") or ()), parameters=params,
+            remaps=dict(raw.get("remaps") or {}), ready_topics=tuple(raw.get("ready_topics") or ()),
+            required=bool(raw.get("required", True))))
+    names = [n.name for n in nodes]
+    if len(set(names)) != len(names):
+        raise ParameterError(str(path), f"duplicate node names in {names}")
+    return GraphSpec(nodes=tuple(nodes), use_sim_time=use_sim_time)
+
+
+def default_graph_path() -> Path:
+    return resolve_share_path("btc_bringup:config/graph.yaml")

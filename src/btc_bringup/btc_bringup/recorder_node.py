@@ -1,0 +1,80 @@
+"""recorder: subscribes to the graph's topics and writes a rosbag2 bag (MCAP, metadata v9) with rosbags.
+
+Messages are taken raw (the CDR bytes that crossed DDS) and stamped with this node's clock (sim time
+under use_sim_time), so `ros2 bag play` on a real Jazzy install replays them unchanged. Topics are
+subscribed as soon as their type is discovered on the graph; the bag is closed on shutdown (SIGINT).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from btc_dynamics_sim.node_common import load_node_parameters, run_node, typed_parameters
+from btc_dynamics_sim.params_io import ParameterError
+
+from .bag_io import BagWriter
+from .params import PACKAGE, RecorderParams
+
+
+def import_message(msgtype: str):
+    """'pkg/msg/Name' -> the generated Python class."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError) as exc:
+        raise ValueError(f"cannot import message type '{msgtype}'") from exc
+
+
+class Recorder(Node):
+    def __init__(self):
+        super().__init__("recorder", automatically_declare_parameters_from_overrides=True)
+        self.p: RecorderParams = typed_parameters(load_node_parameters(self, PACKAGE, "recorder"), RecorderParams)
+        if not self.p.output_dir:
+            raise ParameterError("output_dir", "must name the bag directory to create")
+        out = Path(self.p.output_dir)
+        if out.exists():
+            raise ParameterError("output_dir", f"{out} exists already (a bag is never overwritten)")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        self.writer = BagWriter(out)
+        self.counts: dict[str, int] = {}
+        self.pending = set(self.p.topics)
+        self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_timer(0.1, self.discover)
+        self.discover()
+        self.get_logger().info(f"recording {len(self.p.topics)} topics into {out}")
+
+    def discover(self) -> None:
+        if not self.pending:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.pending and types:
+                msgtype = types[0]
+                cls = import_message(msgtype)
+                self.writer.add_topic(topic, msgtype)
+                self.create_subscription(cls, topic, lambda data, t=topic, m=msgtype: self.on_message(t, m, data),
+                                         self.qos, raw=True)
+                self.pending.discard(topic)
+                self.counts[topic] = 0
+                self.get_logger().info(f"recording {topic} [{msgtype}]")
+
+    def on_message(self, topic: str, msgtype: str, data: bytes) -> None:
+        self.writer.write(topic, msgtype, self.get_clock().now().nanoseconds, data)
+        self.counts[topic] += 1
+
+    def destroy_node(self):
+        self.writer.close()
+        self.get_logger().info("bag closed: " + ", ".join(f"{t} {n}" for t, n in sorted(self.counts.items())))
+        return super().destroy_node()
+
+
+def main(args=None):
+    sys.exit(run_node(Recorder, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+# The BTC node graph: sim -> odom -> risk frontend / controller -> motor_cmd -> sim.
+# Used by `launch_graph` (this repository's launcher) and by launch/btc_graph.launch.py on a real
+# Jazzy install. params_files entries 'pkg:path' are relative to that package's share directory.
+# For hardware, drop sim_node and start mocap_node (odometry from motion capture) + mavlink_bridge.
+use_sim_time: true
+nodes:
+  - name: sim_node
+    package: btc_dynamics_sim
+    executable: sim_node
+    params_files: ["btc_dynamics_sim:config/btc_dynamics_sim.yaml"]
+    parameters: {lockstep: true}
+    ready_topics: [/clock, /btc/odom]
+  - name: risk_node
+    package: btc_frontend
+    executable: risk_node
+    params_files: ["btc_frontend:config/btc_frontend.yaml"]
+    ready_topics: [/btc/risk]
+  - name: controller_node
+    package: btc_controller
+    executable: controller_node
+    params_files: ["btc_controller:config/btc_controller.yaml"]
+    parameters: {sync_risk: true}
+    ready_topics: [/btc/motor_cmd, /btc/controller_state]

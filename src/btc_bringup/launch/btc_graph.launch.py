@@ -1,0 +1,49 @@
+"""Standard ROS 2 launch file for a real Jazzy install: the same graph as config/graph.yaml.
+
+    ros2 launch btc_bringup btc_graph.launch.py            # default graph (simulated plant)
+    ros2 launch btc_bringup btc_graph.launch.py graph:=/path/to/my_graph.yaml
+
+The graph YAML is the single description; this file only translates it into launch_ros Node actions
+(params files, overrides, remaps). ros2 launch is not installable in this repository's CI, where
+`launch_graph` (btc_bringup.launcher) starts the same executables.
+"""
+
+import yaml
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _share_path(spec):
+    if ":" in spec and not spec.startswith("/"):
+        pkg, rel = spec.split(":", 1)
+        return f"{get_package_share_directory(pkg)}/{rel}"
+    return spec
+
+
+def _nodes(context):
+    path = LaunchConfiguration("graph").perform(context)
+    doc = yaml.safe_load(open(path).read())
+    use_sim_time = bool(doc.get("use_sim_time", False))
+    actions = []
+    for n in doc["nodes"]:
+        params = [_share_path(f) for f in n.get("params_files", [])]
+        overrides = dict(n.get("parameters") or {})
+        if use_sim_time and n["name"] != "sim_node":
+            overrides.setdefault("use_sim_time", True)
+        if overrides:
+            params.append(overrides)
+        actions.append(Node(package=n["package"], executable=n["executable"], name=n["name"],
+                            parameters=params, remappings=list((n.get("remaps") or {}).items()),
+                            output="screen", emulate_tty=True))
+    return actions
+
+
+def generate_launch_description():
+    default_graph = f"{get_package_share_directory('btc_bringup')}/config/graph.yaml"
+    return LaunchDescription([
+        DeclareLaunchArgument("graph", default_value=default_graph, description="graph YAML"),
+        OpaqueFunction(function=_nodes),
+    ])

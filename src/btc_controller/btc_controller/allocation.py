@@ -1,0 +1,145 @@
+"""Control allocation for reversible rotors: [T, Mx, My, Mz] = B F, exact inverse, prioritized saturation.
+
+B is computed from the airframe data of btc_dynamics_sim's VehicleParams (RotorPy/PX4 style: a new
+airframe is new data, not new code): row 0 sums the thrusts, rows 1-2 are (r_i x e3) per unit thrust,
+row 3 is the drag-torque ratio -s_i km(sign)/kf(sign) (a rotor's drag torque is -s_i km Omega|Omega| and
+its thrust kf Omega|Omega|, each with its own coefficient when reversed). So B depends on each rotor's
+thrust sign; ``mix`` iterates on the signs. Saturation priority: roll/pitch moment, then collective
+thrust, then yaw moment. Output rotor speeds Omega_i = sign(F_i) sqrt(|F_i| / kf(sign F_i)) and the
+normalized command Omega_i / omega_max in [-1, 1] (PX4 ActuatorMotors semantics, linear in speed:
+our documented choice; the MAVLink bridge maps it to the ESC's curve).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from btc_dynamics_sim.params import VehicleParams
+from btc_dynamics_sim.rotors import rotor_speed_for_thrust_rad_s
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+def allocation_matrix(vp: VehicleParams, signs=(1, 1, 1, 1)) -> np.ndarray:
+    """4x4 effectiveness B with [T, Mx, My, Mz]^T = B F for rotor thrust signs ``signs`` (+1 / -1).
+
+    Columns: (1, (r_i x e3)_x, (r_i x e3)_y, -s_i km(sign)/kf(sign)), from the vehicle geometry.
+    """
+    signs = np.asarray(signs, dtype=float)
+    lever = np.cross(vp.rotor_positions_body_m, E3)  # moment per newton of thrust along +z_body
+    yaw_ratio = np.where(signs >= 0, vp.km_nm_s2_rad2 / vp.kf_n_s2_rad2, vp.km_rev / vp.kf_rev)
+    return np.vstack([np.ones(4), lever[:, 0], lever[:, 1], -vp.spin * yaw_ratio])
+
+
+def thrust_limits_n(vp: VehicleParams, signed_range: bool, f_min_nominal_n: float = 0.0) -> tuple[float, float]:
+    """Per-rotor thrust range: signed [-eta_rev F_max, F_max], or [f_min_nominal, F_max] forward only."""
+    f_max = vp.max_thrust_per_rotor_n
+    if signed_range:
+        return vp.min_thrust_per_rotor_n, f_max
+    return min(f_min_nominal_n, f_max), f_max
+
+
+def _signs_key(signs) -> int:
+    return sum(1 << i for i, s in enumerate(signs) if s < 0)
+
+
+@dataclass(frozen=True)
+class MixResult:
+    """Per-rotor signed thrusts within limits, the wrench they produce, and how much was given up."""
+
+    thrust_n: np.ndarray  # (4,)
+    rotor_speed_rad_s: np.ndarray  # (4,) signed
+    normalized: np.ndarray  # (4,) in [-1, 1]
+    wrench_achieved: np.ndarray  # (4,) [T, Mx, My, Mz] = B(signs) F
+    roll_pitch_scale: float  # 1 = roll/pitch moment delivered in full
+    yaw_scale: float  # 1 = yaw moment delivered in full
+    thrust_limited: bool  # collective thrust moved to make room for roll/pitch
+    input_was_finite: bool
+
+
+class Allocator:
+    """Signed mixer for one airframe; B and its inverse are precomputed for all 16 sign patterns."""
+
+    def __init__(self, vp: VehicleParams, sign_iterations: int = 3):
+        self.vp = vp
+        self.sign_iterations = int(sign_iterations)
+        self.kf_fwd = vp.kf_n_s2_rad2
+        self.kf_rev = vp.kf_rev
+        self.omega_max = vp.omega_max_rad_s
+        self._b = {}
+        self._binv = {}
+        for signs in itertools.product((1, -1), repeat=4):
+            b = allocation_matrix(vp, signs)
+            self._b[_signs_key(signs)] = b
+            self._binv[_signs_key(signs)] = np.linalg.inv(b)
+        self._last_signs = (1, 1, 1, 1)
+
+    def matrix(self, signs) -> np.ndarray:
+        return self._b[_signs_key(signs)]
+
+    def inverse(self, signs) -> np.ndarray:
+        return self._binv[_signs_key(signs)]
+
+    def mix(self, wrench, f_lo_n: float, f_hi_n: float) -> MixResult:
+        """Allocate [T, Mx, My, Mz] (N, N m) to four thrusts in [f_lo_n, f_hi_n] (see module doc)."""
+        w = np.asarray(wrench, dtype=float).reshape(4)
+        finite = bool(np.all(np.isfinite(w)))
+        if not finite:  # a NaN/inf demand must not reach the motors: zero moments, hover-free thrust
+            w = np.where(np.isfinite(w), w, 0.0)
+        signs = self._last_signs
+        for _ in range(self.sign_iterations):
+            binv = self._binv[_signs_key(signs)]
+            f, k_rp, k_y, t_lim = mix(binv, w, f_lo_n, f_hi_n)
+            new_signs = tuple(1 if fi >= 0.0 else -1 for fi in f)
+            if new_signs == signs:
+                break
+            signs = new_signs
+        self._last_signs = signs
+        omega = np.clip(rotor_speed_for_thrust_rad_s(f, self.kf_fwd, self.kf_rev), -self.omega_max, self.omega_max)
+        achieved = self._b[_signs_key(tuple(1 if fi >= 0.0 else -1 for fi in f))] @ f
+        return MixResult(f, omega, omega / self.omega_max, achieved, k_rp, k_y, t_lim, finite)
+
+
+def mix(binv: np.ndarray, wrench: np.ndarray, f_lo: float, f_hi: float):
+    """Prioritized saturation of F = B^-1 [T, Mx, My, Mz] into [f_lo, f_hi] per rotor.
+
+    1. roll/pitch: the largest k_rp in [0, 1] for which some collective thrust fits k_rp F_rp in range;
+    2. thrust: the commanded T clipped to the range left by the roll/pitch part;
+    3. yaw: the largest k_y in [0, 1] that keeps every rotor in range.
+    Returns (F (4,), k_rp, k_y, thrust_limited). ``binv`` columns are the per-unit responses.
+    """
+    t_vec = binv[:, 0]  # thrust per newton of collective (all > 0 for any flyable layout)
+    f_rp = binv[:, 1] * wrench[1] + binv[:, 2] * wrench[2]
+    f_y = binv[:, 3] * wrench[3]
+    thrust = float(wrench[0])
+    # (lo - k f_i)/t_i <= (hi - k f_j)/t_j for all i, j  <=>  k (f_i/t_i - f_j/t_j) >= lo/t_i - hi/t_j
+    r = f_rp / t_vec
+    lo_t = f_lo / t_vec
+    hi_t = f_hi / t_vec
+    k_rp = 1.0
+    for i in range(4):
+        for j in range(4):
+            coef = r[j] - r[i]  # k * coef <= hi_t[j] - lo_t[i]
+            if coef > 1e-12:
+                k_rp = min(k_rp, (hi_t[j] - lo_t[i]) / coef)
+    k_rp = max(0.0, k_rp)
+    base_rp = k_rp * f_rp
+    t_low = float(np.max((f_lo - base_rp) / t_vec))
+    t_high = float(np.min((f_hi - base_rp) / t_vec))
+    if t_low > t_high:  # only possible by round-off at k_rp's boundary
+        t_low = t_high = 0.5 * (t_low + t_high)
+    thrust_c = min(max(thrust, t_low), t_high)
+    base = base_rp + thrust_c * t_vec
+    k_y = 1.0
+    for i in range(4):
+        fy = f_y[i]
+        if fy > 1e-12:
+            k_y = min(k_y, (f_hi - base[i]) / fy)
+        elif fy < -1e-12:
+            k_y = min(k_y, (f_lo - base[i]) / fy)
+    k_y = max(0.0, k_y)
+    f = np.clip(base + k_y * f_y, f_lo, f_hi)
+    return f, k_rp, k_y, not math.isclose(thrust_c, thrust, rel_tol=0.0, abs_tol=1e-9)

@@ -1,0 +1,154 @@
+"""Two charts of SO(3) from the Hopf fibration (Watterson & Kumar), used by the flip controller.
+
+A desired attitude is a thrust direction z_bd = (a, b, c) (unit) plus a rotation about it:
+N: q = [1 + c, -b, a, 0] / sqrt(2 (1 + c)) (x) [cos(psi/2), 0, 0, sin(psi/2)]       (singular at c = -1)
+S: q = [-b, 1 - c, 0, a] / sqrt(2 (1 - c)) (x) [cos(psib/2), 0, 0, sin(psib/2)]    (singular at c = +1)
+with psib = 2 atan2(a, b) + psi the same rotation on chart S. Both put body z on (a, b, c). The chart in
+use switches with hysteresis (N -> S below c = -0.6, S -> N above +0.6) so it never nears its
+singularity, and the yaw parameter is converted at the switch so R_d is continuous.
+Desired body rates are DESIGN.md's corrected eq. 16 / 23 (checked against finite differences in tests).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from btc_dynamics_sim.rotations import quat_multiply, quat_to_rot
+
+CHART_N = 0  # btc_msgs/ControllerState CHART_N
+CHART_S = 1  # btc_msgs/ControllerState CHART_S
+
+
+def _yaw_quat(angle: float) -> np.ndarray:
+    return np.array([math.cos(0.5 * angle), 0.0, 0.0, math.sin(0.5 * angle)])
+
+
+def hopf_chart_n(a: float, b: float, c: float, psi: float) -> np.ndarray:
+    """North chart: q = [1+c, -b, a, 0]/sqrt(2(1+c)) (x) q_z(psi); body z = (a, b, c). Singular at c = -1."""
+    q_abc = np.array([1.0 + c, -b, a, 0.0]) / math.sqrt(2.0 * (1.0 + c))
+    return quat_multiply(q_abc, _yaw_quat(psi))
+
+
+def hopf_chart_s_native(a: float, b: float, c: float, psib: float) -> np.ndarray:
+    """South chart in its own yaw: q = [-b, 1-c, 0, a]/sqrt(2(1-c)) (x) q_z(psib). Singular at c = +1."""
+    q_abc = np.array([-b, 1.0 - c, 0.0, a]) / math.sqrt(2.0 * (1.0 - c))
+    return quat_multiply(q_abc, _yaw_quat(psib))
+
+
+def psib_from_psi(a: float, b: float, psi: float) -> float:
+    """Yaw on chart S giving the same rotation as yaw psi on chart N: psib = 2 atan2(a, b) + psi."""
+    return 2.0 * math.atan2(a, b) + psi
+
+
+def psi_from_psib(a: float, b: float, psib: float) -> float:
+    """Inverse of :func:`psib_from_psi`."""
+    return psib - 2.0 * math.atan2(a, b)
+
+
+def hopf_chart_s(a: float, b: float, c: float, psi: float) -> np.ndarray:
+    """South chart for the chart-N yaw psi (psib = 2 atan2(a, b) + psi): the same rotation as hopf_chart_n."""
+    return hopf_chart_s_native(a, b, c, psib_from_psi(a, b, psi))
+
+
+def chart_quaternion(chart: int, a: float, b: float, c: float, yaw: float) -> np.ndarray:
+    """Quaternion of (a, b, c) with the chart's own yaw parameter (psi on N, psib on S)."""
+    if chart == CHART_N:
+        return hopf_chart_n(a, b, c, yaw)
+    return hopf_chart_s_native(a, b, c, yaw)
+
+
+def convert_yaw(from_chart: int, to_chart: int, a: float, b: float, yaw: float) -> float:
+    """Yaw parameter on ``to_chart`` for the rotation that ``yaw`` gives on ``from_chart``."""
+    if from_chart == to_chart:
+        return yaw
+    if to_chart == CHART_S:
+        return psib_from_psi(a, b, yaw)
+    return psi_from_psib(a, b, yaw)
+
+
+def desired_body_rates(
+    chart: int, a: float, b: float, c: float, da: float, db: float, dc: float, yaw: float, dyaw: float
+) -> np.ndarray:
+    """w_d = (R_d^T dR_d/dt)^vee for z_bd = (a, b, c) moving at (a', b', c') and the chart's yaw rate.
+
+    N: w1 = sin(psi) a' - cos(psi) b' - (a sin(psi) - b cos(psi)) c'/(c+1)
+       w2 = cos(psi) a' + sin(psi) b' - (a cos(psi) + b sin(psi)) c'/(c+1)
+       w3 = (b a' - a b')/(1+c) + psi'
+    S: w1 = sin(psib) a' + cos(psib) b' - (a sin(psib) + b cos(psib)) c'/(c-1)
+       w2 = cos(psib) a' - sin(psib) b' - (a cos(psib) - b sin(psib)) c'/(c-1)
+       w3 = (b a' - a b')/(c-1) + psib'
+    (DESIGN.md section 5: the paper's eq. 16 and 23 with their sign typos corrected.)
+    """
+    s, co = math.sin(yaw), math.cos(yaw)
+    if chart == CHART_N:
+        k = dc / (c + 1.0)
+        return np.array([
+            s * da - co * db - (a * s - b * co) * k,
+            co * da + s * db - (a * co + b * s) * k,
+            (b * da - a * db) / (1.0 + c) + dyaw,
+        ])
+    k = dc / (c - 1.0)
+    return np.array([
+        s * da + co * db - (a * s + b * co) * k,
+        co * da - s * db - (a * co - b * s) * k,
+        (b * da - a * db) / (c - 1.0) + dyaw,
+    ])
+
+
+def unit_vector_derivative(xi: np.ndarray, dxi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, n') for n = xi/|xi|: n' = (|xi|^2 I - xi xi^T) / |xi|^3 xi'."""
+    xi = np.asarray(xi, dtype=float)
+    dxi = np.asarray(dxi, dtype=float)
+    norm = math.sqrt(float(xi @ xi))
+    n = xi / norm
+    dn = (dxi - n * float(n @ dxi)) / norm
+    return n, dn
+
+
+class ChartSelector:
+    """Chart N or S with hysteresis on c: N -> S when c < -threshold, S -> N when c > +threshold."""
+
+    def __init__(self, threshold: float = 0.6, chart: int = CHART_N):
+        self.threshold = float(threshold)
+        self.chart = chart
+
+    def update(self, c: float) -> tuple[int, bool]:
+        """(chart, switched) after seeing c."""
+        if self.chart == CHART_N and c < -self.threshold:
+            self.chart = CHART_S
+            return self.chart, True
+        if self.chart == CHART_S and c > self.threshold:
+            self.chart = CHART_N
+            return self.chart, True
+        return self.chart, False
+
+
+def min_error_yaw(chart: int, a: float, b: float, c: float, rot_body_to_world: np.ndarray) -> float:
+    """Chart yaw whose R_d = R0 Rz(yaw) is closest to R: maximises tr(Rz^T R0^T R), in closed form.
+
+    Used while flipping: the impact picks the axis, the controller only completes the turn.
+    """
+    r0 = quat_to_rot(chart_quaternion(chart, a, b, c, 0.0))
+    m = r0.T @ rot_body_to_world
+    return math.atan2(m[1, 0] - m[0, 1], m[0, 0] + m[1, 1])
+
+
+def yaw_for_heading(chart: int, a: float, b: float, c: float, heading_rad: float, fallback: float) -> float:
+    """Chart yaw that points body x at world heading ``heading_rad`` (horizontal projection).
+
+    x_b = R0 (cos y, sin y, 0) must be orthogonal to n = (-sin h, cos h, 0) and have x_b . (cos h, sin h, 0)
+    > 0. ``fallback`` is returned when z_bd is horizontal along n (no yaw gives that heading).
+    """
+    r0 = quat_to_rot(chart_quaternion(chart, a, b, c, 0.0))
+    ch, sh = math.cos(heading_rad), math.sin(heading_rad)
+    n0 = -sh * r0[0, 0] + ch * r0[1, 0]  # (R0^T n)_x
+    n1 = -sh * r0[0, 1] + ch * r0[1, 1]  # (R0^T n)_y
+    if math.hypot(n0, n1) < 1e-9:
+        return fallback
+    cx, cy = n1, -n0  # orthogonal to (n0, n1) in the body x-y plane
+    h0 = ch * r0[0, 0] + sh * r0[1, 0]
+    h1 = ch * r0[0, 1] + sh * r0[1, 1]
+    if cx * h0 + cy * h1 < 0:
+        cx, cy = -cx, -cy
+    return math.atan2(cy, cx)

@@ -1,0 +1,219 @@
+"""MPC position loop: per-axis double integrator [p, v] with input a, condensed QP built once with casadi.
+
+x_{k+1} = [[1, dt], [0, 1]] x_k + [dt^2/2, dt] a_k per axis (x, y, z), horizon N dt >= 0.5 s;
+cost sum_k q_p e_k^2 + q_v v_k^2 + r a_k^2 with the discrete-Riccati cost-to-go as terminal weight
+(the finite horizon then agrees with the infinite-horizon LQR whenever no bound is active);
+box bounds on a (tilt limit for x/y, collective-thrust limits for z) and on v_1..v_N.
+Velocity bounds are relaxed to what is reachable from the current velocity at full deceleration, so
+the QP stays feasible after an impact leaves the vehicle faster than v_max.
+
+The QP is a casadi ``qpsol`` built once; it is evaluated through casadi's zero-copy numpy buffer
+(a plain call converts numpy to DM at ~25 us per argument). qpOASES (default) hot-starts from the
+previous tick's active set; the previous solution, shifted by one step, is passed as x0 and multipliers
+for solvers that take a primal/dual warm start. The buffer path exposes no solver stats, so success is
+certified independently: finite solution, bounds met and a small KKT stationarity residual. On failure
+the tick falls back to a saturated PD law and says so.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .params import MpcParams
+
+
+def discrete_double_integrator(dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation of p'' = a: (A, B) with x = [p, v]."""
+    return np.array([[1.0, dt_s], [0.0, 1.0]]), np.array([0.5 * dt_s * dt_s, dt_s])
+
+
+def riccati_terminal_weight(dt_s: float, q_p: float, q_v: float, r: float, iterations: int = 5000) -> np.ndarray:
+    """Fixed point P of the discrete algebraic Riccati equation of the double integrator (numpy iteration)."""
+    a, b = discrete_double_integrator(dt_s)
+    b = b.reshape(2, 1)
+    q = np.diag([q_p, q_v])
+    p = q.copy()
+    for _ in range(iterations):
+        k = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
+        p_new = q + a.T @ p @ (a - b @ k)
+        if np.max(np.abs(p_new - p)) < 1e-12 * (1.0 + np.max(np.abs(p))):
+            return p_new
+        p = p_new
+    return p
+
+
+def reachable_velocity_bounds(
+    v0: float, v_max: float, a_lo: float, a_hi: float, dt_s: float, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on v_1..v_n: [-v_max, v_max], widened to what full braking from v0 can reach by step k."""
+    k = np.arange(1, n + 1) * dt_s
+    ub = np.maximum(v_max, v0 + a_lo * k)  # a_lo < 0: braking from above
+    lb = np.minimum(-v_max, v0 + a_hi * k)  # a_hi > 0: braking from below
+    return lb, ub
+
+
+@dataclass(frozen=True)
+class MpcResult:
+    """First input of the plan (world m/s^2), whether the QP succeeded, why not, and the solve time."""
+
+    u: np.ndarray  # (3,) Ux, Uy, Uz
+    ok: bool
+    status: str
+    solve_time_s: float
+    predicted_velocity_m_s: np.ndarray  # (3,) v_1 of the plan
+
+
+def _solver_options(name: str, max_iter: int) -> dict:
+    opts: dict = {"error_on_fail": False}
+    if name == "qpoases":
+        opts.update({"printLevel": "none", "nWSR": max_iter})
+    elif name == "daqp":
+        opts.update({"daqp": {"iter_limit": max_iter}})
+    elif name == "osqp":
+        opts.update({"osqp": {"verbose": False, "max_iter": max_iter, "eps_abs": 1e-7, "eps_rel": 1e-7,
+                              "polish": True}, "warm_start_primal": True, "warm_start_dual": True})
+    elif name == "proxqp":
+        opts.update({"proxqp": {"max_iter": max_iter}, "warm_start_primal": True, "warm_start_dual": True})
+    elif name == "qrqp":
+        opts.update({"max_iter": max_iter, "print_iter": False, "print_header": False, "print_info": False})
+    elif name == "piqp":
+        opts.update({"piqp": {"max_iter": max_iter}})
+    return opts
+
+
+class PositionMpc:
+    """Condensed 3-axis QP (3N accelerations), built once; ``solve`` is one warm-started evaluation."""
+
+    def __init__(self, params: MpcParams, mass_kg: float, g_m_s2: float, max_total_thrust_n: float):
+        self.params = params
+        self.n = n = params.horizon_steps
+        self.dt = dt = params.dt_s
+        self.g = g_m_s2
+        a_xy = g_m_s2 * math.tan(params.tilt_max_rad)
+        a_z_lo = params.thrust_min_fraction_of_hover * g_m_s2 - g_m_s2
+        a_z_hi = params.thrust_max_fraction_of_max * max_total_thrust_n / mass_kg - g_m_s2
+        if a_z_hi <= 0:
+            raise ValueError("mpc.thrust_max_fraction_of_max leaves no climb authority (a_z_max <= 0)")
+        self.a_lo = np.array([-a_xy, -a_xy, a_z_lo])
+        self.a_hi = np.array([a_xy, a_xy, a_z_hi])
+        self.v_max = np.asarray(params.velocity_max_m_s, dtype=float)
+        self._build()
+
+    # ---- construction (once) -------------------------------------------------------------------------
+
+    def _build(self) -> None:
+        n, dt, prm = self.n, self.dt, self.params
+        a = ca.SX.sym("a", 3 * n)
+        par = ca.SX.sym("p", 6)  # position error (3), velocity (3)
+        cost = 0
+        vel = []
+        for ax in range(3):
+            q_p, q_v, r = prm.weight_position[ax], prm.weight_velocity[ax], prm.weight_accel[ax]
+            p_term = riccati_terminal_weight(dt, q_p, q_v, r)
+            pk, vk = par[ax], par[3 + ax]
+            for k in range(n):
+                ak = a[ax * n + k]
+                cost += r * ak * ak
+                pk, vk = pk + dt * vk + 0.5 * dt * dt * ak, vk + dt * ak
+                vel.append(vk)
+                if k < n - 1:
+                    cost += q_p * pk * pk + q_v * vk * vk
+            cost += p_term[0, 0] * pk * pk + 2 * p_term[0, 1] * pk * vk + p_term[1, 1] * vk * vk
+        g = ca.vertcat(*vel)
+        solver = ca.qpsol("mpc_qp", prm.solver, {"x": a, "p": par, "f": cost, "g": g},
+                          _solver_options(prm.solver, prm.max_iterations))
+        self._solver = solver
+        # Numeric QP data for the independent success check: f = 1/2 a'Ha + (G p)'a + c, g = A a + C p.
+        grad = ca.gradient(cost, a)
+        data = ca.Function("qp_data", [a, par], [ca.hessian(cost, a)[0], ca.jacobian(grad, par),
+                                                 ca.jacobian(g, a), ca.jacobian(g, par)])
+        h, gp, am, cp = (np.array(m) for m in data(np.zeros(3 * n), np.zeros(6)))
+        self._h, self._gp, self._am, self._cp = h, gp, am, cp
+        # Zero-copy evaluation buffers.
+        self._buf, self._eval = solver.buffer()
+        self._in = {name: np.zeros(solver.sparsity_in(name).nnz()) for name in solver.name_in()}
+        self._out = {name: np.zeros(solver.sparsity_out(name).nnz()) for name in solver.name_out()}
+        for i, name in enumerate(solver.name_in()):
+            self._buf.set_arg(i, memoryview(self._in[name]))
+        for i, name in enumerate(solver.name_out()):
+            self._buf.set_res(i, memoryview(self._out[name]))
+        self._in["lbx"][:] = np.repeat(self.a_lo, n)
+        self._in["ubx"][:] = np.repeat(self.a_hi, n)
+        self._have_previous = False
+
+    # ---- per tick ------------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget the warm start (mode change, large jump of the reference)."""
+        self._have_previous = False
+        self._in["x0"][:] = 0.0
+        self._in["lam_x0"][:] = 0.0
+        self._in["lam_g0"][:] = 0.0
+
+    def solve(self, p_world_m, v_world_m_s, p_ref_m) -> MpcResult:
+        """Plan from (p, v) toward p_ref; returns the first acceleration or the PD fallback."""
+        n = self.n
+        err = np.asarray(p_world_m, dtype=float) - np.asarray(p_ref_m, dtype=float)
+        vel = np.asarray(v_world_m_s, dtype=float)
+        ins = self._in
+        ins["p"][:3] = err
+        ins["p"][3:] = vel
+        lbg, ubg = ins["lbg"], ins["ubg"]
+        for ax in range(3):
+            lb, ub = reachable_velocity_bounds(vel[ax], self.v_max[ax], self.a_lo[ax], self.a_hi[ax], self.dt, n)
+            lbg[ax * n:(ax + 1) * n] = lb
+            ubg[ax * n:(ax + 1) * n] = ub
+        if self._have_previous:  # shift the previous plan by one step (its tail repeated)
+            x_prev = self._out["x"].reshape(3, n)
+            ins["x0"][:] = np.concatenate([x_prev[:, 1:], x_prev[:, -1:]], axis=1).ravel()
+            ins["lam_x0"][:] = self._out["lam_x"]
+            ins["lam_g0"][:] = self._out["lam_g"]
+        t0 = time.perf_counter()
+        self._eval()
+        solve_time = time.perf_counter() - t0
+        x = self._out["x"]
+        status = self._check(x, ins["p"], lbg, ubg)
+        if status == "ok":
+            self._have_previous = True
+            u = np.array([x[0], x[n], x[2 * n]])
+            v1 = vel + self.dt * u
+            return MpcResult(u, True, status, solve_time, v1)
+        self.reset()
+        u = self.fallback(err, vel)
+        return MpcResult(u, False, status, solve_time, vel + self.dt * u)
+
+    def fallback(self, err: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """Saturated PD: U = clip(-kp e_p - kd v, a_lo, a_hi) (used for a tick when the QP fails)."""
+        u = -np.asarray(self.params.fallback_kp) * err - np.asarray(self.params.fallback_kd) * vel
+        u = np.where(np.isfinite(u), u, 0.0)
+        return np.clip(u, self.a_lo, self.a_hi)
+
+    def _check(self, x: np.ndarray, par: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> str:
+        """'ok' when x is finite, feasible and stationary to kkt_tolerance; else what failed."""
+        if not np.all(np.isfinite(x)):
+            return "solver returned non-finite values"
+        tol = self.params.kkt_tolerance
+        lbx, ubx = self._in["lbx"], self._in["ubx"]
+        bound_viol = max(float(np.max(lbx - x)), float(np.max(x - ubx)))
+        g = self._am @ x + self._cp @ par
+        g_viol = max(float(np.max(lbg - g)), float(np.max(g - ubg)))
+        if max(bound_viol, g_viol) > tol * 10.0:
+            return f"bounds violated by {max(bound_viol, g_viol):.2e}"
+        lin = self._gp @ par
+        lam_x = self._out["lam_x"]
+        lam_g = self._out["lam_g"]
+        stat = self._h @ x + lin + lam_x + self._am.T @ lam_g
+        scale = 1.0 + float(np.max(np.abs(lin)))
+        res = float(np.max(np.abs(stat))) / scale
+        if not math.isfinite(res) or res > tol * 100.0:
+            return f"KKT residual {res:.2e}"
+        return "ok"
+
+    @property
+    def accel_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.a_lo.copy(), self.a_hi.copy()

@@ -1,0 +1,296 @@
+"""Mode supervisor: risk hysteresis, flip settling, and faults of the odometry and risk streams.
+
+Flight phases (which law flies): NOMINAL (MPC + ADRC, eta = +1), FLIP (Algorithm 1 toward eta),
+INVERTED (Algorithm 1 holding eta = -1). The reported mode is the phase, except
+- FAILSAFE whenever the odometry is stale (> odom_timeout_s) or invalid (NaN/inf, non-unit quaternion);
+- DEGRADED when the risk stream is stale (> risk_timeout_s) or invalid and the phase is a steady one
+  (NOMINAL or INVERTED; ``eta`` tells which): flight goes on and a rule on tilt and tilt rate stands in
+  for the learned risk. A FLIP in progress keeps reporting FLIP (``risk_from_rule`` shows the fault).
+Risk hysteresis: a hit is risk >= risk_enter while armed; it disarms, and re-arms only once the risk
+is back below risk_rearm. A hit in NOMINAL flips to inverted (eta = -1) when flipping is enabled; a hit
+while INVERTED flips back upright (eta = +1); hits during a FLIP are absorbed. A FLIP ends (INVERTED or
+NOMINAL) once |z_b - z_bd| and |e_w| have stayed small for settle_hold_s. ``command_flip`` starts either
+flip explicitly once the risk has stayed below risk_rearm for risk_low_hold_s.
+FAILSAFE command (computed by the controller): each rotor at failsafe_thrust_fraction_of_hover of hover
+thrust, signed by the thrust direction at the fault, for failsafe_descent_s, then zero. Fresh valid
+odometry for failsafe_recover_hold_s during the descent resumes flight (phase chosen by the attitude);
+after the cut the FAILSAFE is latched. Before any odometry has ever arrived the command is zero.
+Every transition is recorded with its cause.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from enum import IntEnum
+
+from .params import SupervisorParams
+
+
+class Mode(IntEnum):
+    """btc_msgs/ControllerState mode constants."""
+
+    NOMINAL = 0
+    FLIP = 1
+    INVERTED = 2
+    FAILSAFE = 3
+    DEGRADED = 4
+
+
+def odometry_fault(now_s: float, estimate, timeout_s: float, quat_tol: float) -> str:
+    """'' if the estimate is usable at ``now_s``, else why not (invalid values or too old)."""
+    if estimate is None:
+        return "no odometry received"
+    stamp = estimate.stamp_s
+    if not math.isfinite(stamp):
+        return "odometry stamp not finite"
+    for name in ("p_world_m", "v_world_m_s", "q_wxyz", "w_body_rad_s"):
+        for v in getattr(estimate, name):
+            if not math.isfinite(v):
+                return f"odometry {name} not finite"
+    q = estimate.q_wxyz
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > quat_tol:
+        return f"odometry quaternion norm {norm:.4f} is not 1"
+    age = now_s - stamp
+    if age > timeout_s:
+        return f"odometry stale: {age * 1e3:.0f} ms > {timeout_s * 1e3:.0f} ms"
+    return ""
+
+
+def risk_fault(now_s: float, risk, timeout_s: float) -> str:
+    """'' if the risk sample is usable at ``now_s``, else why not."""
+    if risk is None:
+        return "no risk received"
+    if not (math.isfinite(risk.stamp_s) and math.isfinite(risk.probability)):
+        return "risk not finite"
+    if not 0.0 <= risk.probability <= 1.0:
+        return f"risk {risk.probability:.3f} outside [0, 1]"
+    age = now_s - risk.stamp_s
+    if age > timeout_s:
+        return f"risk stale: {age * 1e3:.0f} ms > {timeout_s * 1e3:.0f} ms"
+    return ""
+
+
+def rule_based_risk(cos_tilt: float, tilt_rate_rad_s: float, eta: int, params: SupervisorParams) -> float:
+    """1.0 when the tilt from the eta hover attitude, or its rate, says a roll-over is coming; else 0.0.
+
+    tilt = angle between z_b and eta e3; tilt rate = |dz_b/dt| = |(w_x, w_y)|.
+    """
+    c = max(-1.0, min(1.0, eta * cos_tilt))
+    tilt = math.acos(c)
+    if tilt >= params.rule_tilt_rad:
+        return 1.0
+    if tilt_rate_rad_s >= params.rule_tilt_rate_rad_s and tilt >= params.rule_tilt_rate_min_tilt_rad:
+        return 1.0
+    return 0.0
+
+
+@dataclass(frozen=True)
+class SupervisorInput:
+    now_s: float
+    odom_fault: str  # '' = fresh and valid
+    risk: float | None  # fresh, valid learned risk; None when risk_fault is set
+    risk_fault: str
+    cos_tilt: float  # z_b . e3 of the current estimate (ignored when odom_fault)
+    tilt_rate_rad_s: float  # |dz_b/dt|
+    z_error: float | None = None  # flip law |z_b - z_bd| (last tick), None if it did not run
+    rate_error_rad_s: float | None = None  # flip law |e_w| (last tick)
+
+
+@dataclass(frozen=True)
+class SupervisorOutput:
+    mode: Mode  # reported mode
+    phase: Mode  # NOMINAL, FLIP or INVERTED: which law flies (meaningless in FAILSAFE)
+    eta: int  # thrust direction of the phase (target of a FLIP)
+    cause: str  # cause of the last transition of the reported mode
+    risk_used: float
+    risk_from_rule: bool
+    failsafe_elapsed_s: float
+    failsafe_eta: int  # sign of the FAILSAFE thrust (0: zero command)
+    changed: bool  # reported mode changed this tick
+
+
+@dataclass(frozen=True)
+class Transition:
+    time_s: float
+    from_mode: Mode
+    to_mode: Mode
+    cause: str
+
+
+class Supervisor:
+    def __init__(self, params: SupervisorParams, history: int = 200):
+        self.params = params
+        self.transitions: deque[Transition] = deque(maxlen=history)
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = Mode.NOMINAL
+        self.eta = 1
+        self.mode = Mode.FAILSAFE
+        self.cause = "starting: no odometry yet"
+        self.armed = True
+        self.low_since: float | None = None
+        self.settled_since: float | None = None
+        self.failsafe_start = -math.inf
+        self.failsafe_eta = 0  # zero command until odometry has been seen
+        self.valid_since: float | None = None
+        self.ever_valid = False
+        self.last_cos_tilt = 1.0
+        self.last_now = -math.inf
+        self.pending_flip: int | None = None
+        self.risk_used = 0.0
+        self.risk_from_rule = True
+
+    # ---- helpers -------------------------------------------------------------------------------------
+
+    def _report(self, now_s: float, new_mode: Mode, cause: str) -> bool:
+        if new_mode == self.mode:
+            return False
+        self.transitions.append(Transition(now_s, self.mode, new_mode, cause))
+        self.mode = new_mode
+        self.cause = cause
+        return True
+
+    def _set_phase(self, phase: Mode, eta: int) -> None:
+        self.phase = phase
+        self.eta = eta
+        self.settled_since = None
+
+    def _output(self, now_s: float, changed: bool) -> SupervisorOutput:
+        elapsed = now_s - self.failsafe_start if self.mode == Mode.FAILSAFE else 0.0
+        return SupervisorOutput(self.mode, self.phase, self.eta, self.cause, self.risk_used, self.risk_from_rule,
+                                elapsed, self.failsafe_eta, changed)
+
+    @property
+    def failsafe_latched(self) -> bool:
+        return (self.mode == Mode.FAILSAFE and self.failsafe_eta != 0
+                and self.last_now - self.failsafe_start >= self.params.failsafe_descent_s)
+
+    # ---- per tick ------------------------------------------------------------------------------------
+
+    def update(self, inp: SupervisorInput) -> SupervisorOutput:
+        prm = self.params
+        now = inp.now_s
+        self.last_now = now
+        # 1. Odometry faults dominate everything.
+        if inp.odom_fault:
+            self.valid_since = None
+            if self.mode != Mode.FAILSAFE:
+                self.failsafe_start = now
+                if self.phase == Mode.FLIP:  # mid-flip: thrust the way the airframe actually points
+                    self.failsafe_eta = 1 if self.last_cos_tilt >= 0 else -1
+                else:
+                    self.failsafe_eta = self.eta
+                changed = self._report(now, Mode.FAILSAFE, inp.odom_fault)
+                return self._output(now, changed)
+            if not self.ever_valid:
+                self.cause = inp.odom_fault
+            return self._output(now, False)
+        self.last_cos_tilt = inp.cos_tilt
+        changed = False
+        if self.mode == Mode.FAILSAFE:
+            if self.failsafe_latched:
+                return self._output(now, False)
+            if self.valid_since is None:
+                self.valid_since = now
+            if self.ever_valid and now - self.valid_since < prm.failsafe_recover_hold_s:
+                return self._output(now, False)
+            # Resume in the phase the attitude calls for.
+            if inp.cos_tilt >= 0.0:
+                self._set_phase(Mode.NOMINAL, 1)
+            elif prm.flip_enabled:
+                self._set_phase(Mode.INVERTED, -1)
+            else:
+                self._set_phase(Mode.FLIP, 1)
+            cause = "odometry valid" if not self.ever_valid else (
+                f"odometry recovered after {now - self.failsafe_start:.2f} s")
+            self.ever_valid = True
+            self.failsafe_eta = 0
+            self.pending_flip = None
+            changed = self._report(now, self.phase, cause)
+        # 2. Risk: learned when fresh, else the rule.
+        if inp.risk is None:
+            risk = rule_based_risk(inp.cos_tilt, inp.tilt_rate_rad_s, self.eta, prm)
+            from_rule = True
+        else:
+            risk, from_rule = float(inp.risk), False
+        self.risk_used, self.risk_from_rule = risk, from_rule
+        source = "rule" if from_rule else "learned"
+        if risk < prm.risk_rearm:
+            self.armed = True
+            if self.low_since is None:
+                self.low_since = now
+        else:
+            self.low_since = None
+        hit = self.armed and risk >= prm.risk_enter
+        if hit:
+            self.armed = False
+        # 3. Phase transitions.
+        cause = ""
+        if self.phase == Mode.NOMINAL:
+            if hit and prm.flip_enabled:
+                self._set_phase(Mode.FLIP, -1)
+                cause = f"{source} risk {risk:.2f} >= {prm.risk_enter:.2f}: flip to inverted"
+            elif self.pending_flip == -1:
+                self._set_phase(Mode.FLIP, -1)
+                cause = "commanded flip to inverted"
+        elif self.phase == Mode.INVERTED:
+            if hit:
+                self._set_phase(Mode.FLIP, 1)
+                cause = f"{source} risk {risk:.2f} >= {prm.risk_enter:.2f} while inverted: flip upright"
+            elif self.pending_flip == 1:
+                self._set_phase(Mode.FLIP, 1)
+                cause = "commanded flip upright"
+        elif self.phase == Mode.FLIP:
+            ze, re = inp.z_error, inp.rate_error_rad_s
+            if ze is not None and re is not None and ze < prm.settle_z_error and re < prm.settle_rate_error_rad_s:
+                if self.settled_since is None:
+                    self.settled_since = now
+                if now - self.settled_since >= prm.settle_hold_s:
+                    target = Mode.INVERTED if self.eta < 0 else Mode.NOMINAL
+                    self._set_phase(target, self.eta)
+                    cause = f"flip settled: |z_b - z_bd| = {ze:.3f}, |e_w| = {re:.2f} rad/s"
+            else:
+                self.settled_since = None
+        self.pending_flip = None
+        # 4. Reported mode.
+        if self.phase != Mode.FLIP and from_rule:
+            mode = Mode.DEGRADED
+            if self.mode != Mode.DEGRADED and not cause:
+                cause = f"{inp.risk_fault}: rule-based trigger"
+        else:
+            mode = self.phase
+            if self.mode == Mode.DEGRADED and not cause:
+                cause = "risk stream restored"
+        if mode != self.mode:
+            changed = self._report(now, mode, cause or self.cause) or changed
+        elif cause:  # phase change inside DEGRADED (e.g. inverted <-> upright): keep the cause current
+            self.transitions.append(Transition(now, self.mode, mode, cause))
+            self.cause = cause
+        return self._output(now, changed)
+
+    def command_flip(self, target_eta: int) -> tuple[bool, str]:
+        """Request a flip to ``target_eta`` (-1 inverted, +1 upright); it starts on the next tick."""
+        prm = self.params
+        if target_eta not in (-1, 1):
+            return False, f"target_eta must be -1 or +1, got {target_eta}"
+        if self.mode == Mode.FAILSAFE:
+            return False, "rejected: controller is in FAILSAFE"
+        if self.phase == Mode.FLIP:
+            return False, "rejected: a flip is already in progress"
+        if target_eta == -1 and not prm.flip_enabled:
+            return False, "rejected: flipping is disabled (flip_enabled = false)"
+        if target_eta == -1 and self.phase != Mode.NOMINAL:
+            return False, "rejected: already inverted"
+        if target_eta == 1 and self.phase != Mode.INVERTED:
+            return False, "rejected: already upright"
+        low_for = -1.0 if self.low_since is None else self.last_now - self.low_since
+        if low_for < prm.risk_low_hold_s:
+            shown = max(low_for, 0.0)
+            return False, (f"rejected: risk below {prm.risk_rearm:.2f} for {shown:.2f} s, "
+                           f"needs {prm.risk_low_hold_s:.2f} s")
+        self.pending_flip = target_eta
+        return True, f"flip to eta = {target_eta:+d} accepted, starts next tick"

@@ -1,0 +1,43 @@
+"""Desired accelerations -> collective thrust and roll/pitch references (DESIGN.md section 5, z up).
+
+With R = Rz(psi) Ry(theta) Rx(phi) and thrust T along z_body, the translational dynamics are
+m p'' = T R e3 - m g e3, so U = p'' gives
+T = m sqrt(Ux^2 + Uy^2 + (Uz + g)^2),
+theta_d = atan((Ux cos psi + Uy sin psi) / (Uz + g)),
+phi_d = atan(cos(theta_d) (Ux sin psi - Uy cos psi) / (Uz + g)).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+def thrust_attitude_from_accel(
+    ux: float,
+    uy: float,
+    uz: float,
+    psi_rad: float,
+    mass_kg: float,
+    g_m_s2: float,
+    tilt_max_rad: float | None = None,
+    uz_plus_g_min: float = 0.5,
+) -> tuple[float, float, float]:
+    """(T, phi_d, theta_d) for desired world accelerations (Ux, Uy, Uz) at yaw psi.
+
+    Two guards keep the map defined: Uz + g is floored at ``uz_plus_g_min`` (an upright vehicle cannot
+    pull down faster than gravity), and when ``tilt_max_rad`` is given the horizontal part is scaled so
+    the thrust axis tilts at most that much (the MPC box bounds each axis, not their combination).
+    """
+    uzg = max(uz + g_m_s2, uz_plus_g_min)
+    if tilt_max_rad is not None:
+        horiz = math.hypot(ux, uy)
+        limit = uzg * math.tan(tilt_max_rad)
+        if horiz > limit:
+            scale = limit / horiz
+            ux *= scale
+            uy *= scale
+    thrust = mass_kg * math.sqrt(ux * ux + uy * uy + uzg * uzg)
+    c, s = math.cos(psi_rad), math.sin(psi_rad)
+    theta_d = math.atan((ux * c + uy * s) / uzg)
+    phi_d = math.atan(math.cos(theta_d) * (ux * s - uy * c) / uzg)
+    return thrust, phi_d, theta_d

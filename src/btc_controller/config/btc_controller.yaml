@@ -1,0 +1,147 @@
+# Parameters of btc_controller (ROS 2 params-file format; pass with --ros-args --params-file).
+# The vehicle model (mass, inertia, rotor geometry, kf/km, limits) is NOT repeated here: it comes from
+# btc_dynamics_sim's YAML through btc_dynamics_sim.params.load_vehicle_params (one shared source).
+# SI units throughout; per-axis triples are (roll, pitch, yaw) for attitude and (x, y, z) for position.
+controller_node:
+  ros__parameters:
+    rate_hz: 100.0
+    # Empty: the installed btc_dynamics_sim config/btc_dynamics_sim.yaml; else a path to such a file.
+    vehicle_params_file: ""
+
+    adrc:
+      # Linear ESO by default (gains by bandwidth); true: Han's fal-based nonlinear ESO.
+      eso_nonlinear: false
+      # Observer bandwidth w_o per channel: beta1 = 3 w_o, beta2 = 3 w_o^2, beta3 = w_o^3.
+      observer_bandwidth_rad_s: [60.0, 60.0, 30.0]
+      # fal exponents of the z2 and z3 corrections of the nonlinear ESO (Han: 0.5, 0.25) and its linear zone.
+      eso_fal_alpha: [0.5, 0.25]
+      eso_fal_delta: 0.05
+      # Feed the ESO the commanded moments passed through the motor-lag model (true) or as commanded.
+      eso_motor_lag_model: true
+      # Tracking differentiator: fhan speed factor r (rad/s^2) per channel; filter factor h0 = factor * dt.
+      td_speed: [400.0, 400.0, 40.0]
+      td_filter_factor: 2.0
+      # NLSEF u0 = beta4 fal(e1, a1, delta) + beta5 fal(e2, a2, delta); 0 < a1 < 1 < a2.
+      nlsef_gain_p: [150.0, 150.0, 25.0]
+      nlsef_gain_d: [20.0, 20.0, 8.0]
+      nlsef_alpha: [0.9, 1.1]
+      nlsef_delta: 0.05
+
+    mpc:
+      # casadi qpsol plugin: qpoases (hot-started active set), daqp, osqp, proxqp, qrqp, piqp.
+      solver: qpoases
+      dt_s: 0.05
+      horizon_steps: 12
+      max_iterations: 100
+      weight_position: [10.0, 10.0, 15.0]
+      weight_velocity: [2.0, 2.0, 2.0]
+      weight_accel: [0.5, 0.5, 0.5]
+      # |Ux|, |Uy| <= g tan(tilt_max); the thrust map also caps the combined tilt at tilt_max.
+      tilt_max_rad: 0.6
+      # Uz in [f_min g - g, f_max (4 F_max / m) - g]: collective thrust bounds as fractions.
+      thrust_min_fraction_of_hover: 0.3
+      thrust_max_fraction_of_max: 0.7
+      velocity_max_m_s: [2.0, 2.0, 1.5]
+      # A solution is accepted when its KKT residual and bound violation are below this.
+      kkt_tolerance: 1.0e-5
+      # Saturated PD used for a tick when the solver fails: U = clip(-kp e_p - kd v).
+      fallback_kp: [4.0, 4.0, 6.0]
+      fallback_kd: [3.0, 3.0, 4.0]
+
+    flip:
+      # Algorithm 1: a_des = -Kp e_p - Kv e_v + g e3; M = -K_R e_R - K_w e_w + w x I w.
+      kp: [4.0, 4.0, 8.0]
+      kv: [3.0, 3.0, 5.0]
+      k_r: [4.0, 4.0, 1.5]
+      k_w: [0.35, 0.35, 0.25]
+      position_error_max_m: 2.0
+      # a_des_z >= accel_z_min (m/s^2) and tilt(a_des) <= tilt_max: z_bd stays on the eta hemisphere
+      # (braking a climb is left to gravity rather than turning the vehicle back mid-flip).
+      accel_z_min_m_s2: 3.0
+      tilt_max_rad: 0.6
+      # Hopf chart hysteresis: N -> S when c < -chart_switch_c, S -> N when c > +chart_switch_c.
+      chart_switch_c: 0.6
+      # Heading slew while INVERTED (toward the setpoint yaw), rad/s.
+      heading_rate_max_rad_s: 1.0
+      # Feed the derivative of z_bd (from the model acceleration) into the desired body rates.
+      use_rate_feedforward: true
+
+    allocation:
+      # NOMINAL per-rotor thrust range [f_min_nominal_n, F_max]; FLIP/INVERTED use [-eta_rev F_max, F_max].
+      f_min_nominal_n: 0.0
+      nominal_allows_reversal: false
+      sign_iterations: 3
+
+    supervisor:
+      # false: never flip (the frontend's dataset and the unidirectional baselines).
+      flip_enabled: true
+      risk_enter: 0.8
+      risk_rearm: 0.3
+      # An explicit command_flip needs the risk below risk_rearm for this long.
+      risk_low_hold_s: 1.0
+      odom_timeout_s: 0.05
+      risk_timeout_s: 0.1
+      quaternion_norm_tolerance: 0.01
+      # FLIP ends when |z_b - z_bd| and |e_w| stay below these for settle_hold_s.
+      settle_z_error: 0.1
+      settle_rate_error_rad_s: 1.5
+      settle_hold_s: 0.1
+      # Rule-based trigger while the risk stream is stale: tilt (from the eta hover attitude) above
+      # rule_tilt_rad, or |dz_b/dt| above rule_tilt_rate_rad_s with tilt above rule_tilt_rate_min_tilt_rad.
+      rule_tilt_rad: 1.2
+      rule_tilt_rate_rad_s: 8.0
+      rule_tilt_rate_min_tilt_rad: 0.35
+      # FAILSAFE: every rotor at this fraction of hover thrust, signed by eta, for failsafe_descent_s; then 0.
+      failsafe_thrust_fraction_of_hover: 0.8
+      failsafe_descent_s: 3.0
+      # Fresh valid odometry for this long ends FAILSAFE (only during the descent phase).
+      failsafe_recover_hold_s: 0.1
+
+mavlink_bridge:
+  ros__parameters:
+    # Empty: the installed btc_dynamics_sim config/btc_dynamics_sim.yaml (kf, eta_rev, omega_max of the
+    # thrust curve used when command_source is rotor_speed or thrust); else a path to such a file.
+    vehicle_params_file: ""
+    # pymavlink endpoint: udpin:HOST:PORT (listen; PX4 SITL's onboard link sends to 14540),
+    # udpout:HOST:PORT (send first), tcp:HOST:PORT, or a serial device such as /dev/ttyAMA0 (needs pyserial).
+    connection_url: "udpin:127.0.0.1:14540"
+    baud_rate: 921600
+    # Own ids: an onboard computer (MAV_COMP_ID_ONBOARD_COMPUTER = 191) of the vehicle's system.
+    system_id: 1
+    component_id: 191
+    # Flight controller / ESC board (MAV_COMP_ID_AUTOPILOT1 = 1); target_component 0 = any component.
+    target_system: 1
+    target_component: 1
+    # set_actuator_control_target: controls[0..3] = motors 1..4, NaN = disarmed (PX4 ActuatorMotors).
+    # do_set_actuator: COMMAND_LONG MAV_CMD_DO_SET_ACTUATOR param1..4 (NaN there means "ignore", so the
+    # disarmed value sent is 0 = centre of a reversible output).
+    output_message: set_actuator_control_target
+    actuator_group: 0
+    actuator_set_index: 0
+    command_topic: /btc/motor_cmd
+    # MotorCommands field forwarded: normalized (as is), rotor_speed (/ omega_max) or thrust (inverse curve).
+    command_source: normalized
+    best_effort_commands: false
+    heartbeat_rate_hz: 1.0
+    # No vehicle HEARTBEAT for this long: link down (arming refused; failsafe while armed).
+    link_timeout_s: 2.5
+    # Armed and no valid command for longer than this: failsafe (disarmed value sent at once).
+    command_timeout_s: 0.1
+    # true: a failsafe disarms and only the ~/arm service brings the outputs back.
+    failsafe_latch: true
+    # While disarmed / in failsafe the disarmed value is repeated at this rate.
+    disarmed_output_rate_hz: 20.0
+    # Non-blocking receive and watchdog timer (also the resolution of the failsafe timeout).
+    poll_rate_hz: 500.0
+    status_rate_hz: 10.0
+    imu_source: highres_imu
+    # /btc/fc_odom from local_position_ned (+ ATTITUDE_QUATERNION), odometry (ODOMETRY) or none.
+    odometry_source: local_position_ned
+    frame_world: map
+    frame_body: base_link
+    signing:
+      # MAVLink 2 signing: outgoing messages signed, unsigned / wrongly signed incoming ones rejected.
+      enabled: false
+      # Path of the 32-byte secret key (raw bytes or 64 hex characters). The key itself is never a parameter.
+      key_file: ""
+      link_id: 1

@@ -1,0 +1,381 @@
+"""The plant core: one quadrotor with reversible rotors, impulses, ground and crash rule (no rclpy).
+
+    vp = load_vehicle_params()
+    plant = Plant(vp, physics_rate_hz=1000.0)
+    plant.reset(plant.hover_state(position_m=(0.0, 0.0, 2.0)), t_s=0.0)
+    plant.schedule_impulse(Impulse((0, 0, 10.0), arm_centre_point_body_m(vp, 1), start_s=5.0, duration_s=0.1))
+    state = plant.step(omega_cmd_rad_s, duration_s=0.01)
+
+``step`` holds the rotor-speed command for ``duration_s`` and integrates it with fixed RK4 substeps of
+1/physics_rate_hz (DESIGN.md section 4). Timing rules, chosen so that the batched path can follow them
+exactly:
+- an impulse acts on every substep whose midpoint lies in [start_s, start_s + duration_s), so edges are
+  rounded to the nearest substep (exact when they are multiples of the substep);
+- the force is constant in the world over a substep, its point fixed in the body (the moment turns with R);
+- ground z = 0: after each substep, z <= 0 means contact: z is clamped to 0 and downward velocity removed
+  (the floor is frictionless; drag slows sliding). The first contact after being airborne is a touchdown:
+  it is a crash if the speed exceeds ``crash_speed_m_s`` (1 m/s); being inverted (tilt > 90 deg) while in
+  contact is a crash too. After a crash the airframe is frozen where it hit (time and rotor speeds go on).
+- loss of control (LOC, the frontend's label) is the first of: tilt > 90 deg, touchdown, or altitude more
+  than ``loc_altitude_loss_m`` (1 m) below the reference altitude (the altitude at reset by default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dynamics import STATE_SIZE, ScalarModel, VehicleConstants, external_wrench
+from .params import VehicleParams
+from .rotations import quat_from_axis_angle, quat_from_yaw, quat_multiply, quat_to_rot
+from .rotors import effective_rotor_command, motor_lag_derivative, rotor_reaction_torque_nm, rotor_thrust_n
+
+CRASH_SPEED_M_S = 1.0
+LOC_ALTITUDE_LOSS_M = 1.0
+HALF_PI = 0.5 * math.pi
+LOC_TILT = "tilt > 90 deg"
+LOC_GROUND = "ground contact"
+CRASH_INVERTED = "inverted at ground"
+
+
+def altitude_loss_reason(limit_m: float) -> str:
+    return f"altitude loss > {limit_m:g} m"
+
+
+def touchdown_crash_reason(speed_m_s: float, limit_m_s: float) -> str:
+    return f"touchdown at {speed_m_s:.2f} m/s > {limit_m_s:g} m/s"
+
+
+def _vec(value, n: int, name: str) -> np.ndarray:
+    arr = np.array(value, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have {n} elements, got shape {np.shape(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class PlantState:
+    """Plant state at time ``t_s``; arrays are read-only copies (shapes 3, 3, 4, 3, 4)."""
+
+    t_s: float
+    p_world_m: np.ndarray
+    v_world_m_s: np.ndarray
+    q_wxyz: np.ndarray  # body -> world, unit
+    w_body_rad_s: np.ndarray
+    omega_rad_s: np.ndarray  # signed actual rotor speeds, rotors 1..4
+
+    def __post_init__(self):
+        if not math.isfinite(self.t_s):
+            raise ValueError("t_s must be finite")
+        object.__setattr__(self, "t_s", float(self.t_s))
+        object.__setattr__(self, "p_world_m", _vec(self.p_world_m, 3, "p_world_m"))
+        object.__setattr__(self, "v_world_m_s", _vec(self.v_world_m_s, 3, "v_world_m_s"))
+        q = _vec(self.q_wxyz, 4, "q_wxyz")
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > 1e-6:
+            raise ValueError(f"q_wxyz must be a unit quaternion, norm is {norm}")
+        object.__setattr__(self, "q_wxyz", q)
+        object.__setattr__(self, "w_body_rad_s", _vec(self.w_body_rad_s, 3, "w_body_rad_s"))
+        object.__setattr__(self, "omega_rad_s", _vec(self.omega_rad_s, 4, "omega_rad_s"))
+
+    def to_vector(self) -> np.ndarray:
+        """The 17-state of dynamics.py: [p, v, q, w, omega]."""
+        return np.concatenate([self.p_world_m, self.v_world_m_s, self.q_wxyz, self.w_body_rad_s, self.omega_rad_s])
+
+    @classmethod
+    def from_vector(cls, t_s: float, x: Sequence[float]) -> PlantState:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (STATE_SIZE,):
+            raise ValueError(f"state vector must have {STATE_SIZE} elements, got shape {x.shape}")
+        return cls(t_s, x[0:3], x[3:6], x[6:10], x[10:13], x[13:17])
+
+    @property
+    def rot_body_to_world(self) -> np.ndarray:
+        return quat_to_rot(self.q_wxyz)
+
+
+@dataclass(frozen=True)
+class Impulse:
+    """Force ``force_world_n`` (map frame) applied at ``point_body_m`` (base_link) for ``duration_s``."""
+
+    force_world_n: tuple[float, float, float]
+    point_body_m: tuple[float, float, float]
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self):
+        object.__setattr__(self, "force_world_n", tuple(float(v) for v in _vec(self.force_world_n, 3, "force_world_n")))
+        object.__setattr__(self, "point_body_m", tuple(float(v) for v in _vec(self.point_body_m, 3, "point_body_m")))
+        if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s)):
+            raise ValueError("impulse start_s and duration_s must be finite")
+        if self.duration_s <= 0:
+            raise ValueError(f"impulse duration_s must be > 0, got {self.duration_s}")
+        object.__setattr__(self, "start_s", float(self.start_s))
+        object.__setattr__(self, "duration_s", float(self.duration_s))
+
+    @property
+    def end_s(self) -> float:
+        return self.start_s + self.duration_s
+
+    def acts_on_substep(self, t_start_s: float, h_s: float) -> bool:
+        """The substep [t, t + h) feels this impulse iff its midpoint lies in [start, start + duration)."""
+        t_mid = t_start_s + 0.5 * h_s
+        return self.start_s <= t_mid < self.start_s + self.duration_s
+
+
+def arm_centre_point_body_m(vp: VehicleParams, arm: int = 1) -> tuple[float, float, float]:
+    """Centre of arm ``arm`` (1-based): halfway to the rotor hub, the paper's default impact point."""
+    if arm not in (1, 2, 3, 4):
+        raise ValueError(f"arm must be 1..4, got {arm}")
+    x, y, z = 0.5 * vp.rotor_positions_body_m[arm - 1]
+    return float(x), float(y), float(z)
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """What happened in the episode so far (times are plant times in s, None if it did not happen)."""
+
+    crashed: bool
+    crash_time_s: float | None
+    loc_time_s: float | None  # first of tilt > 90 deg, touchdown, altitude loss > 1 m
+    peak_tilt_rad: float
+    max_altitude_loss_m: float  # max(0, reference altitude - z)
+    ground_contact: bool  # touched down after having been airborne
+    crash_reason: str = ""
+    loc_reason: str = ""
+    touchdown_speed_m_s: float | None = None  # speed at the first touchdown
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class Plant:
+    """Single-episode plant with fixed-step RK4 (the hand-expanded ScalarModel; see dynamics.py)."""
+
+    def __init__(
+        self,
+        vp: VehicleParams,
+        physics_rate_hz: float = 1000.0,
+        crash_speed_m_s: float = CRASH_SPEED_M_S,
+        loc_altitude_loss_m: float = LOC_ALTITUDE_LOSS_M,
+    ):
+        if not (math.isfinite(physics_rate_hz) and physics_rate_hz > 0):
+            raise ValueError(f"physics_rate_hz must be > 0, got {physics_rate_hz}")
+        self.vp = vp
+        self.vc = VehicleConstants.from_params(vp)
+        self.physics_rate_hz = float(physics_rate_hz)
+        self.h_s = 1.0 / self.physics_rate_hz
+        self.crash_speed_m_s = float(crash_speed_m_s)
+        self.loc_altitude_loss_m = float(loc_altitude_loss_m)
+        self._model = ScalarModel(self.vc)
+        self._rotor_decay = math.exp(-self.h_s / vp.motor_time_constant_s)  # exact lag step when frozen
+        self._impulses: list[Impulse] = []
+        self.reset(self.hover_state())
+
+    # ---- set-up ------------------------------------------------------------------------------------
+
+    def hover_rotor_speed_rad_s(self, inverted: bool = False) -> float:
+        """Signed speed at which four rotors carry m g: sqrt(m g / (4 kf)); reversed uses kf(-) = eta_rev kf."""
+        if inverted:
+            return -math.sqrt(self.vp.mass_kg * self.vp.gravity_m_s2 / (4.0 * self.vp.kf_rev))
+        return self.vp.hover_rotor_speed_rad_s
+
+    def hover_state(
+        self, position_m: Sequence[float] = (0.0, 0.0, 2.0), yaw_rad: float = 0.0, inverted: bool = False
+    ) -> PlantState:
+        """At rest with every rotor at hover speed; ``inverted`` = rolled 180 deg on reversed rotors."""
+        q = quat_from_yaw(yaw_rad)
+        if inverted:
+            q = quat_multiply(q, quat_from_axis_angle([1.0, 0.0, 0.0], math.pi))
+        omega = np.full(4, self.hover_rotor_speed_rad_s(inverted))
+        return PlantState(0.0, position_m, np.zeros(3), q, np.zeros(3), omega)
+
+    def reset(self, state: PlantState, t_s: float | None = None, reference_altitude_m: float | None = None) -> None:
+        """Start a new episode from ``state`` at ``t_s`` (default state.t_s). Clears scheduled impulses."""
+        if np.any(np.abs(state.omega_rad_s) > self.vp.omega_max_rad_s):
+            raise ValueError(f"rotor speeds {state.omega_rad_s} exceed omega_max {self.vp.omega_max_rad_s}")
+        x = state.to_vector()
+        x[6:10] /= np.linalg.norm(x[6:10])
+        if x[2] < 0:
+            raise ValueError(f"initial z must be >= 0 (ground at z = 0), got {x[2]}")
+        self._x = [float(v) for v in x]
+        self._t0 = float(state.t_s if t_s is None else t_s)
+        self._k = 0  # substeps since reset: t = t0 + k h, no accumulated round-off
+        self._impulses = []
+        self._ref_alt = float(x[2] if reference_altitude_m is None else reference_altitude_m)
+        self._airborne = x[2] > 0.0
+        self._crashed = False
+        self._crash_time = None
+        self._crash_reason = ""
+        self._loc_time = None
+        self._loc_reason = ""
+        self._peak_tilt = self._tilt(self._x)
+        self._max_alt_loss = max(0.0, self._ref_alt - x[2])
+        self._ground_contact = False
+        self._touchdown_speed = None
+        self._state_cache: PlantState | None = None
+        self._cmd_eff = tuple(float(o) for o in x[13:17])  # until the first step: hold the current speeds
+
+    def schedule_impulse(self, impulse: Impulse) -> None:
+        self._impulses.append(impulse)
+
+    def clear_impulses(self) -> None:
+        self._impulses = []
+
+    @property
+    def impulses(self) -> tuple[Impulse, ...]:
+        return tuple(self._impulses)
+
+    # ---- stepping ----------------------------------------------------------------------------------
+
+    @property
+    def t_s(self) -> float:
+        return self._t0 + self._k * self.h_s
+
+    def substeps_for(self, duration_s: float) -> int:
+        """Number of RK4 substeps in ``duration_s``; it must be a whole number of them."""
+        n = round(duration_s * self.physics_rate_hz)
+        if n < 0 or abs(n * self.h_s - duration_s) > 1e-9 * max(1.0, abs(duration_s)):
+            raise ValueError(f"duration_s = {duration_s} is not a non-negative multiple of the physics step {self.h_s}")
+        return n
+
+    def effective_command(self, omega_cmd_rad_s: Sequence[float]) -> np.ndarray:
+        """The rotor speeds the motors track for this command (dead band, then |Omega| <= omega_max)."""
+        cmd = np.asarray(omega_cmd_rad_s, dtype=float)
+        if cmd.shape != (4,) or not np.all(np.isfinite(cmd)):
+            raise ValueError(f"omega_cmd_rad_s must be 4 finite rotor speeds, got {omega_cmd_rad_s!r}")
+        return effective_rotor_command(cmd, self.vp.omega_max_rad_s, self.vp.esc_dead_band_rad_s)
+
+    def step(self, omega_cmd_rad_s: Sequence[float], duration_s: float) -> PlantState:
+        """Hold ``omega_cmd_rad_s`` (signed rad/s) for ``duration_s`` and return the new state."""
+        cmd = tuple(float(c) for c in self.effective_command(omega_cmd_rad_s))
+        n = self.substeps_for(duration_s)
+        self._cmd_eff = cmd
+        h = self.h_s
+        rk4 = self._model.rk4_step
+        x = self._x
+        for _ in range(n):
+            if self._crashed:
+                decay = self._rotor_decay
+                for i in range(4):
+                    x[13 + i] = cmd[i] + (x[13 + i] - cmd[i]) * decay
+                self._k += 1
+                continue
+            forces = self._forces_on_substep(self._t0 + self._k * h) if self._impulses else ()
+            x = rk4(x, cmd, forces, h)
+            self._k += 1
+            self._after_substep(x)
+        self._x = x
+        self._state_cache = None
+        return self.state
+
+    def _forces_on_substep(self, t_s: float) -> list:
+        return [imp.force_world_n + imp.point_body_m for imp in self._impulses if imp.acts_on_substep(t_s, self.h_s)]
+
+    @staticmethod
+    def _tilt(x: Sequence[float]) -> float:
+        # angle between body z and world z: 2 atan2(|(qx, qy)|, |(qw, qz)|), exact near 0 and pi
+        return 2.0 * math.atan2(math.hypot(x[7], x[8]), math.hypot(x[6], x[9]))
+
+    def _after_substep(self, x: list) -> None:
+        """Outcome bookkeeping, ground contact and the crash rule after one substep (mutates x)."""
+        t = self._t0 + self._k * self.h_s
+        z = x[2]
+        tilt = self._tilt(x)
+        if tilt > self._peak_tilt:
+            self._peak_tilt = tilt
+        alt_loss = self._ref_alt - z
+        if alt_loss > self._max_alt_loss:
+            self._max_alt_loss = alt_loss
+        if self._loc_time is None:
+            if tilt > HALF_PI:
+                self._loc_time, self._loc_reason = t, LOC_TILT
+            elif alt_loss > self.loc_altitude_loss_m:
+                self._loc_time, self._loc_reason = t, altitude_loss_reason(self.loc_altitude_loss_m)
+        if z > 0.0:
+            self._airborne = True
+            return
+        speed = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
+        x[2] = 0.0
+        if x[5] < 0.0:
+            x[5] = 0.0
+        if self._airborne:  # touchdown
+            self._airborne = False
+            if not self._ground_contact:
+                self._ground_contact = True
+                self._touchdown_speed = speed
+            if self._loc_time is None:
+                self._loc_time, self._loc_reason = t, LOC_GROUND
+            if speed > self.crash_speed_m_s:
+                self._crash(t, touchdown_crash_reason(speed, self.crash_speed_m_s))
+        if not self._crashed and tilt > HALF_PI:
+            self._crash(t, CRASH_INVERTED)
+        if self._crashed:
+            x[3] = x[4] = x[5] = 0.0
+            x[10] = x[11] = x[12] = 0.0
+
+    def _crash(self, t: float, reason: str) -> None:
+        self._crashed = True
+        self._crash_time = t
+        self._crash_reason = reason
+
+    # ---- read-out ----------------------------------------------------------------------------------
+
+    @property
+    def state(self) -> PlantState:
+        if self._state_cache is None:
+            x = self._x
+            self._state_cache = PlantState(self.t_s, x[0:3], x[3:6], x[6:10], x[10:13], x[13:17])
+        return self._state_cache
+
+    @property
+    def outcome(self) -> EpisodeOutcome:
+        return EpisodeOutcome(
+            crashed=self._crashed,
+            crash_time_s=self._crash_time,
+            loc_time_s=self._loc_time,
+            peak_tilt_rad=self._peak_tilt,
+            max_altitude_loss_m=self._max_alt_loss,
+            ground_contact=self._ground_contact,
+            crash_reason=self._crash_reason,
+            loc_reason=self._loc_reason,
+            touchdown_speed_m_s=self._touchdown_speed,
+        )
+
+    def ext_wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        """(f_world_n, m_body_nm) of the impulses acting on the substep that starts at state.t_s."""
+        forces = [(f[:3], f[3:]) for f in self._forces_on_substep(self.t_s)]
+        return external_wrench(quat_to_rot(np.asarray(self._x[6:10])), forces)
+
+    def active_impulse_point_body_m(self) -> tuple[float, float, float] | None:
+        """Application point of the strongest impulse acting now (for display), None if none acts."""
+        forces = self._forces_on_substep(self.t_s)
+        if not forces:
+            return None
+        f = max(forces, key=lambda f: f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        return f[3], f[4], f[5]
+
+    def rotor_reaction_torques_nm(
+        self, omega_rad_s: Sequence[float] | None = None, omega_cmd_rad_s: Sequence[float] | None = None
+    ) -> np.ndarray:
+        """Per-rotor torque on the body about z_body, -s km(sign) O|O| - s Jr dO/dt (DESIGN.md section 4).
+
+        dO/dt is the motor lag towards ``omega_cmd_rad_s`` (default: the command held by the last step).
+        """
+        omega = np.asarray(self._x[13:17] if omega_rad_s is None else omega_rad_s, dtype=float)
+        cmd = self._cmd_eff if omega_cmd_rad_s is None else self.effective_command(omega_cmd_rad_s)
+        omega_dot = motor_lag_derivative(omega, np.asarray(cmd, dtype=float), self.vc.tau_m_s)
+        vc = self.vc
+        return rotor_reaction_torque_nm(omega, omega_dot, vc.spin, vc.km_fwd, vc.km_rev, vc.jr_kg_m2)
+
+    def rotor_thrusts_n(self, omega_rad_s: Sequence[float] | None = None) -> np.ndarray:
+        """Signed per-rotor thrust kf(sign) Omega|Omega| (of the current rotor speeds by default)."""
+        omega = np.asarray(self._x[13:17] if omega_rad_s is None else omega_rad_s, dtype=float)
+        return rotor_thrust_n(omega, self.vc.kf_fwd, self.vc.kf_rev)

@@ -1,0 +1,66 @@
+"""Reversible-rotor model, one function per equation (DESIGN.md section 4).
+
+Rotor speeds are signed (rad/s): positive is the rotor's forward sense, which spins counter-clockwise
+seen from above for s_i = +1 and clockwise for s_i = -1, and gives thrust along +z_body. All functions
+take arrays of any shape (typically (4,) or (N, 4)) and broadcast.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def signed_coefficient(omega_rad_s: np.ndarray, coeff_fwd: float, coeff_rev: float) -> np.ndarray:
+    """kf(sign Omega) or km(sign Omega): the forward coefficient for Omega >= 0, else the reversed one."""
+    return np.where(np.asarray(omega_rad_s) >= 0.0, coeff_fwd, coeff_rev)
+
+
+def rotor_thrust_n(omega_rad_s: np.ndarray, kf_fwd: float, kf_rev: float) -> np.ndarray:
+    """Signed thrust along +z_body: F_i = kf(sign) Omega_i |Omega_i|, kf(-) = eta_rev kf(+)."""
+    omega = np.asarray(omega_rad_s, dtype=float)
+    return signed_coefficient(omega, kf_fwd, kf_rev) * omega * np.abs(omega)
+
+
+def rotor_reaction_torque_nm(
+    omega_rad_s: np.ndarray,
+    omega_dot_rad_s2: np.ndarray,
+    spin: np.ndarray,
+    km_fwd: float,
+    km_rev: float,
+    rotor_inertia_kg_m2: float,
+) -> np.ndarray:
+    """Torque of rotor i on the body about z_body: tau_i = -s_i km(sign) Omega_i|Omega_i| - s_i Jr dOmega_i/dt.
+
+    The first term is aerodynamic drag (opposes the spin); the second is the reaction to the motor
+    torque that spins the rotor up (also opposite to the spin-up).
+    """
+    omega = np.asarray(omega_rad_s, dtype=float)
+    drag = signed_coefficient(omega, km_fwd, km_rev) * omega * np.abs(omega)
+    return -spin * drag - spin * rotor_inertia_kg_m2 * np.asarray(omega_dot_rad_s2, dtype=float)
+
+
+def apply_dead_band(omega_cmd_rad_s: np.ndarray, dead_band_rad_s: float) -> np.ndarray:
+    """ESC dead band: commands with |Omega_cmd| < dead band give zero speed."""
+    cmd = np.asarray(omega_cmd_rad_s, dtype=float)
+    return np.where(np.abs(cmd) < dead_band_rad_s, 0.0, cmd)
+
+
+def saturate_rotor_speed(omega_cmd_rad_s: np.ndarray, omega_max_rad_s: float) -> np.ndarray:
+    """|Omega_cmd| <= Omega_max in both directions."""
+    return np.clip(np.asarray(omega_cmd_rad_s, dtype=float), -omega_max_rad_s, omega_max_rad_s)
+
+
+def effective_rotor_command(omega_cmd_rad_s: np.ndarray, omega_max_rad_s: float, dead_band_rad_s: float) -> np.ndarray:
+    """What the motor actually tracks: the command after the ESC dead band and the speed limit."""
+    return saturate_rotor_speed(apply_dead_band(omega_cmd_rad_s, dead_band_rad_s), omega_max_rad_s)
+
+
+def motor_lag_derivative(omega_rad_s: np.ndarray, omega_cmd_eff_rad_s: np.ndarray, tau_m_s: float) -> np.ndarray:
+    """First-order motor lag: dOmega/dt = (Omega_cmd - Omega) / tau_m (the command already saturated)."""
+    return (np.asarray(omega_cmd_eff_rad_s, dtype=float) - np.asarray(omega_rad_s, dtype=float)) / tau_m_s
+
+
+def rotor_speed_for_thrust_rad_s(thrust_n: np.ndarray, kf_fwd: float, kf_rev: float) -> np.ndarray:
+    """Inverse of :func:`rotor_thrust_n`: Omega = sign(F) sqrt(|F| / kf(sign F))."""
+    f = np.asarray(thrust_n, dtype=float)
+    return np.sign(f) * np.sqrt(np.abs(f) / signed_coefficient(f, kf_fwd, kf_rev))

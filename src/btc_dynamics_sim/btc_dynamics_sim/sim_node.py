@@ -1,0 +1,311 @@
+"""sim_node: the bidirectional quadrotor plant on the ROS graph.
+
+Thin shell around :class:`btc_dynamics_sim.plant.Plant`: it owns sim time (/clock), converts messages,
+validates motor commands and impulses, and never lets bad input reach the plant.
+
+Modes
+- real time: a wall timer advances the plant one odometry period per tick (scaled by real_time_factor)
+  with the latest valid command.
+- lockstep: the state at t_k is published, and the plant advances to t_k+1 only after the command
+  answering t_k (header.stamp == t_k) arrived; runs as fast as the graph answers. A command that is
+  invalid still counts as the answer (the last valid one is held) so a bad controller cannot stall
+  the graph; while no answer comes, the state is re-published every lockstep_timeout_s.
+
+Topics: sub /btc/motor_cmd (btc_msgs/MotorCommands), /btc/impulse (btc_msgs/Impulse);
+pub /btc/odom (nav_msgs/Odometry: pose in map ENU, twist in base_link FLU), /btc/rotor_state,
+/btc/ext_wrench (geometry_msgs/WrenchStamped, ground truth; force and torque in base_link),
+/btc/markers (visualization_msgs/MarkerArray), /btc/sim_status (std_msgs/String, JSON outcome), /clock.
+Service: /btc/inject_impulse (btc_msgs/srv/InjectImpulse).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import numpy as np
+from geometry_msgs.msg import Point, Vector3, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from btc_msgs.msg import Impulse as ImpulseMsg
+from btc_msgs.msg import MotorCommands, RotorState
+from btc_msgs.srv import InjectImpulse
+
+from .node_common import (
+    control_qos,
+    load_node_parameters,
+    run_node,
+    s_to_stamp,
+    stamp_to_s,
+    status_qos,
+    typed_parameters,
+)
+from .params import PACKAGE, SimNodeParams, VehicleParams
+from .params_io import dataclass_from_dict
+from .plant import Impulse, Plant, PlantState
+from .rotations import quat_to_rot
+
+MAX_IMPULSE_LEVER_M = 1.0  # an application point farther than this from the CoM is not on the airframe
+MAX_IMPULSE_FORCE_N = 1000.0
+_STAMP_EPS_S = 1e-6
+
+
+def validate_rotor_command(speeds: np.ndarray, omega_max: float) -> str | None:
+    """Reason the command must be rejected, or None when it is valid."""
+    if speeds.shape != (4,):
+        return f"expected 4 rotor speeds, got {speeds.shape}"
+    if not np.all(np.isfinite(speeds)):
+        return f"non-finite rotor speed {speeds.tolist()}"
+    if np.any(np.abs(speeds) > omega_max * (1 + 1e-9)):
+        return f"rotor speed {np.max(np.abs(speeds)):.1f} rad/s beyond omega_max {omega_max:.1f}"
+    return None
+
+
+def validate_impulse(force_world_n: np.ndarray, point_body_m: np.ndarray, duration_s: float) -> str | None:
+    if not (np.all(np.isfinite(force_world_n)) and np.all(np.isfinite(point_body_m)) and math.isfinite(duration_s)):
+        return "non-finite impulse field"
+    if duration_s <= 0:
+        return f"duration {duration_s} s must be > 0"
+    if np.linalg.norm(point_body_m) > MAX_IMPULSE_LEVER_M:
+        return f"application point {np.linalg.norm(point_body_m):.2f} m from the CoM is off the airframe"
+    if np.linalg.norm(force_world_n) > MAX_IMPULSE_FORCE_N:
+        return f"force {np.linalg.norm(force_world_n):.0f} N beyond {MAX_IMPULSE_FORCE_N:.0f} N"
+    return None
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__("sim_node", automatically_declare_parameters_from_overrides=True)
+        values = load_node_parameters(self, PACKAGE, "sim_node")
+        self.vehicle: VehicleParams = dataclass_from_dict(VehicleParams, values["vehicle"], prefix="vehicle.")
+        self.p: SimNodeParams = typed_parameters(values, SimNodeParams)
+        if self.get_parameter("use_sim_time").value:
+            self.get_logger().warn("use_sim_time is ignored: sim_node is the source of /clock")
+
+        self.plant = Plant(self.vehicle, physics_rate_hz=self.p.physics_rate_hz)
+        self.dt_s = 1.0 / self.p.odom_rate_hz
+        state0 = self.plant.hover_state(position_m=self.p.initial_position_m, yaw_rad=self.p.initial_yaw_rad)
+        if not self.p.start_at_hover:
+            state0 = PlantState.from_vector(0.0, np.concatenate([state0.to_vector()[:13], np.zeros(4)]))
+        self.plant.reset(state0, t_s=0.0)
+        self.command = np.array(state0.omega_rad_s, dtype=float)
+        self.last_cmd_stamp_s = -math.inf
+        self.last_valid_cmd_time_s = 0.0  # sim time of the last accepted command
+        self.rejected = 0
+        self.answered = False  # lockstep: command for the current state received
+        self.timed_out = False
+
+        cq = control_qos()
+        self.pub_clock = self.create_publisher(Clock, "/clock", cq)
+        self.pub_odom = self.create_publisher(Odometry, "/btc/odom", cq)
+        self.pub_rotor = self.create_publisher(RotorState, "/btc/rotor_state", cq)
+        self.pub_wrench = self.create_publisher(WrenchStamped, "/btc/ext_wrench", cq)
+        self.pub_markers = self.create_publisher(MarkerArray, "/btc/markers", status_qos())
+        self.pub_status = self.create_publisher(String, "/btc/sim_status", status_qos())
+        self.create_subscription(MotorCommands, "/btc/motor_cmd", self.on_motor_cmd, cq)
+        self.create_subscription(ImpulseMsg, "/btc/impulse", self.on_impulse, status_qos())
+        self.create_service(InjectImpulse, "/btc/inject_impulse", self.on_inject_impulse)
+
+        if self.p.lockstep:
+            # Poll for the answer; the period only bounds re-publication, not the stepping rate.
+            self.create_timer(self.p.lockstep_timeout_s, self.on_lockstep_timeout)
+            self.publish_state()
+        else:
+            self.create_timer(self.dt_s / self.p.real_time_factor, self.on_realtime_tick)
+            self.publish_state()
+        self.get_logger().info(
+            f"plant ready: {'lockstep' if self.p.lockstep else f'real time x{self.p.real_time_factor:.2f}'}, "
+            f"physics {self.p.physics_rate_hz:.0f} Hz, odom {self.p.odom_rate_hz:.0f} Hz, "
+            f"hover {self.vehicle.hover_rotor_speed_rad_s:.1f} rad/s")
+
+    # ---------------------------------------------------------------- input
+    def on_motor_cmd(self, msg: MotorCommands) -> None:
+        stamp_s = stamp_to_s(msg.header.stamp)
+        speeds = np.array(msg.rotor_speed_rad_s, dtype=float)
+        reason = validate_rotor_command(speeds, self.vehicle.omega_max_rad_s)
+        if reason is None and stamp_s < self.last_cmd_stamp_s - _STAMP_EPS_S:
+            reason = f"out of order: stamp {stamp_s:.3f} s older than last {self.last_cmd_stamp_s:.3f} s"
+        if reason is not None:
+            self.rejected += 1
+            self.get_logger().warn(f"motor command rejected ({self.rejected}): {reason}; holding last valid",
+                                   throttle_duration_sec=1.0)
+        else:
+            self.command = speeds
+            self.last_cmd_stamp_s = stamp_s
+            self.last_valid_cmd_time_s = self.plant.state.t_s
+        if self.p.lockstep and abs(stamp_s - self.plant.state.t_s) < _STAMP_EPS_S and not self.answered:
+            self.answered = True
+            self.advance()
+
+    def on_impulse(self, msg: ImpulseMsg) -> None:
+        ok, why = self.schedule(msg)
+        if not ok:
+            self.get_logger().error(f"impulse rejected: {why}")
+
+    def on_inject_impulse(self, request, response):
+        response.accepted, response.message = self.schedule(request.impulse)
+        return response
+
+    def schedule(self, msg: ImpulseMsg) -> tuple[bool, str]:
+        f = np.array([msg.force_world_n.x, msg.force_world_n.y, msg.force_world_n.z])
+        r = np.array([msg.point_body_m.x, msg.point_body_m.y, msg.point_body_m.z])
+        reason = validate_impulse(f, r, msg.duration_s)
+        if reason:
+            return False, reason
+        start_s = stamp_to_s(msg.start)
+        now_s = self.plant.state.t_s
+        if start_s == 0.0 or start_s < now_s:
+            start_s = now_s
+        self.plant.schedule_impulse(Impulse(force_world_n=tuple(f), point_body_m=tuple(r),
+                                            start_s=start_s, duration_s=float(msg.duration_s)))
+        text = f"impulse {f.tolist()} N at {r.tolist()} m for {msg.duration_s:.3f} s from t = {start_s:.3f} s"
+        self.get_logger().info(text)
+        return True, text
+
+    # ---------------------------------------------------------------- stepping
+    def held_command(self) -> np.ndarray:
+        if self.plant.state.t_s - self.last_valid_cmd_time_s > self.p.command_timeout_s:
+            if not self.timed_out:
+                self.get_logger().error(f"no valid motor command for {self.p.command_timeout_s:.2f} s: rotors to zero")
+                self.timed_out = True
+            return np.zeros(4)
+        self.timed_out = False
+        return self.command
+
+    def advance(self) -> None:
+        self.plant.step(self.held_command(), self.dt_s)
+        self.answered = False
+        self.publish_state()
+
+    def on_realtime_tick(self) -> None:
+        self.advance()
+
+    def on_lockstep_timeout(self) -> None:
+        if not self.answered:
+            self.get_logger().warn(f"lockstep: no command for t = {self.plant.state.t_s:.3f} s yet; re-publishing",
+                                   throttle_duration_sec=5.0)
+            self.publish_state()
+
+    # ---------------------------------------------------------------- output
+    def publish_state(self) -> None:
+        st = self.plant.state
+        stamp = s_to_stamp(st.t_s)
+        self.pub_clock.publish(Clock(clock=stamp))
+
+        R = quat_to_rot(st.q_wxyz)
+        v_body = R.T @ np.asarray(st.v_world_m_s)
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = self.p.frame_world
+        odom.child_frame_id = self.p.frame_body
+        pose = odom.pose.pose
+        pose.position.x, pose.position.y, pose.position.z = (float(x) for x in st.p_world_m)
+        q = pose.orientation
+        q.w, q.x, q.y, q.z = (float(x) for x in st.q_wxyz)
+        tw = odom.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(x) for x in v_body)
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(x) for x in st.w_body_rad_s)
+        self.pub_odom.publish(odom)
+
+        rs = RotorState()
+        rs.header.stamp = stamp
+        rs.header.frame_id = self.p.frame_body
+        omega = np.asarray(st.omega_rad_s, dtype=float)
+        rs.rotor_speed_rad_s = omega.tolist()
+        rs.commanded_rad_s = self.command.tolist()
+        rs.thrust_n = np.asarray(self.plant.rotor_thrusts_n(omega), dtype=float).tolist()
+        rs.reaction_torque_nm = np.asarray(self.plant.rotor_reaction_torques_nm(omega), dtype=float).tolist()
+        self.pub_rotor.publish(rs)
+
+        f_world, m_body = self.plant.ext_wrench()
+        f_body = R.T @ np.asarray(f_world)
+        w = WrenchStamped()
+        w.header.stamp = stamp
+        w.header.frame_id = self.p.frame_body
+        w.wrench.force = Vector3(x=float(f_body[0]), y=float(f_body[1]), z=float(f_body[2]))
+        w.wrench.torque = Vector3(x=float(m_body[0]), y=float(m_body[1]), z=float(m_body[2]))
+        self.pub_wrench.publish(w)
+
+        if self.p.publish_markers:
+            self.pub_markers.publish(self.markers(stamp, R, omega, f_world))
+        out = self.plant.outcome
+        if out.ground_contact or out.crashed:
+            self.pub_status.publish(String(data=json.dumps(out.as_dict())))
+
+    def markers(self, stamp, R: np.ndarray, omega: np.ndarray, f_world: np.ndarray) -> MarkerArray:
+        """Airframe in the map frame: arms, rotors coloured by signed speed, body z axis, impulse arrow."""
+        st = self.plant.state
+        p = np.asarray(st.p_world_m, dtype=float)
+        rotors_world = p + (R @ self.vehicle.rotor_positions_body_m.T).T
+        arr = MarkerArray()
+
+        def base(mid: int, mtype: int) -> Marker:
+            m = Marker()
+            m.header.stamp = stamp
+            m.header.frame_id = self.p.frame_world
+            m.ns = "btc_airframe"
+            m.id = mid
+            m.type = mtype
+            m.action = Marker.ADD
+            m.pose.orientation.w = 1.0
+            return m
+
+        arms = base(0, Marker.LINE_LIST)
+        arms.scale.x = 0.02
+        arms.color = ColorRGBA(r=0.2, g=0.2, b=0.2, a=1.0)
+        for rw in rotors_world:
+            arms.points += [Point(x=p[0], y=p[1], z=p[2]), Point(x=rw[0], y=rw[1], z=rw[2])]
+        arr.markers.append(arms)
+
+        qw, qx, qy, qz = (float(x) for x in st.q_wxyz)
+        for i, rw in enumerate(rotors_world):
+            m = base(1 + i, Marker.CYLINDER)
+            m.pose.position = Point(x=rw[0], y=rw[1], z=rw[2])
+            m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = qw, qx, qy, qz
+            m.scale.x = m.scale.y = self.vehicle.prop_diameter_m
+            m.scale.z = 0.01
+            m.color = speed_color(omega[i] / self.vehicle.omega_max_rad_s)
+            arr.markers.append(m)
+
+        zb = base(5, Marker.ARROW)
+        tip = p + 0.3 * R[:, 2]
+        zb.points = [Point(x=p[0], y=p[1], z=p[2]), Point(x=tip[0], y=tip[1], z=tip[2])]
+        zb.scale.x, zb.scale.y, zb.scale.z = 0.015, 0.03, 0.05
+        zb.color = ColorRGBA(r=0.0, g=0.8, b=0.0, a=1.0)
+        arr.markers.append(zb)
+
+        imp = base(6, Marker.ARROW)
+        fn = float(np.linalg.norm(f_world))
+        if fn > 0:
+            # Arrow ends at the application point, length 1 cm per N (capped), pointing along F.
+            r_body = self.plant.active_impulse_point_body_m()
+            at = p + R @ np.asarray(r_body)
+            tail = at - np.asarray(f_world) / fn * min(0.01 * fn, 0.8)
+            imp.points = [Point(x=tail[0], y=tail[1], z=tail[2]), Point(x=at[0], y=at[1], z=at[2])]
+            imp.scale.x, imp.scale.y, imp.scale.z = 0.02, 0.04, 0.06
+            imp.color = ColorRGBA(r=1.0, g=0.5, b=0.0, a=1.0)
+        else:
+            imp.action = Marker.DELETE
+        arr.markers.append(imp)
+        return arr
+
+
+def speed_color(x: float) -> ColorRGBA:
+    """Red for forward rotation, blue for reversed, white at rest; saturation by |normalized speed|."""
+    x = float(np.clip(x, -1.0, 1.0))
+    if x >= 0:
+        return ColorRGBA(r=1.0, g=1.0 - x, b=1.0 - x, a=1.0)
+    return ColorRGBA(r=1.0 + x, g=1.0 + x, b=1.0, a=1.0)
+
+
+def main(args=None):
+    sys.exit(run_node(SimNode, args))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+"""The risk model's input: per-tick rows and 1-s windows of 9 channels (DESIGN.md section 6). No rclpy.
+
+One *tick* k of the 100 Hz loop gives one raw row: the state at t_k (position p_world_m, attitude q_wxyz)
+and the controller's answer to that state (ESO disturbance estimates d_k = z3 of the roll, pitch and yaw
+channels, and the thrust direction eta_k). The dataset generator and the risk node both turn ticks into
+features with the functions below, so training and inference see exactly the same numbers.
+
+Per-tick row (``tick_rows``), channels ``x, y, z, roll, pitch, yaw, d_x, d_y, d_z``:
+- x, y, z: position in map (m);
+- roll, pitch, yaw: ZYX Euler angles (rad) of the attitude *relative to the hover attitude of the current
+  thrust direction*: q itself when eta = +1, q (x) q_x(pi) when eta = -1. Inverted hover on reversed
+  thrust is then (0, 0, yaw), i.e. it looks like upright hover to the model, as it should: the risk is
+  about losing the current equilibrium, not about being upside down. The risk node reads eta from
+  /btc/controller_state of the same stamp;
+- d_x, d_y, d_z: the controller's ESO z3 of roll, pitch, yaw (rad/s^2), as published.
+
+Window (``window_features``), rows k-(W-1)s .. k for W samples at stride s (W = 100, s = 1: 1 s at 10 ms;
+W = 20, s = 5: 1 s at 50 ms). Made invariant to what cannot matter for losing control:
+- x, y are the horizontal displacement from the window's newest sample, rotated into the heading frame of
+  that sample (x forward, y left): where the vehicle is and which way it faces are irrelevant, how it
+  moves relative to its heading is not;
+- yaw is unwrapped along the window and taken relative to its newest sample (so 0 at the newest row): a
+  heading near +-pi never jumps by 2 pi inside a window, and the absolute heading drops out;
+- z stays absolute (height above the ground matters: touching it is loss of control); roll, pitch and the
+  disturbances are used as they are.
+Everything is causal: a window uses rows up to and including its newest one and nothing later.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from btc_dynamics_sim.rotations import euler_zyx_from_quat, quat_multiply
+
+CHANNELS = ("x", "y", "z", "roll", "pitch", "yaw", "d_x", "d_y", "d_z")
+N_CHANNELS = len(CHANNELS)
+X, Y, Z, ROLL, PITCH, YAW, DX, DY, DZ = range(N_CHANNELS)
+TICK_PERIOD_S = 0.01  # the closed loop's 100 Hz
+# q_x(pi): rotation by 180 deg about body x, the inverted hover attitude relative to upright.
+Q_X_PI = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+def hover_relative_attitude(q_wxyz: np.ndarray, eta: np.ndarray | int) -> np.ndarray:
+    """Attitude relative to the hover attitude of thrust direction eta: q, or q (x) q_x(pi) when eta < 0."""
+    q = np.asarray(q_wxyz, dtype=float)
+    eta = np.asarray(eta)
+    flipped = quat_multiply(q, np.broadcast_to(Q_X_PI, q.shape))
+    return np.where((eta < 0)[..., None], flipped, q)
+
+
+def tick_rows(p_world_m: np.ndarray, q_wxyz: np.ndarray, d_rad_s2: np.ndarray, eta: np.ndarray) -> np.ndarray:
+    """Rows (N, 9) of N ticks: p (N, 3), q (N, 4), ESO disturbances (N, 3), eta (N,) -> x..d_z (yaw wrapped)."""
+    p = np.atleast_2d(np.asarray(p_world_m, dtype=float))
+    q = np.atleast_2d(np.asarray(q_wxyz, dtype=float))
+    d = np.atleast_2d(np.asarray(d_rad_s2, dtype=float))
+    eta = np.atleast_1d(np.asarray(eta))
+    roll, pitch, yaw = euler_zyx_from_quat(hover_relative_attitude(q, eta))
+    return np.concatenate([p, np.stack([roll, pitch, yaw], axis=-1), d], axis=-1)
+
+
+def window_row_indices(newest: int, window_steps: int, stride: int) -> np.ndarray:
+    """Row indices of the window ending at row ``newest``: newest - (W-1) stride, ..., newest."""
+    return newest - stride * np.arange(window_steps - 1, -1, -1)
+
+
+def first_full_row(window_steps: int, stride: int) -> int:
+    """Index of the first row whose window is full (the risk is published from this tick on)."""
+    return stride * (window_steps - 1)
+
+
+def window_features(rows: np.ndarray) -> np.ndarray:
+    """Model input of windows of tick rows: (..., W, 9) -> (..., W, 9) float32 (see the module docstring)."""
+    rows = np.asarray(rows, dtype=float)
+    out = rows.copy()
+    yaw = np.unwrap(rows[..., YAW], axis=-1)
+    yaw_newest = yaw[..., -1:]
+    out[..., YAW] = yaw - yaw_newest
+    c, s = np.cos(yaw_newest), np.sin(yaw_newest)
+    dx = rows[..., X] - rows[..., -1:, X]
+    dy = rows[..., Y] - rows[..., -1:, Y]
+    # Rotate the world displacement by -yaw_newest: components along the newest heading and to its left.
+    out[..., X] = c * dx + s * dy
+    out[..., Y] = -s * dx + c * dy
+    return out.astype(np.float32)
+
+
+def episode_windows(rows: np.ndarray, newest: np.ndarray, window_steps: int, stride: int) -> np.ndarray:
+    """Feature windows (len(newest), W, 9) of one episode's rows (T, 9) ending at rows ``newest``."""
+    newest = np.asarray(newest, dtype=int)
+    if newest.size and newest.min() < first_full_row(window_steps, stride):
+        raise ValueError(f"window ending at row {newest.min()} is not full ({window_steps} x {stride} rows)")
+    idx = newest[:, None] - stride * np.arange(window_steps - 1, -1, -1)[None, :]
+    return window_features(rows[idx])

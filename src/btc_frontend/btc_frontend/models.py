@@ -1,0 +1,159 @@
+"""Risk models (torch; no rclpy): the paper's GRU + temporal attention, and the CNN-LSTM-attention baseline.
+
+Both map a window (batch, W, 9) of raw features (features.window_features) to a logit of loss of control
+within the horizon. The train-set standardisation (mean/std per channel) and the calibration (a prior
+correction and a temperature, train.py) are buffers of the module, so a model file carries everything
+needed to go from features to a probability, and the exported ONNX graph does the same arithmetic.
+
+    z = (x - mean) / std
+    GRU:      h_1..h_W = GRU(z)                       (one layer, hidden H)
+    CNN-LSTM: h_1..h_W' = LSTM(maxpool(relu(conv1d(z))))   (reference [11] of the paper)
+    attention (one head, additive, queried by the newest state h_W):
+              e_t = v^T tanh(W_h h_t + W_q h_W),  a = softmax(e),  c = sum_t a_t h_t
+    raw logit = w^T [c; h_W] + b
+    calibrated logit = (raw logit - prior_offset) / temperature,  p = sigmoid(calibrated logit)
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from .features import CHANNELS, N_CHANNELS
+
+ARCHITECTURES = ("gru_attention", "cnn_lstm_attention")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture and input contract of a risk model (stored in the model file)."""
+
+    architecture: str
+    window_steps: int = 100
+    stride: int = 1  # rows between samples: 1 -> 10 ms, 5 -> 50 ms
+    hidden_size: int = 32
+    attention_size: int = 16
+    conv_channels: int = 32
+    conv_kernel: int = 5
+    pool: int = 2
+    horizon_s: float = 0.5
+    n_channels: int = N_CHANNELS
+    channels: tuple[str, ...] = CHANNELS
+
+    def __post_init__(self):
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {self.architecture!r}")
+        if self.n_channels != N_CHANNELS or tuple(self.channels) != CHANNELS:
+            raise ValueError(f"model input must be the {N_CHANNELS} channels {CHANNELS}, got {self.channels}")
+        if self.window_steps < 2 or self.stride < 1:
+            raise ValueError("window_steps must be >= 2 and stride >= 1")
+        object.__setattr__(self, "channels", tuple(self.channels))
+
+    @property
+    def window_length_s(self) -> float:
+        return self.window_steps * self.stride * 0.01
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["channels"] = list(self.channels)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        d = dict(d)
+        d["channels"] = tuple(d.get("channels", CHANNELS))
+        return cls(**d)
+
+
+class TemporalAttention(nn.Module):
+    """One additive attention head over time, queried by the newest hidden state."""
+
+    def __init__(self, hidden: int, attention: int):
+        super().__init__()
+        self.w_h = nn.Linear(hidden, attention, bias=False)
+        self.w_q = nn.Linear(hidden, attention, bias=True)
+        self.v = nn.Linear(attention, 1, bias=False)
+
+    def forward(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """h (B, T, H) -> context (B, H), weights (B, T)."""
+        last = h[:, -1, :]
+        e = self.v(torch.tanh(self.w_h(h) + self.w_q(last).unsqueeze(1))).squeeze(-1)
+        a = torch.softmax(e, dim=1)
+        return torch.sum(a.unsqueeze(-1) * h, dim=1), a
+
+
+class RiskModel(nn.Module):
+    """Common part: standardisation, the encoder of the subclass, attention head, linear, calibration."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.register_buffer("feature_mean", torch.zeros(N_CHANNELS))
+        self.register_buffer("feature_std", torch.ones(N_CHANNELS))
+        self.register_buffer("prior_offset", torch.zeros(()))
+        self.register_buffer("temperature", torch.ones(()))
+        self.attention = TemporalAttention(cfg.hidden_size, cfg.attention_size)
+        self.head = nn.Linear(2 * cfg.hidden_size, 1)
+
+    def encode(self, z: torch.Tensor) -> torch.Tensor:  # (B, W, 9) standardised -> (B, T, H)
+        raise NotImplementedError
+
+    def raw_logit(self, x: torch.Tensor) -> torch.Tensor:
+        """Uncalibrated logit (B,) of raw feature windows x (B, W, 9): what training optimises."""
+        h = self.encode((x - self.feature_mean) / self.feature_std)
+        context, _ = self.attention(h)
+        return self.head(torch.cat([context, h[:, -1, :]], dim=-1)).squeeze(-1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Calibrated logit (B,)."""
+        return (self.raw_logit(x) - self.prior_offset) / self.temperature
+
+    def probability(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.forward(x))
+
+    def set_normalisation(self, mean, std) -> None:
+        self.feature_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.feature_std.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+    def set_calibration(self, prior_offset: float, temperature: float) -> None:
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
+        self.prior_offset.fill_(float(prior_offset))
+        self.temperature.fill_(float(temperature))
+
+
+class GruAttention(RiskModel):
+    """The paper's frontend: GRU encoder + one temporal-attention head + linear -> sigmoid."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg)
+        self.gru = nn.GRU(N_CHANNELS, cfg.hidden_size, num_layers=1, batch_first=True)
+
+    def encode(self, z):
+        return self.gru(z)[0]
+
+
+class CnnLstmAttention(RiskModel):
+    """Baseline of the paper's reference [11]: 1-D convolution + max pooling, LSTM, temporal attention."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg)
+        self.conv = nn.Conv1d(N_CHANNELS, cfg.conv_channels, cfg.conv_kernel, padding=cfg.conv_kernel // 2)
+        self.pool = nn.MaxPool1d(cfg.pool, stride=cfg.pool, ceil_mode=True)
+        self.lstm = nn.LSTM(cfg.conv_channels, cfg.hidden_size, num_layers=1, batch_first=True)
+
+    def encode(self, z):
+        # Pool windows are aligned to the newest sample (ceil_mode pads the oldest end) by flipping time.
+        c = torch.relu(self.conv(z.transpose(1, 2)))
+        c = self.pool(c.flip(-1)).flip(-1)
+        return self.lstm(c.transpose(1, 2))[0]
+
+
+def build_model(cfg: ModelConfig) -> RiskModel:
+    return {"gru_attention": GruAttention, "cnn_lstm_attention": CnnLstmAttention}[cfg.architecture](cfg)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
