@@ -216,9 +216,11 @@ class CommandStream:
         while self._running:
             k += 1
             msg = self.make(k)
-            self.publisher.publish(msg)
+            # Stamped before publish(): the bridge cannot have the message earlier than this.
             self.published.append((k, time.monotonic()))
-            t_next += self.period_s
+            self.publisher.publish(msg)
+            # A late tick is not made up with a back-to-back burst (keep-last-1 would drop all but one).
+            t_next = max(t_next + self.period_s, time.monotonic() + 0.5 * self.period_s)
             time.sleep(max(0.0, t_next - time.monotonic()))
 
     @property

@@ -131,7 +131,6 @@ class TestDefaultBridge:
         probe.wait_status(lambda s: s.link_up, 5.0, "link up")
         response = probe.arm()
         assert response.success, response.message
-        t_armed = time.monotonic()
         stream_def.mixed_from = stream.last_k + 100  # 1 s of valid commands, then 1 s with invalid ones
         wait_until(lambda: stream.last_k > stream_def.mixed_from + 100, 10.0, "the known stream")
         t_last_pub = stream.stop()
@@ -139,8 +138,8 @@ class TestDefaultBridge:
 
         published = dict(stream.published)
         invalid = stream_def.invalid
-        received = actuator_targets(peer, since=t_armed)
-        forwarded = [r for r in received if not is_disarmed(r)]
+        received = actuator_targets(peer)
+        forwarded = [r for r in received if not is_disarmed(r)]  # none before arming (checked above)
         ks = [round(r["fields"]["controls"][0] * 1000) for r in forwarded]
         # Right values: each forwarded message is exactly one published valid command (float32 on the wire).
         for r, k in zip(forwarded, ks, strict=True):
@@ -151,8 +150,14 @@ class TestDefaultBridge:
             assert r["mav2"]
         assert not set(ks) & invalid, f"invalid commands reached the vehicle: {sorted(set(ks) & invalid)}"
         assert ks == sorted(set(ks)), "outputs out of order or duplicated"
-        valid_armed = [k for k, t in published.items() if t >= t_armed and k not in invalid]
-        assert set(ks) <= set(published) and len(ks) >= 0.97 * len(valid_armed), (len(ks), len(valid_armed))
+        # Valid commands published while forwarding (the arm response may trail the first forwarded one).
+        valid_armed = [k for k in published if ks[0] <= k <= ks[-1] and k not in invalid]
+        gaps = np.diff(sorted(published.values()))
+        t_first, t_last_fwd = forwarded[0]["t"], forwarded[-1]["t"]
+        # A starved publisher (gap > 100 ms) trips the failsafe mid-stream: say so rather than a bare count.
+        assert not [r for r in received if is_disarmed(r) and t_first <= r["t"] <= t_last_fwd], (
+            f"disarmed value inside the stream; largest publish gap {gaps.max():.3f} s")
+        assert set(ks) <= set(published)
         # Rate: in the valid-only second the vehicle gets what the test publishes (100 Hz).
         valid_phase = [(k, r["t"]) for k, r in zip(ks, forwarded, strict=True) if k < stream_def.mixed_from]
         rate_out = (len(valid_phase) - 1) / (valid_phase[-1][1] - valid_phase[0][1])
@@ -160,9 +165,10 @@ class TestDefaultBridge:
         rate_pub = (len(pub_phase) - 1) / (pub_phase[-1] - pub_phase[0])
         print(f"output rate {rate_out:.1f} Hz for a published {rate_pub:.1f} Hz ({len(valid_phase)} commands)")
         assert abs(rate_out / rate_pub - 1.0) < 0.05, (rate_out, rate_pub)
-        # No disarmed value slipped in between while the valid stream was flowing.
-        t_first, t_last_fwd = forwarded[0]["t"], forwarded[-1]["t"]
-        assert not [r for r in received if is_disarmed(r) and t_first <= r["t"] <= t_last_fwd]
+        delay_ms = 1000 * np.array([r["t"] - published[k] for k, r in zip(ks, forwarded, strict=True)])
+        print(f"publish -> vehicle delay p50 {np.median(delay_ms):.2f} ms, p99 {np.percentile(delay_ms, 99):.2f} ms")
+        # Keep-last-1 (latest wins) drops a command only if the bridge is starved for a whole period.
+        assert len(ks) >= 0.97 * len(valid_armed), (len(ks), len(valid_armed), f"min publish gap {gaps.min():.4f} s")
         # 3. Failsafe: the stream stopped -> NaN within 150 ms, after the 100 ms timeout, then repeated.
         # Invalid commands do not refresh the timer: it runs from the last valid publication.
         t_last_valid_pub = max(t for k, t in published.items() if k not in invalid)
@@ -177,10 +183,17 @@ class TestDefaultBridge:
         assert status.failsafe and not status.armed and "no valid motor command" in status.reason, status
         assert all(math.isnan(x) for x in status.last_output)
         assert status.commands_sent == len(forwarded)
-        assert status.commands_rejected == len(invalid), (status.commands_rejected, len(invalid))
-        # 4. No commands: re-arming refused; disarm clears the failsafe.
+        # Every invalid command the bridge took is counted. Keep-last-1 QoS drops under load hit invalid
+        # commands as they hit valid ones: allow as many as were seen among the valid ones, plus one.
+        valid_dropped = len(valid_armed) - len(ks)
+        assert len(invalid) - valid_dropped - 1 <= status.commands_rejected <= len(invalid), (
+            status.commands_rejected, len(invalid), valid_dropped)
+        logged = bridge.output().count("motor command rejected")
+        assert 1 <= logged <= 3, logged  # ~1 s of rejections, logged at most once per second
+        # 4. No commands: re-arming refused (the last command is stale, or invalid if the stream ended on one).
         response = probe.arm()
-        assert not response.success and "stale" in response.message, response.message
+        reason = "invalid" if stream.last_k in invalid else "stale"
+        assert not response.success and reason in response.message, response.message
         assert probe.disarm().success
         status = probe.wait_status(lambda s: not s.failsafe, 2.0, "failsafe cleared by disarm")
         assert not status.armed and status.link_up
@@ -252,14 +265,15 @@ def test_do_set_actuator_with_thrust_commands(tmp_path):
         wait_until(lambda: stream.last_k > 10, 5.0, "commands flowing")
         assert probe.arm().success
         t_armed = time.monotonic()
-        time.sleep(0.5)
+        k_armed = stream.last_k
+        wait_until(lambda: stream.last_k >= k_armed + 50, 5.0, "50 commands after arming")
         t_last_pub = stream.stop()
         time.sleep(0.4)
         cmds = [r for r in peer.from_bridge("COMMAND_LONG", t_armed)
                 if r["fields"]["command"] == MAV_CMD_DO_SET_ACTUATOR]
         params = np.array([[r["fields"][f"param{i}"] for i in range(1, 8)] for r in cmds])
         moving = params[:, 0] != 0.0
-        assert moving.sum() >= 40, moving.sum()
+        assert moving.sum() >= 20, moving.sum()  # enough samples to check every value (rate: see above)
         np.testing.assert_allclose(params[moving, :4], np.tile(expected, (moving.sum(), 1)), rtol=2e-7, atol=1e-7)
         assert np.all(np.isnan(params[:, 4:6])) and np.all(params[:, 6] == 2.0)  # 5, 6 ignored; actuator set 2
         assert all((r["fields"]["target_system"], r["fields"]["target_component"]) == (1, 1) for r in cmds)

@@ -75,6 +75,8 @@ class MavlinkBridge(Node):
         if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
             raise RuntimeError("pymavlink was imported before MAVLINK20=1 was set: MAVLink 2 unavailable")
         self.ml = mavutil.mavlink
+        self.not_vehicle_types = {self.ml.MAV_TYPE_GCS, self.ml.MAV_TYPE_ONBOARD_CONTROLLER, self.ml.MAV_TYPE_GIMBAL,
+                                  self.ml.MAV_TYPE_ADSB, self.ml.MAV_TYPE_CAMERA}
         self.safety = BridgeSafety(self.p.safety)
         self.disarmed_value = disarmed_output(self.p.output_message)
         self.commands_sent = 0
@@ -208,8 +210,10 @@ class MavlinkBridge(Node):
         self.mav.heartbeat_send(self.ml.MAV_TYPE_ONBOARD_CONTROLLER, self.ml.MAV_AUTOPILOT_INVALID, 0, 0, state)
 
     def _on_transition(self, reason: str):
-        log = self.get_logger().warning if self.safety.failsafe or "lost" in reason else self.get_logger().info
-        log(reason)
+        if self.safety.failsafe or "lost" in reason:  # rclpy: one severity per call site
+            self.get_logger().warning(reason)
+        else:
+            self.get_logger().info(reason)
         self._publish_status()
 
     def _publish_status(self):
@@ -254,7 +258,9 @@ class MavlinkBridge(Node):
             handler(msg, now)
 
     def _on_heartbeat(self, msg, now: float):
-        if self.conn.probably_vehicle_heartbeat(msg):
+        # Any type but GCS / companion / peripherals; not pymavlink's probably_vehicle_heartbeat, which
+        # also rejects MAV_AUTOPILOT_INVALID, i.e. an ESC board that is no autopilot.
+        if msg.type not in self.not_vehicle_types:
             transition = self.safety.on_vehicle_heartbeat(now)
             if transition:
                 self._on_transition(transition)
