@@ -44,7 +44,7 @@ test: $(BUILD_STAMP) lint
 	  && echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID" && python -m pytest $(PYTEST_ARGS)
 
 demo: $(BUILD_STAMP)
-	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( (RANDOM % 100) + 1 ))} && python -m btc_bringup.demo --out out/demo
+	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( (RANDOM % 100) + 1 ))} && rm -rf out/demo && python -m btc_bringup.demo --out out/demo
 
 bench: $(BUILD_STAMP)
 	$(ENV) && python bench/run_all.py

@@ -59,8 +59,9 @@ def launch_node(tmp_path):
 
     def _start(package: str, executable: str, name: str | None = None, params_files=(), parameters=None,
                remaps=None) -> NodeProcess:
+        name = name or executable
         exe = resolve_executable(package, executable)
-        argv = [str(exe), *ros_args(name, params_files, parameters, remaps)]
+        argv = [str(exe), *ros_args(name, params_files, parameters, remaps, tmp_path / "overrides")]
         proc = NodeProcess(name or executable, argv, tmp_path / f"{name or executable}-{len(started)}.log").start()
         started.append(proc)
         return proc

@@ -31,9 +31,10 @@ class NodeSpec:
     def resolved_params_files(self) -> list[Path]:
         return [resolve_share_path(f) for f in self.params_files]
 
-    def argv(self) -> list[str]:
+    def argv(self, overrides_dir: str | Path) -> list[str]:
         exe = resolve_executable(self.package, self.executable)
-        return [str(exe), *ros_args(self.name, self.resolved_params_files(), self.parameters, self.remaps)]
+        return [str(exe), *ros_args(self.name, self.resolved_params_files(), self.parameters, self.remaps,
+                                    overrides_dir)]
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,7 @@ class Launcher:
             self.start_node(spec)
 
     def start_node(self, spec: NodeSpec) -> NodeProcess:
-        argv = spec.argv()
+        argv = spec.argv(self.log_dir)
         proc = NodeProcess(spec.name, argv, self.log_dir / f"{spec.name}.log").start()
         self.procs[spec.name] = proc
         self.log(f"started {spec.name} (pid {proc.pid}): {' '.join(argv)}")

@@ -15,7 +15,10 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+from btc_dynamics_sim.params_io import unflatten
 
 
 class LaunchError(RuntimeError):
@@ -40,15 +43,27 @@ def ros_args(
     params_files: Sequence[str | Path] = (),
     parameters: Mapping[str, object] | None = None,
     remaps: Mapping[str, str] | None = None,
+    overrides_dir: str | Path | None = None,
 ) -> list[str]:
-    """Command-line ``--ros-args`` block: node name, params files, ``-p`` overrides, remaps."""
+    """Command-line ``--ros-args`` block: node name, params files, parameter overrides, remaps.
+
+    rcl gives a node-specific entry of a params file precedence over a global ``-p``; so when the node
+    is named and ``overrides_dir`` is given, overrides are written to ``<overrides_dir>/<name>.overrides.yaml``
+    under the node's own key and passed as the last params file (later files win), as launch_ros does.
+    """
     args = ["--ros-args"]
     if name:
         args += ["-r", f"__node:={name}"]
     for f in params_files:
         args += ["--params-file", str(f)]
-    for key, value in (parameters or {}).items():
-        args += ["-p", f"{key}:={_param_literal(value)}"]
+    if parameters and name and overrides_dir is not None:
+        path = Path(overrides_dir) / f"{name}.overrides.yaml"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump({name: {"ros__parameters": unflatten(dict(parameters))}}))
+        args += ["--params-file", str(path)]
+    else:
+        for key, value in (parameters or {}).items():
+            args += ["-p", f"{key}:={_param_literal(value)}"]
     for src, dst in (remaps or {}).items():
         args += ["-r", f"{src}:={dst}"]
     return args

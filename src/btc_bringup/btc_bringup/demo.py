@@ -1,0 +1,143 @@
+"""demo: Exp 1 and Exp 2 of the paper through the real node graph, with bags, a figure and an animation.
+
+For each experiment the full graph (sim_node in lockstep on /clock, risk_node with the shipped model,
+controller_node, recorder) is started as separate processes, an impulse is injected at the centre of
+arm 1 from below at t = 5 s (Exp 1: 10 N, Exp 2: 50 N, 0.1 s), the run goes on to t_end in sim time,
+and the bag is read back: a summary is printed, the Fig. 7 analogue is drawn (fig7.png) and the Exp 2
+flip is animated in 3-D (exp2_flip.gif, the Fig. 6 analogue).
+
+    python -m btc_bringup.demo --out out/demo          (what `make demo` runs)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from tqdm import tqdm
+
+from btc_dynamics_sim.node_common import s_to_stamp, stamp_to_s
+from btc_dynamics_sim.params import load_sim_node_params, load_vehicle_params
+from btc_dynamics_sim.plant import arm_centre_point_body_m
+from btc_msgs.msg import Impulse as ImpulseMsg
+from btc_msgs.srv import InjectImpulse
+
+from .analysis import animate_flip, load_run, plot_fig7, summarize
+from .graph import GraphSpec, NodeSpec, default_graph_path, load_graph
+from .launcher import Launcher, parse_set
+from .processes import LaunchError
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    force_n: float
+    start_s: float = 5.0
+    duration_s: float = 0.1
+    arm: int = 1
+
+
+EXPERIMENTS = {"exp1": Experiment("Exp 1", 10.0), "exp2": Experiment("Exp 2", 50.0)}
+
+
+def graph_with_recorder(graph: GraphSpec, bag: Path) -> GraphSpec:
+    recorder = NodeSpec(name="recorder", package="btc_bringup", executable="recorder",
+                        params_files=("btc_bringup:config/btc_bringup.yaml",),
+                        parameters={"output_dir": str(bag), "use_sim_time": True})
+    return GraphSpec(nodes=(recorder, *graph.nodes), use_sim_time=graph.use_sim_time)
+
+
+def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: float, wall_timeout_s: float,
+                   verbose: bool = True) -> Path:
+    """Run one experiment through the graph; returns the bag directory."""
+    bag = out_dir / exp.name.lower().replace(" ", "")
+    if bag.exists():
+        raise FileExistsError(f"{bag} exists; choose another --out or remove it")
+    vp = load_vehicle_params()
+    launcher = Launcher(graph_with_recorder(graph, bag), out_dir / "logs" / bag.name, verbose=verbose)
+    with launcher:
+        node = rclpy.create_node("btc_demo")
+        try:
+            clock = {"t": 0.0}
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
+            node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__("t", stamp_to_s(m.clock)), qos)
+            cli = node.create_client(InjectImpulse, "/btc/inject_impulse")
+            if not cli.wait_for_service(timeout_sec=30.0):
+                raise LaunchError("sim_node's /btc/inject_impulse service did not appear")
+            req = InjectImpulse.Request()
+            req.impulse = ImpulseMsg(duration_s=exp.duration_s, start=s_to_stamp(exp.start_s))
+            req.impulse.force_world_n.z = exp.force_n
+            r = arm_centre_point_body_m(vp, exp.arm)
+            req.impulse.point_body_m.x, req.impulse.point_body_m.y, req.impulse.point_body_m.z = r
+            fut = cli.call_async(req)
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
+            if not fut.done() or not fut.result().accepted:
+                raise LaunchError(f"impulse not accepted: {fut.result().message if fut.done() else 'no answer'}")
+            deadline = time.monotonic() + wall_timeout_s
+            with tqdm(total=t_end_s, desc=f"{exp.name} sim time", unit="s", disable=not verbose,
+                      bar_format="{l_bar}{bar}| {n:.2f}/{total:.1f} s [{elapsed}]") as bar:
+                while clock["t"] < t_end_s:
+                    rclpy.spin_once(node, timeout_sec=0.05)
+                    bar.update(min(clock["t"], t_end_s) - bar.n)
+                    launcher.check_alive()
+                    if time.monotonic() > deadline:
+                        raise LaunchError(f"{exp.name}: sim time {clock['t']:.2f} s after {wall_timeout_s:.0f} s wall")
+        finally:
+            node.destroy_node()
+    return bag
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="out/demo", help="folder for bags, figure, animation (default: %(default)s)")
+    ap.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=sorted(EXPERIMENTS))
+    ap.add_argument("--t-end", type=float, default=10.0, help="sim seconds per experiment (default: %(default)s)")
+    ap.add_argument("--wall-timeout", type=float, default=600.0, help="wall seconds per experiment before failing")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="graph parameter override")
+    ap.add_argument("--no-animation", action="store_true", help="skip the Exp 2 GIF")
+    args = ap.parse_args(argv)
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    graph = load_graph(default_graph_path()).with_parameters(parse_set(args.set))
+    vp = load_vehicle_params()
+    sim = load_sim_node_params()
+    hover_point = sim.initial_position_m
+    t0 = time.monotonic()
+    rclpy.init()
+    runs, summaries = [], []
+    try:
+        for key in args.experiments:
+            exp = EXPERIMENTS[key]
+            bag = run_experiment(exp, graph, out, args.t_end, args.wall_timeout)
+            run = load_run(bag)
+            s = summarize(run, exp.name, exp.force_n, exp.start_s, hover_point)
+            runs.append((exp.name, run))
+            summaries.append(s)
+            print("\n".join(s.lines()), flush=True)
+    except (LaunchError, FileExistsError) as exc:
+        print(f"demo: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        rclpy.try_shutdown()
+    fig = plot_fig7(runs, out / "fig7.png", impulse_start_s=5.0)
+    print(f"figure: {fig}")
+    if not args.no_animation and "exp2" in args.experiments:
+        run2 = dict(runs)["Exp 2"]
+        gif = animate_flip(run2, vp.rotor_positions_body_m, vp.omega_max_rad_s, out / "exp2_flip.gif")
+        print(f"animation: {gif}")
+    (out / "summary.json").write_text(json.dumps([asdict(s) for s in summaries], indent=2))
+    print(f"bags: {', '.join(str(out / k.replace('exp', 'exp')) for k in args.experiments)}")
+    print(f"demo wall time: {time.monotonic() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
