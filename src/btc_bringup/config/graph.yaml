@@ -19,5 +19,5 @@ nodes:
     package: btc_controller
     executable: controller_node
     params_files: ["btc_controller:config/btc_controller.yaml"]
-    parameters: {sync_risk: true}
+    parameters: {node.sync_risk: true}
     ready_topics: [/btc/motor_cmd, /btc/controller_state]

@@ -49,6 +49,18 @@ def eso_gains(bandwidth_rad_s: float) -> tuple[float, float, float]:
     return 3.0 * w, 3.0 * w * w, w * w * w
 
 
+def nonlinear_eso_gains(bandwidth_rad_s: float, fal_alpha: tuple[float, float], fal_delta: float):
+    """Bandwidth gains for the fal-based ESO, matched in fal's linear zone: beta_i delta^(1 - a_i).
+
+    For |e| < delta, fal(e, a, delta) = e / delta^(1-a), so these gains make the nonlinear ESO identical
+    to the linear one of bandwidth w_o near convergence (raw bandwidth gains would be amplified by
+    delta^(a-1), ~5-10x, and the Euler-discretised observer would go unstable); large errors are
+    corrected sublinearly.
+    """
+    b1, b2, b3 = eso_gains(bandwidth_rad_s)
+    return b1, b2 * fal_delta ** (1.0 - fal_alpha[0]), b3 * fal_delta ** (1.0 - fal_alpha[1])
+
+
 @dataclass
 class EsoState:
     """z1 ~ y, z2 ~ dy/dt, z3 ~ total disturbance f (mutable: the observer's memory)."""
@@ -163,7 +175,10 @@ class AdrcChannel:
     ):
         self.b0 = 1.0 / float(inertia_kg_m2)
         self.h = float(h)
-        self.betas = eso_gains(bandwidth_rad_s)
+        if eso_nonlinear:
+            self.betas = nonlinear_eso_gains(bandwidth_rad_s, eso_fal_alpha, eso_fal_delta)
+        else:
+            self.betas = eso_gains(bandwidth_rad_s)
         self.eso = EsoState()
         self.td = TrackingDifferentiator(td_speed, h, td_filter_factor * h)
         self.gain_p = float(gain_p)
@@ -183,7 +198,11 @@ class AdrcChannel:
         self.initialised = True
 
     def observe(self, y_measured: float, u_applied: float, dy_measured: float = 0.0) -> EsoState:
-        """ESO step with this tick's angle and the moment that acts until the next tick."""
+        """ESO step with this tick's angle and the moment that acts until the next tick (b0 u as input)."""
+        return self.observe_input(y_measured, self.b0 * u_applied, dy_measured)
+
+    def observe_input(self, y_measured: float, b0_u: float, dy_measured: float = 0.0) -> EsoState:
+        """ESO step with the input already expressed as an acceleration of this channel's angle."""
         if not self.initialised:
             self.reset(y_measured, dy_measured)
             return self.eso
@@ -191,7 +210,7 @@ class AdrcChannel:
         if abs(y - self.eso.z1) > self.reseed_jump_rad:
             self.eso.z1 = y
             self.eso.z2 = dy_measured
-        eso_step(self.eso, y, self.b0 * u_applied, self.h, self.betas, self.eso_nonlinear, self.eso_fal_alpha,
+        eso_step(self.eso, y, b0_u, self.h, self.betas, self.eso_nonlinear, self.eso_fal_alpha,
                  self.eso_fal_delta)
         return self.eso
 

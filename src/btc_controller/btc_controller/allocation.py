@@ -17,8 +17,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from btc_dynamics_sim.params import VehicleParams
-from btc_dynamics_sim.rotors import rotor_speed_for_thrust_rad_s
 
 E3 = np.array([0.0, 0.0, 1.0])
 
@@ -71,10 +71,13 @@ class Allocator:
         self.omega_max = vp.omega_max_rad_s
         self._b = {}
         self._binv = {}
+        self._binv_cols = {}
         for signs in itertools.product((1, -1), repeat=4):
+            key = _signs_key(signs)
             b = allocation_matrix(vp, signs)
-            self._b[_signs_key(signs)] = b
-            self._binv[_signs_key(signs)] = np.linalg.inv(b)
+            self._b[key] = b
+            self._binv[key] = np.linalg.inv(b)
+            self._binv_cols[key] = self._binv[key].T.tolist()  # columns as plain lists (scalar fast path)
         self._last_signs = (1, 1, 1, 1)
 
     def matrix(self, signs) -> np.ndarray:
@@ -85,54 +88,66 @@ class Allocator:
 
     def mix(self, wrench, f_lo_n: float, f_hi_n: float) -> MixResult:
         """Allocate [T, Mx, My, Mz] (N, N m) to four thrusts in [f_lo_n, f_hi_n] (see module doc)."""
-        w = np.asarray(wrench, dtype=float).reshape(4)
-        finite = bool(np.all(np.isfinite(w)))
-        if not finite:  # a NaN/inf demand must not reach the motors: zero moments, hover-free thrust
-            w = np.where(np.isfinite(w), w, 0.0)
+        w = [float(x) for x in wrench]
+        finite = all(math.isfinite(x) for x in w)
+        if not finite:  # a NaN/inf demand must not reach the motors: drop the non-finite parts
+            w = [x if math.isfinite(x) else 0.0 for x in w]
         signs = self._last_signs
         for _ in range(self.sign_iterations):
-            binv = self._binv[_signs_key(signs)]
-            f, k_rp, k_y, t_lim = mix(binv, w, f_lo_n, f_hi_n)
+            f, k_rp, k_y, t_lim = mix(self._binv_cols[_signs_key(signs)], w, f_lo_n, f_hi_n)
             new_signs = tuple(1 if fi >= 0.0 else -1 for fi in f)
             if new_signs == signs:
                 break
             signs = new_signs
         self._last_signs = signs
-        omega = np.clip(rotor_speed_for_thrust_rad_s(f, self.kf_fwd, self.kf_rev), -self.omega_max, self.omega_max)
-        achieved = self._b[_signs_key(tuple(1 if fi >= 0.0 else -1 for fi in f))] @ f
-        return MixResult(f, omega, omega / self.omega_max, achieved, k_rp, k_y, t_lim, finite)
+        omega = [rotor_speed_scalar(fi, self.kf_fwd, self.kf_rev, self.omega_max) for fi in f]
+        f_arr = np.array(f)
+        omega_arr = np.array(omega)
+        achieved = self._b[_signs_key(tuple(1 if fi >= 0.0 else -1 for fi in f))] @ f_arr
+        return MixResult(f_arr, omega_arr, omega_arr / self.omega_max, achieved, k_rp, k_y, t_lim, finite)
 
 
-def mix(binv: np.ndarray, wrench: np.ndarray, f_lo: float, f_hi: float):
+def rotor_speed_scalar(thrust_n: float, kf_fwd: float, kf_rev: float, omega_max: float) -> float:
+    """Omega = sign(F) sqrt(|F| / kf(sign F)), within +-omega_max (scalar twin of
+    btc_dynamics_sim.rotors.rotor_speed_for_thrust_rad_s; a unit test checks they agree)."""
+    if thrust_n >= 0.0:
+        return min(math.sqrt(thrust_n / kf_fwd), omega_max)
+    return -min(math.sqrt(-thrust_n / kf_rev), omega_max)
+
+
+def mix(binv_columns, wrench, f_lo: float, f_hi: float):
     """Prioritized saturation of F = B^-1 [T, Mx, My, Mz] into [f_lo, f_hi] per rotor.
 
     1. roll/pitch: the largest k_rp in [0, 1] for which some collective thrust fits k_rp F_rp in range;
     2. thrust: the commanded T clipped to the range left by the roll/pitch part;
     3. yaw: the largest k_y in [0, 1] that keeps every rotor in range.
-    Returns (F (4,), k_rp, k_y, thrust_limited). ``binv`` columns are the per-unit responses.
+    ``binv_columns`` are the four columns of B^-1 (per-unit responses to T, Mx, My, Mz). Plain floats:
+    this runs every tick on 4-vectors, where numpy's call overhead would dominate.
+    Returns (F as a list of 4, k_rp, k_y, thrust_limited).
     """
-    t_vec = binv[:, 0]  # thrust per newton of collective (all > 0 for any flyable layout)
-    f_rp = binv[:, 1] * wrench[1] + binv[:, 2] * wrench[2]
-    f_y = binv[:, 3] * wrench[3]
-    thrust = float(wrench[0])
-    # (lo - k f_i)/t_i <= (hi - k f_j)/t_j for all i, j  <=>  k (f_i/t_i - f_j/t_j) >= lo/t_i - hi/t_j
-    r = f_rp / t_vec
-    lo_t = f_lo / t_vec
-    hi_t = f_hi / t_vec
+    c_t, c_x, c_y, c_z = binv_columns
+    thrust, mx, my, mz = wrench
+    t_vec = c_t  # thrust per newton of collective (all > 0 for any flyable layout)
+    f_rp = [c_x[i] * mx + c_y[i] * my for i in range(4)]
+    f_y = [c_z[i] * mz for i in range(4)]
+    # (lo - k f_i)/t_i <= (hi - k f_j)/t_j for all i, j  <=>  k (f_j/t_j - f_i/t_i) <= hi/t_j - lo/t_i
+    r = [f_rp[i] / t_vec[i] for i in range(4)]
+    lo_t = [f_lo / t for t in t_vec]
+    hi_t = [f_hi / t for t in t_vec]
     k_rp = 1.0
     for i in range(4):
         for j in range(4):
-            coef = r[j] - r[i]  # k * coef <= hi_t[j] - lo_t[i]
+            coef = r[j] - r[i]
             if coef > 1e-12:
                 k_rp = min(k_rp, (hi_t[j] - lo_t[i]) / coef)
     k_rp = max(0.0, k_rp)
-    base_rp = k_rp * f_rp
-    t_low = float(np.max((f_lo - base_rp) / t_vec))
-    t_high = float(np.min((f_hi - base_rp) / t_vec))
+    base_rp = [k_rp * x for x in f_rp]
+    t_low = max((f_lo - base_rp[i]) / t_vec[i] for i in range(4))
+    t_high = min((f_hi - base_rp[i]) / t_vec[i] for i in range(4))
     if t_low > t_high:  # only possible by round-off at k_rp's boundary
         t_low = t_high = 0.5 * (t_low + t_high)
     thrust_c = min(max(thrust, t_low), t_high)
-    base = base_rp + thrust_c * t_vec
+    base = [base_rp[i] + thrust_c * t_vec[i] for i in range(4)]
     k_y = 1.0
     for i in range(4):
         fy = f_y[i]
@@ -141,5 +156,5 @@ def mix(binv: np.ndarray, wrench: np.ndarray, f_lo: float, f_hi: float):
         elif fy < -1e-12:
             k_y = min(k_y, (f_lo - base[i]) / fy)
     k_y = max(0.0, k_y)
-    f = np.clip(base + k_y * f_y, f_lo, f_hi)
-    return f, k_rp, k_y, not math.isclose(thrust_c, thrust, rel_tol=0.0, abs_tol=1e-9)
+    f = [min(max(base[i] + k_y * f_y[i], f_lo), f_hi) for i in range(4)]
+    return f, k_rp, k_y, abs(thrust_c - thrust) > 1e-9

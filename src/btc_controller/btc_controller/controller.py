@@ -6,31 +6,35 @@ signed allocation -> ESO update with what was applied. Laws:
 - FLIP / INVERTED: Algorithm 1 (geometric, Hopf charts) with the supervisor's eta;
 - FAILSAFE: the documented safe command (see supervisor.py), computed here.
 The three ADRC observers run in every mode on the measured Euler angles and the moments the rotors were
-commanded to give (optionally through the motor-lag model), so d_x, d_y, d_z stay meaningful.
+commanded to give (optionally through the motor-lag model), mapped to Euler-angle accelerations, so
+d_x, d_y, d_z stay meaningful upright and inverted (near pitch +-90 deg, mid-flip, no Euler angle is).
 Whatever arrives, the motor command is finite and within [-omega_max, omega_max] (normalized in [-1, 1]).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
 from btc_dynamics_sim.params import VehicleParams
-from btc_dynamics_sim.rotations import euler_zyx_from_quat, quat_from_euler_zyx, quat_to_rot
+from btc_dynamics_sim.rotations import euler_zyx_from_quat, quat_to_rot
 from btc_dynamics_sim.rotors import rotor_speed_for_thrust_rad_s
 
 from .adrc import AdrcChannel
-from .allocation import Allocator, thrust_limits_n
+from .allocation import Allocator, allocation_matrix, thrust_limits_n
 from .flip import E3, FlipController
 from .mpc import PositionMpc
 from .params import ControllerParams
 from .supervisor import Mode, Supervisor, SupervisorInput, odometry_fault, risk_fault
-from .thrust_map import thrust_attitude_from_accel
+from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 
 EULER_RATE_MAX_RAD_S = 50.0  # Euler rates blow up at pitch +-90 deg: bounded for ESO seeding only
+EULER_INPUT_COS_FLOOR = 0.2  # |cos pitch| floor of the ESO input map (|pitch| > 78 deg: Euler angles unusable)
 
 
 @dataclass(frozen=True)
@@ -77,11 +81,11 @@ class ControllerOutput:
     chart: int
     disturbance: np.ndarray  # (3,) ESO z3 of roll, pitch, yaw, rad/s^2 (d_x, d_y, d_z)
     position_ref_m: np.ndarray
-    velocity_ref_m_s: np.ndarray
+    velocity_ref_m_s: np.ndarray  # NOMINAL: velocity after the MPC plan's first step; flip law: 0
     z_body_desired: np.ndarray  # unit, map
-    attitude_ref_wxyz: np.ndarray
-    body_rate_ref_rad_s: np.ndarray
-    accel_cmd_m_s2: np.ndarray
+    attitude_ref_wxyz: np.ndarray  # NOMINAL: TD-filtered Euler references; flip law: R_d of the Hopf chart
+    body_rate_ref_rad_s: np.ndarray  # NOMINAL: TD Euler-rate references (~ body rates upright); flip: w_d
+    accel_cmd_m_s2: np.ndarray  # world, gravity excluded: MPC U, or a_des - g e3 of Algorithm 1
     collective_thrust_n: float
     mpc_solve_time_s: float
     step_time_s: float
@@ -102,6 +106,24 @@ def euler_rates_from_body_rates(roll: float, pitch: float, w_body) -> tuple[floa
     dyaw = (q * sr + r * cr) / cp
     lim = EULER_RATE_MAX_RAD_S
     return (max(-lim, min(lim, droll)), max(-lim, min(lim, dpitch)), max(-lim, min(lim, dyaw)))
+
+
+def euler_input_matrix(roll: float, pitch: float, cos_pitch_floor: float = EULER_INPUT_COS_FLOOR):
+    """W(roll, pitch) with (roll', pitch', yaw')^T = W w_body (ZYX); |cos pitch| floored near +-90 deg."""
+    sr, cr = math.sin(roll), math.cos(roll)
+    cp = math.cos(pitch)
+    cp = math.copysign(max(abs(cp), cos_pitch_floor), cp)
+    tp = math.sin(pitch) / cp
+    return ((1.0, sr * tp, cr * tp), (0.0, cr, -sr), (0.0, sr / cp, cr / cp))
+
+
+def euler_zyx_scalar(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of R = Rz Ry Rx: scalar twin of btc_dynamics_sim.rotations.euler_zyx_from_quat
+    (same formulas in Python floats; a unit test checks they agree)."""
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
 
 
 def _to_estimate(estimate) -> StateEstimate | None:
@@ -125,29 +147,46 @@ class RotorLagModel:
     moment would see it as disturbance and its cancellation loop would go unstable in yaw.
     """
 
-    def __init__(self, vp: VehicleParams, dt_s: float, allocator: Allocator):
-        self.vp = vp
+    def __init__(self, vp: VehicleParams, dt_s: float):
         self.dt = dt_s
-        self.allocator = allocator
         self.decay_end = math.exp(-dt_s / vp.motor_time_constant_s)
         self.decay_mid = math.exp(-0.5 * dt_s / vp.motor_time_constant_s)
-        self.spin = vp.spin
-        self.omega = np.zeros(4)
+        self.kf_fwd, self.kf_rev = vp.kf_n_s2_rad2, vp.kf_rev
+        self.jr = vp.rotor_inertia_kg_m2
+        self.spin = [float(s) for s in vp.spin]
+        # B rows per sign pattern (bit i set: rotor i reversed), as lists for the scalar fast path
+        self._rows = {}
+        for signs in itertools.product((1, -1), repeat=4):
+            key = sum(1 << i for i, sgn in enumerate(signs) if sgn < 0)
+            self._rows[key] = allocation_matrix(vp, signs).tolist()
+        self.omega = [0.0, 0.0, 0.0, 0.0]
 
-    def reset(self, omega_rad_s: np.ndarray) -> None:
-        self.omega = np.asarray(omega_rad_s, dtype=float).copy()
+    def reset(self, omega_rad_s) -> None:
+        self.omega = [float(w) for w in omega_rad_s]
 
-    def step(self, omega_cmd_rad_s: np.ndarray) -> np.ndarray:
-        cmd = np.asarray(omega_cmd_rad_s, dtype=float)
-        w0 = self.omega
-        mid = cmd + (w0 - cmd) * self.decay_mid
-        end = cmd + (w0 - cmd) * self.decay_end
-        self.omega = end
-        signs = np.where(mid >= 0.0, 1, -1)
-        kf = np.where(mid >= 0.0, self.vp.kf_n_s2_rad2, self.vp.kf_rev)
-        thrust = kf * mid * np.abs(mid)
-        wrench = self.allocator.matrix(signs) @ thrust
-        wrench[3] -= self.vp.rotor_inertia_kg_m2 * float(self.spin @ (end - w0)) / self.dt
+    def step(self, omega_cmd_rad_s) -> list:
+        """Mean [T, Mx, My, Mz] over the next tick for this command; advances the rotor-speed estimate."""
+        dm, de = self.decay_mid, self.decay_end
+        key = 0
+        thrust = [0.0] * 4
+        reaction = 0.0
+        new = [0.0] * 4
+        for i in range(4):
+            cmd = float(omega_cmd_rad_s[i])
+            w0 = self.omega[i]
+            mid = cmd + (w0 - cmd) * dm
+            end = cmd + (w0 - cmd) * de
+            new[i] = end
+            if mid >= 0.0:
+                thrust[i] = self.kf_fwd * mid * mid
+            else:
+                thrust[i] = -self.kf_rev * mid * mid
+                key |= 1 << i
+            reaction += self.spin[i] * (end - w0)
+        self.omega = new
+        rows = self._rows[key]
+        wrench = [sum(r[i] * thrust[i] for i in range(4)) for r in rows]
+        wrench[3] -= self.jr * reaction / self.dt
         return wrench
 
 
@@ -174,7 +213,7 @@ class BtcController:
                         a.eso_fal_alpha, a.eso_fal_delta)
             for i in range(3)
         ]
-        self.rotor_model = RotorLagModel(vp, self.dt, self.allocator) if a.eso_motor_lag_model else None
+        self.rotor_model = RotorLagModel(vp, self.dt) if a.eso_motor_lag_model else None
         self._signed_limits = thrust_limits_n(vp, True)
         nominal_signed = cp.allocation.nominal_allows_reversal
         self._nominal_limits = thrust_limits_n(vp, nominal_signed, cp.allocation.f_min_nominal_n)
@@ -191,7 +230,7 @@ class BtcController:
         self._last_phase: Mode | None = None
         self._setpoint: Setpoint | None = None
         self._last_flip = None
-        self._last_valid_estimate: StateEstimate | None = None
+        self._last_accel_cmd = np.zeros(3)
 
     # ---- public API ----------------------------------------------------------------------------------
 
@@ -204,6 +243,13 @@ class BtcController:
         return self.supervisor.transitions
 
     def step(self, now_s: float, estimate, risk, setpoint) -> ControllerOutput:
+        """One control tick at controller time ``now_s`` (s, the clock the stamps are on).
+
+        ``estimate``: the latest StateEstimate (or a 5-tuple of its fields), None if none yet;
+        ``risk``: the latest RiskSample (or (stamp_s, probability)), None if none yet;
+        ``setpoint``: Setpoint or (position_m, yaw_rad); None or non-finite keeps the previous one
+        (before any: hold the first valid position and heading). Staleness is judged from the stamps.
+        """
         t_start = time.perf_counter()
         sp_prm = self.cp.supervisor
         est = _to_estimate(estimate)
@@ -233,7 +279,7 @@ class BtcController:
             self._last_flip = None
             return self._failsafe_output(sup, t_start)
 
-        roll, pitch, yaw = euler_zyx_from_quat(q)
+        roll, pitch, yaw = euler_zyx_scalar(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
         d_roll, d_pitch, d_yaw = euler_rates_from_body_rates(roll, pitch, w)
         angles, rates = (roll, pitch, yaw), (d_roll, d_pitch, d_yaw)
         phase = sup.phase
@@ -247,7 +293,12 @@ class BtcController:
         mpc_ok, mpc_time = True, 0.0
         if phase == Mode.NOMINAL:
             t0 = time.perf_counter()
-            res = self.mpc.solve(p, v, p_ref)
+            tau = self.cp.mpc.delay_compensation_s
+            if tau > 0.0:  # plan from where the vehicle will be when this command takes effect
+                u_prev = self._last_accel_cmd
+                res = self.mpc.solve(p + tau * v + 0.5 * tau * tau * u_prev, v + tau * u_prev, p_ref)
+            else:
+                res = self.mpc.solve(p, v, p_ref)
             t_mpc = time.perf_counter() - t0
             mpc_ok, mpc_time = res.ok, res.solve_time_s
             u = res.u
@@ -255,17 +306,18 @@ class BtcController:
             thrust, phi_d, theta_d = thrust_attitude_from_accel(
                 u[0], u[1], u[2], yaw, self.m, self.g, self.cp.mpc.tilt_max_rad)
             refs = (phi_d, theta_d, sp.yaw_rad)
-            moments = [ch.control(r) for ch, r in zip(self.channels, refs)]
+            moments = [ch.control(r) for ch, r in zip(self.channels, refs, strict=True)]
             t_adrc = time.perf_counter() - t0
             wrench = np.array([thrust, moments[0], moments[1], moments[2]])
             limits = self._nominal_limits
             z_bd = u + self.g * E3
             z_bd = z_bd / math.sqrt(float(z_bd @ z_bd))
-            chart = self.flip.track_chart(z_bd, yaw)
+            chart = self.flip.track_chart(float(z_bd[2]))
             td = [ch.td for ch in self.channels]
-            att_ref = quat_from_euler_zyx(td[0].v1, td[1].v1, td[2].v1)
+            att_ref = np.array(attitude_quaternion_zyx(td[0].v1, td[1].v1, td[2].v1))
             rate_ref = np.array([td[0].v2, td[1].v2, td[2].v2])  # Euler-rate references (~ body rates upright)
             accel_cmd = u
+            self._last_accel_cmd = u
             vel_ref = res.predicted_velocity_m_s
             self._last_flip = None
         else:
@@ -279,6 +331,7 @@ class BtcController:
             z_bd, chart = out.z_body_desired, out.chart
             att_ref, rate_ref = out.q_desired_wxyz, out.w_desired_body_rad_s
             accel_cmd = out.a_des_world_m_s2 - self.g * E3
+            self._last_accel_cmd = np.zeros(3)
             vel_ref = np.zeros(3)
         t0 = time.perf_counter()
         mixed = self.allocator.mix(wrench, limits[0], limits[1])
@@ -327,12 +380,12 @@ class BtcController:
 
     def _on_enter(self, phase: Mode, angles, rates) -> None:
         """Bumpless entry: NOMINAL restarts the MPC warm start and the TDs from the measured attitude."""
-        for ch, y, dy in zip(self.channels, angles, rates):
+        for ch, y, dy in zip(self.channels, angles, rates, strict=True):
             if not ch.initialised or self._last_phase is None:
                 ch.reset(y, dy)
         if phase == Mode.NOMINAL:
             self.mpc.reset()
-            for ch, y, dy in zip(self.channels, angles, rates):
+            for ch, dy in zip(self.channels, rates, strict=True):
                 ch.normalise_angle()
                 ch.td.reset(ch.eso.z1, dy)
 
@@ -343,8 +396,13 @@ class BtcController:
         else:
             wrench = wrench_cmd
         self._applied_thrust_n = float(wrench[0])
+        # Body angular accelerations of the moments, mapped to Euler-angle accelerations (W ~ I upright;
+        # inverted, pitch and yaw respond with the opposite sign).
+        ax, ay, az = (float(wrench[1 + i]) / self.inertia[i] for i in range(3))
+        w_rows = euler_input_matrix(angles[0], angles[1])
         for i, ch in enumerate(self.channels):
-            ch.observe(angles[i], float(wrench[1 + i]), rates[i])
+            row = w_rows[i]
+            ch.observe_input(angles[i], row[0] * ax + row[1] * ay + row[2] * az, rates[i])
 
     def _failsafe_output(self, sup, t_start: float) -> ControllerOutput:
         prm = self.cp.supervisor

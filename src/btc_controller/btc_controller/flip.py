@@ -7,6 +7,9 @@ signed collective thrust T = F_d . z_b (negative when inverted: reversed rotors)
 While a flip is in progress (``capture``) the yaw parameter is re-chosen every tick as the one whose
 R_d is nearest the current attitude, so the controller completes the rotation the impact started
 instead of fighting it toward an arbitrary heading; once inverted it slews to the setpoint heading.
+Two guards (both documented where they act): a_des is kept on the eta hemisphere (a_z >= a_z_min, tilt
+<= tilt_max), and |e_R| is floored beyond a 90-degree error so a flip from rest leaves the 180-degree
+saddle of e_R.
 """
 
 from __future__ import annotations
@@ -15,16 +18,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from btc_dynamics_sim.rotations import quat_to_rot
 
 from .adrc import wrap_to_pi
 from .hopf import (
     CHART_N,
     ChartSelector,
-    chart_quaternion,
+    chart_base_quaternion,
     convert_yaw,
     desired_body_rates,
     min_error_yaw,
+    rot_from_quat,
+    rot_times_yaw,
+    times_yaw,
     unit_vector_derivative,
     yaw_for_heading,
 )
@@ -44,6 +49,29 @@ def attitude_error(rot: np.ndarray, rot_d: np.ndarray) -> np.ndarray:
     return 0.5 * vee(m - m.T)
 
 
+def flip_attitude_error(rot: np.ndarray, rot_d: np.ndarray, min_norm: float) -> np.ndarray:
+    """e_R with its 180-degree saddle removed: beyond a 90-degree error, |e_R| >= min_norm.
+
+    e_R = sin(theta) n vanishes as the error angle theta -> 180 deg, so a flip commanded from rest (or
+    any near-antipodal R_d) would never start. Past 90 deg the magnitude is floored at ``min_norm``
+    along the error axis n (body frame); at exactly 180 deg, n is the axis of the half-turn R_d^T R
+    (from R_d^T R + I = 2 n n^T).
+    """
+    e = attitude_error(rot, rot_d)
+    m = rot_d.T @ rot
+    cos_theta = 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)
+    if cos_theta >= 0.0:
+        return e
+    norm = math.sqrt(float(e @ e))
+    if norm >= min_norm:
+        return e
+    if norm > 1e-9:
+        return e * (min_norm / norm)
+    sym = m + np.eye(3)
+    col = sym[:, int(np.argmax(np.einsum("ij,ij->j", sym, sym)))]
+    return col * (min_norm / math.sqrt(float(col @ col)))
+
+
 def rate_error(rot: np.ndarray, rot_d: np.ndarray, w_body: np.ndarray, w_d: np.ndarray) -> np.ndarray:
     """e_w = w - R^T R_d w_d (desired rates carried into the current body frame)."""
     return w_body - rot.T @ (rot_d @ w_d)
@@ -51,8 +79,10 @@ def rate_error(rot: np.ndarray, rot_d: np.ndarray, w_body: np.ndarray, w_d: np.n
 
 def geometric_moment(e_r, e_w, w_body, inertia_diag, k_r, k_w) -> np.ndarray:
     """M = -K_R e_R - K_w e_w + w x I w (Algorithm 1, diagonal gains and inertia)."""
-    w = np.asarray(w_body, dtype=float)
-    return -np.asarray(k_r) * e_r - np.asarray(k_w) * e_w + np.cross(w, np.asarray(inertia_diag) * w)
+    wx, wy, wz = (float(v) for v in w_body)
+    ix, iy, iz = (float(v) for v in inertia_diag)
+    gyro = np.array([wy * iz * wz - wz * iy * wy, wz * ix * wx - wx * iz * wz, wx * iy * wy - wy * ix * wx])
+    return -np.asarray(k_r) * e_r - np.asarray(k_w) * e_w + gyro
 
 
 def desired_acceleration(e_p, e_v, kp, kv, g_m_s2: float, accel_ref=None) -> np.ndarray:
@@ -128,11 +158,9 @@ class FlipController:
     def chart(self) -> int:
         return self.selector.chart
 
-    def track_chart(self, z_bd: np.ndarray, yaw_world: float) -> int:
-        """Keep the chart and yaw parameter consistent while another law flies (NOMINAL)."""
-        a, b, c = (float(v) for v in z_bd)
+    def track_chart(self, c: float) -> int:
+        """Keep the chart current while another law flies (NOMINAL); a FLIP re-chooses the yaw anyway."""
         self.selector.update(c)
-        self.yaw = yaw_for_heading(self.chart, a, b, c, yaw_world, self.yaw)
         return self.chart
 
     def step(
@@ -147,6 +175,11 @@ class FlipController:
         capture: bool,
         accel_est_world_m_s2: np.ndarray | None = None,
     ) -> FlipOutput:
+        """One tick of Algorithm 1 toward thrust direction ``eta``; ``capture`` while the flip is under way.
+
+        ``accel_est_world_m_s2`` (the acceleration the applied thrust gives) feeds a_des' into the desired
+        body rates when use_rate_feedforward is set.
+        """
         prm = self.params
         e_p = np.asarray(p_world_m, dtype=float) - np.asarray(p_ref_m, dtype=float)
         n_ep = math.sqrt(float(e_p @ e_p))
@@ -169,21 +202,23 @@ class FlipController:
         chart, switched = self.selector.update(c)
         if switched:
             self.yaw = convert_yaw(old_chart, chart, a, b, self.yaw)
+        q_base = chart_base_quaternion(chart, a, b, c)
+        rot_base = rot_from_quat(q_base)
         if capture:
-            self.yaw = min_error_yaw(chart, a, b, c, rot)
+            self.yaw = min_error_yaw(rot_base, rot)
             dyaw = 0.0
         else:
-            target = yaw_for_heading(chart, a, b, c, heading_ref_rad, self.yaw)
+            target = yaw_for_heading(rot_base, heading_ref_rad, self.yaw)
             step = wrap_to_pi(target - self.yaw)
             max_step = prm.heading_rate_max_rad_s * self.dt
             step = min(max(step, -max_step), max_step)
             self.yaw = wrap_to_pi(self.yaw + step)
             dyaw = step / self.dt
-        q_d = chart_quaternion(chart, a, b, c, self.yaw)
-        rot_d = quat_to_rot(q_d)
+        q_d = times_yaw(q_base, self.yaw)
+        rot_d = rot_times_yaw(rot_base, self.yaw)
         w_d = desired_body_rates(chart, a, b, c, da, db, dc, self.yaw, dyaw)
         w = np.asarray(w_body_rad_s, dtype=float)
-        e_r = attitude_error(rot, rot_d)
+        e_r = flip_attitude_error(rot, rot_d, prm.min_attitude_error)
         e_w = rate_error(rot, rot_d, w, w_d)
         moment = geometric_moment(e_r, e_w, w, self.inertia, self.k_r, self.k_w)
         z_b = rot[:, 2]

@@ -14,26 +14,45 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from btc_dynamics_sim.rotations import quat_multiply, quat_to_rot
 
 CHART_N = 0  # btc_msgs/ControllerState CHART_N
 CHART_S = 1  # btc_msgs/ControllerState CHART_S
 
 
-def _yaw_quat(angle: float) -> np.ndarray:
-    return np.array([math.cos(0.5 * angle), 0.0, 0.0, math.sin(0.5 * angle)])
+def chart_base_quaternion(chart: int, a: float, b: float, c: float) -> tuple[float, float, float, float]:
+    """First factor of the chart: N [1+c, -b, a, 0]/sqrt(2(1+c)), S [-b, 1-c, 0, a]/sqrt(2(1-c))."""
+    if chart == CHART_N:
+        k = 1.0 / math.sqrt(2.0 * (1.0 + c))
+        return (1.0 + c) * k, -b * k, a * k, 0.0
+    k = 1.0 / math.sqrt(2.0 * (1.0 - c))
+    return -b * k, (1.0 - c) * k, 0.0, a * k
+
+
+def times_yaw(q, yaw: float) -> np.ndarray:
+    """q (x) [cos(yaw/2), 0, 0, sin(yaw/2)] expanded (Hamilton product with a pure z rotation)."""
+    w, x, y, z = q
+    ch, sh = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return np.array([w * ch - z * sh, x * ch + y * sh, y * ch - x * sh, z * ch + w * sh])
+
+
+def rot_from_quat(q) -> np.ndarray:
+    """R of one unit quaternion [w, x, y, z] (scalar twin of btc_dynamics_sim.rotations.quat_to_rot)."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ])
 
 
 def hopf_chart_n(a: float, b: float, c: float, psi: float) -> np.ndarray:
     """North chart: q = [1+c, -b, a, 0]/sqrt(2(1+c)) (x) q_z(psi); body z = (a, b, c). Singular at c = -1."""
-    q_abc = np.array([1.0 + c, -b, a, 0.0]) / math.sqrt(2.0 * (1.0 + c))
-    return quat_multiply(q_abc, _yaw_quat(psi))
+    return times_yaw(chart_base_quaternion(CHART_N, a, b, c), psi)
 
 
 def hopf_chart_s_native(a: float, b: float, c: float, psib: float) -> np.ndarray:
     """South chart in its own yaw: q = [-b, 1-c, 0, a]/sqrt(2(1-c)) (x) q_z(psib). Singular at c = +1."""
-    q_abc = np.array([-b, 1.0 - c, 0.0, a]) / math.sqrt(2.0 * (1.0 - c))
-    return quat_multiply(q_abc, _yaw_quat(psib))
+    return times_yaw(chart_base_quaternion(CHART_S, a, b, c), psib)
 
 
 def psib_from_psi(a: float, b: float, psi: float) -> float:
@@ -124,23 +143,23 @@ class ChartSelector:
         return self.chart, False
 
 
-def min_error_yaw(chart: int, a: float, b: float, c: float, rot_body_to_world: np.ndarray) -> float:
+def min_error_yaw(rot_base: np.ndarray, rot_body_to_world: np.ndarray) -> float:
     """Chart yaw whose R_d = R0 Rz(yaw) is closest to R: maximises tr(Rz^T R0^T R), in closed form.
 
-    Used while flipping: the impact picks the axis, the controller only completes the turn.
+    ``rot_base`` is R0, the chart's rotation at zero yaw. Used while flipping: the impact picks the
+    axis, the controller only completes the turn.
     """
-    r0 = quat_to_rot(chart_quaternion(chart, a, b, c, 0.0))
-    m = r0.T @ rot_body_to_world
+    m = rot_base.T @ rot_body_to_world
     return math.atan2(m[1, 0] - m[0, 1], m[0, 0] + m[1, 1])
 
 
-def yaw_for_heading(chart: int, a: float, b: float, c: float, heading_rad: float, fallback: float) -> float:
+def yaw_for_heading(rot_base: np.ndarray, heading_rad: float, fallback: float) -> float:
     """Chart yaw that points body x at world heading ``heading_rad`` (horizontal projection).
 
     x_b = R0 (cos y, sin y, 0) must be orthogonal to n = (-sin h, cos h, 0) and have x_b . (cos h, sin h, 0)
     > 0. ``fallback`` is returned when z_bd is horizontal along n (no yaw gives that heading).
     """
-    r0 = quat_to_rot(chart_quaternion(chart, a, b, c, 0.0))
+    r0 = rot_base
     ch, sh = math.cos(heading_rad), math.sin(heading_rad)
     n0 = -sh * r0[0, 0] + ch * r0[1, 0]  # (R0^T n)_x
     n1 = -sh * r0[0, 1] + ch * r0[1, 1]  # (R0^T n)_y
@@ -152,3 +171,12 @@ def yaw_for_heading(chart: int, a: float, b: float, c: float, heading_rad: float
     if cx * h0 + cy * h1 < 0:
         cx, cy = -cx, -cy
     return math.atan2(cy, cx)
+
+
+def rot_times_yaw(rot_base: np.ndarray, yaw: float) -> np.ndarray:
+    """R0 Rz(yaw) (the chart rotation at a given yaw, from its zero-yaw rotation)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    out = rot_base.copy()
+    out[:, 0] = c * rot_base[:, 0] + s * rot_base[:, 1]
+    out[:, 1] = -s * rot_base[:, 0] + c * rot_base[:, 1]
+    return out

@@ -10,14 +10,19 @@ the QP stays feasible after an impact leaves the vehicle faster than v_max.
 The QP is a casadi ``qpsol`` built once; it is evaluated through casadi's zero-copy numpy buffer
 (a plain call converts numpy to DM at ~25 us per argument). qpOASES (default) hot-starts from the
 previous tick's active set; the previous solution, shifted by one step, is passed as x0 and multipliers
-for solvers that take a primal/dual warm start. The buffer path exposes no solver stats, so success is
-certified independently: finite solution, bounds met and a small KKT stationarity residual. On failure
-the tick falls back to a saturated PD law and says so.
+for solvers that take a primal/dual warm start (osqp, proxqp). daqp solves a cold QP about as fast, but
+casadi's daqp interface rebuilds its workspace on every call, so it is never warm-started.
+The buffer path exposes no solver stats, so success is certified independently: finite solution,
+bounds met and a small KKT stationarity residual. On failure the tick falls back to a saturated PD law
+and says so.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass
 
@@ -68,6 +73,20 @@ class MpcResult:
     predicted_velocity_m_s: np.ndarray  # (3,) v_1 of the plan
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence C-level stdout (file descriptor 1) for the duration; Python's own buffer is flushed first."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _solver_options(name: str, max_iter: int) -> dict:
     opts: dict = {"error_on_fail": False}
     if name == "qpoases":
@@ -76,7 +95,7 @@ def _solver_options(name: str, max_iter: int) -> dict:
         opts.update({"daqp": {"iter_limit": max_iter}})
     elif name == "osqp":
         opts.update({"osqp": {"verbose": False, "max_iter": max_iter, "eps_abs": 1e-7, "eps_rel": 1e-7,
-                              "polish": True}, "warm_start_primal": True, "warm_start_dual": True})
+                              "polish": False}, "warm_start_primal": True, "warm_start_dual": True})
     elif name == "proxqp":
         opts.update({"proxqp": {"max_iter": max_iter}, "warm_start_primal": True, "warm_start_dual": True})
     elif name == "qrqp":
@@ -91,8 +110,8 @@ class PositionMpc:
 
     def __init__(self, params: MpcParams, mass_kg: float, g_m_s2: float, max_total_thrust_n: float):
         self.params = params
-        self.n = n = params.horizon_steps
-        self.dt = dt = params.dt_s
+        self.n = params.horizon_steps
+        self.dt = params.dt_s
         self.g = g_m_s2
         a_xy = g_m_s2 * math.tan(params.tilt_max_rad)
         a_z_lo = params.thrust_min_fraction_of_hover * g_m_s2 - g_m_s2
@@ -125,8 +144,9 @@ class PositionMpc:
                     cost += q_p * pk * pk + q_v * vk * vk
             cost += p_term[0, 0] * pk * pk + 2 * p_term[0, 1] * pk * vk + p_term[1, 1] * vk * vk
         g = ca.vertcat(*vel)
-        solver = ca.qpsol("mpc_qp", prm.solver, {"x": a, "p": par, "f": cost, "g": g},
-                          _solver_options(prm.solver, prm.max_iterations))
+        with _quiet_stdout():
+            solver = ca.qpsol("mpc_qp", prm.solver, {"x": a, "p": par, "f": cost, "g": g},
+                              _solver_options(prm.solver, prm.max_iterations))
         self._solver = solver
         # Numeric QP data for the independent success check: f = 1/2 a'Ha + (G p)'a + c, g = A a + C p.
         grad = ca.gradient(cost, a)
@@ -134,55 +154,74 @@ class PositionMpc:
                                                  ca.jacobian(g, a), ca.jacobian(g, par)])
         h, gp, am, cp = (np.array(m) for m in data(np.zeros(3 * n), np.zeros(6)))
         self._h, self._gp, self._am, self._cp = h, gp, am, cp
-        # Zero-copy evaluation buffers.
-        self._buf, self._eval = solver.buffer()
-        self._in = {name: np.zeros(solver.sparsity_in(name).nnz()) for name in solver.name_in()}
-        self._out = {name: np.zeros(solver.sparsity_out(name).nnz()) for name in solver.name_out()}
+        # Velocity-bound pieces: v_max per axis and full-braking offsets a k dt, k = 1..N.
+        k_dt = np.arange(1, n + 1) * dt
+        self._vmax_col = self.v_max[:, None] * np.ones((1, n))
+        self._brake_lo = self.a_lo[:, None] * k_dt[None, :]
+        self._brake_hi = self.a_hi[:, None] * k_dt[None, :]
+        # Zero-copy evaluation buffers. Pairs the check uses together share one array:
+        # z = [x; g], lam = [lam_x; lam_g], lb = [lbx; lbg], ub = [ubx; ubg], lam0 = [lam_x0; lam_g0].
+        m = 3 * n
+        self._z, self._lam = np.zeros(2 * m), np.zeros(2 * m)
+        self._lb, self._ub, self._lam0 = np.zeros(2 * m), np.zeros(2 * m), np.zeros(2 * m)
+        self._x0, self._par, self._f = np.zeros(m), np.zeros(6), np.zeros(1)
+        self._lam_p = np.zeros(6)
+        ins = {"x0": self._x0, "p": self._par, "lbx": self._lb[:m], "ubx": self._ub[:m], "lbg": self._lb[m:],
+               "ubg": self._ub[m:], "lam_x0": self._lam0[:m], "lam_g0": self._lam0[m:]}
+        outs = {"x": self._z[:m], "f": self._f, "g": self._z[m:], "lam_x": self._lam[:m], "lam_g": self._lam[m:],
+                "lam_p": self._lam_p}
+        with _quiet_stdout():  # qpOASES prints its licence banner from C each time a memory is made
+            self._buf, self._eval = solver.buffer()
         for i, name in enumerate(solver.name_in()):
-            self._buf.set_arg(i, memoryview(self._in[name]))
+            assert ins[name].size == solver.sparsity_in(name).nnz(), name
+            self._buf.set_arg(i, memoryview(ins[name]))
         for i, name in enumerate(solver.name_out()):
-            self._buf.set_res(i, memoryview(self._out[name]))
-        self._in["lbx"][:] = np.repeat(self.a_lo, n)
-        self._in["ubx"][:] = np.repeat(self.a_hi, n)
-        self._have_previous = False
+            assert outs[name].size == solver.sparsity_out(name).nnz(), name
+            self._buf.set_res(i, memoryview(outs[name]))
+        self._lb[:m] = np.repeat(self.a_lo, n)
+        self._ub[:m] = np.repeat(self.a_hi, n)
+        self._ubg2d = self._ub[m:].reshape(3, n)  # views: per-axis velocity bounds
+        self._lbg2d = self._lb[m:].reshape(3, n)
+        # Stationarity of L = f + lam_x' x + lam_g' g: [H 0] z + [I A'] lam + G p = 0 (casadi's signs).
+        self._k_z = np.hstack([h, np.zeros((m, m))])
+        self._k_lam = np.hstack([np.eye(m), am.T])
+        with _quiet_stdout():  # the first evaluation creates the solver memory (another banner)
+            self._eval()
+        self.reset()
 
     # ---- per tick ------------------------------------------------------------------------------------
 
     def reset(self) -> None:
         """Forget the warm start (mode change, large jump of the reference)."""
         self._have_previous = False
-        self._in["x0"][:] = 0.0
-        self._in["lam_x0"][:] = 0.0
-        self._in["lam_g0"][:] = 0.0
+        self._x0[:] = 0.0
+        self._lam0[:] = 0.0
 
     def solve(self, p_world_m, v_world_m_s, p_ref_m) -> MpcResult:
         """Plan from (p, v) toward p_ref; returns the first acceleration or the PD fallback."""
         n = self.n
         err = np.asarray(p_world_m, dtype=float) - np.asarray(p_ref_m, dtype=float)
         vel = np.asarray(v_world_m_s, dtype=float)
-        ins = self._in
-        ins["p"][:3] = err
-        ins["p"][3:] = vel
-        lbg, ubg = ins["lbg"], ins["ubg"]
-        for ax in range(3):
-            lb, ub = reachable_velocity_bounds(vel[ax], self.v_max[ax], self.a_lo[ax], self.a_hi[ax], self.dt, n)
-            lbg[ax * n:(ax + 1) * n] = lb
-            ubg[ax * n:(ax + 1) * n] = ub
-        if self._have_previous:  # shift the previous plan by one step (its tail repeated)
-            x_prev = self._out["x"].reshape(3, n)
-            ins["x0"][:] = np.concatenate([x_prev[:, 1:], x_prev[:, -1:]], axis=1).ravel()
-            ins["lam_x0"][:] = self._out["lam_x"]
-            ins["lam_g0"][:] = self._out["lam_g"]
+        self._par[:3] = err
+        self._par[3:] = vel
+        # Reachable velocity bounds of all axes at once (see reachable_velocity_bounds).
+        v0 = vel[:, None]
+        np.maximum(self._vmax_col, v0 + self._brake_lo, out=self._ubg2d)
+        np.minimum(-self._vmax_col, v0 + self._brake_hi, out=self._lbg2d)
+        if self._have_previous:  # previous plan shifted by one step (tail repeated), and its multipliers
+            x_prev = self._z[:3 * n].reshape(3, n)
+            x0 = self._x0.reshape(3, n)
+            x0[:, :-1] = x_prev[:, 1:]
+            x0[:, -1] = x_prev[:, -1]
+            self._lam0[:] = self._lam
         t0 = time.perf_counter()
         self._eval()
         solve_time = time.perf_counter() - t0
-        x = self._out["x"]
-        status = self._check(x, ins["p"], lbg, ubg)
+        status = self._check()
         if status == "ok":
             self._have_previous = True
-            u = np.array([x[0], x[n], x[2 * n]])
-            v1 = vel + self.dt * u
-            return MpcResult(u, True, status, solve_time, v1)
+            u = self._z[0:3 * n:n].copy()
+            return MpcResult(u, True, status, solve_time, vel + self.dt * u)
         self.reset()
         u = self.fallback(err, vel)
         return MpcResult(u, False, status, solve_time, vel + self.dt * u)
@@ -193,24 +232,22 @@ class PositionMpc:
         u = np.where(np.isfinite(u), u, 0.0)
         return np.clip(u, self.a_lo, self.a_hi)
 
-    def _check(self, x: np.ndarray, par: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> str:
-        """'ok' when x is finite, feasible and stationary to kkt_tolerance; else what failed."""
-        if not np.all(np.isfinite(x)):
+    def _check(self) -> str:
+        """'ok' when the solution is finite, within its bounds and KKT-stationary to kkt_tolerance.
+
+        The stationarity residual is scaled by 1 + |G p| (the size of the linear term).
+        """
+        z, lam = self._z, self._lam
+        if not (np.isfinite(z).all() and np.isfinite(lam).all()):
             return "solver returned non-finite values"
         tol = self.params.kkt_tolerance
-        lbx, ubx = self._in["lbx"], self._in["ubx"]
-        bound_viol = max(float(np.max(lbx - x)), float(np.max(x - ubx)))
-        g = self._am @ x + self._cp @ par
-        g_viol = max(float(np.max(lbg - g)), float(np.max(g - ubg)))
-        if max(bound_viol, g_viol) > tol * 10.0:
-            return f"bounds violated by {max(bound_viol, g_viol):.2e}"
-        lin = self._gp @ par
-        lam_x = self._out["lam_x"]
-        lam_g = self._out["lam_g"]
-        stat = self._h @ x + lin + lam_x + self._am.T @ lam_g
-        scale = 1.0 + float(np.max(np.abs(lin)))
-        res = float(np.max(np.abs(stat))) / scale
-        if not math.isfinite(res) or res > tol * 100.0:
+        viol = max(float((self._lb - z).max()), float((z - self._ub).max()))
+        if viol > tol:
+            return f"bounds violated by {viol:.2e}"
+        lin = self._gp @ self._par
+        stat = self._k_z @ z + self._k_lam @ lam + lin
+        res = float(np.abs(stat).max()) / (1.0 + float(np.abs(lin).max()))
+        if not res <= tol:
             return f"KKT residual {res:.2e}"
         return "ok"
 

@@ -80,8 +80,10 @@ class MpcParams:
     kkt_tolerance: float
     fallback_kp: Vec3
     fallback_kd: Vec3
+    delay_compensation_s: float
 
     def __post_init__(self):
+        require(0 <= self.delay_compensation_s <= 0.2, "delay_compensation_s", "must be in [0, 0.2]")
         require(self.solver in QP_SOLVERS, "solver", f"must be one of {', '.join(QP_SOLVERS)}")
         require(self.dt_s > 0, "dt_s", "must be > 0")
         require(self.horizon_steps >= 1, "horizon_steps", "must be >= 1")
@@ -113,6 +115,7 @@ class FlipParams:
     chart_switch_c: float
     heading_rate_max_rad_s: float
     use_rate_feedforward: bool
+    min_attitude_error: float
 
     def __post_init__(self):
         for name in ("kp", "kv", "k_r", "k_w"):
@@ -122,6 +125,7 @@ class FlipParams:
         require(0 < self.tilt_max_rad < math.pi / 2, "tilt_max_rad", "must be in (0, pi/2)")
         require(0 < self.chart_switch_c < 1, "chart_switch_c", "must be in (0, 1)")
         require(self.heading_rate_max_rad_s > 0, "heading_rate_max_rad_s", "must be > 0")
+        require(0 < self.min_attitude_error <= 1, "min_attitude_error", "must be in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -201,11 +205,40 @@ def default_config_path() -> Path:
     return package_config_path(PACKAGE)
 
 
+@dataclass(frozen=True)
+class ControllerNodeParams:
+    """Settings of the ROS shell (the ``node`` block of the controller_node section), not of the control law."""
+
+    sync_risk: bool  # lockstep graphs: the tick for odometry t_k waits for the risk stamped t_k-1
+    risk_sync_timeout_s: float  # wall seconds to wait for that risk before ticking without it
+    risk_sync_max_misses: int  # after this many consecutive time-outs, stop waiting until risk is back
+    risk_expected_after_s: float  # sim seconds after the first odometry before any risk is expected (window fill)
+    best_effort: bool  # control topics best effort (real-time links) instead of reliable
+    frame_world: str
+    frame_body: str
+    setpoint_min_altitude_m: float  # setpoints below this altitude are rejected
+
+    def __post_init__(self):
+        require(self.risk_sync_timeout_s > 0, "risk_sync_timeout_s", "must be > 0")
+        require(self.risk_sync_max_misses >= 1, "risk_sync_max_misses", "must be >= 1")
+        require(self.risk_expected_after_s >= 0, "risk_expected_after_s", "must be >= 0")
+        require(bool(self.frame_world) and bool(self.frame_body), "frame_world", "frame names must be non-empty")
+        require(math.isfinite(self.setpoint_min_altitude_m), "setpoint_min_altitude_m", "must be finite")
+
+
 def controller_params_from_section(section: dict) -> ControllerParams:
-    """Build ControllerParams from a merged node section (``use_sim_time`` is ROS's, not ours)."""
+    """Build ControllerParams from a merged node section (``use_sim_time`` is ROS's, ``node`` the shell's)."""
     section = dict(section)
     section.pop("use_sim_time", None)
+    section.pop("node", None)
     return dataclass_from_dict(ControllerParams, section)
+
+
+def load_controller_node_params(path: str | Path | None = None) -> ControllerNodeParams:
+    section = node_section(read_params_file(path or default_config_path()), NODE_NAME)
+    if "node" not in section:
+        raise ParameterError("node", "missing")
+    return dataclass_from_dict(ControllerNodeParams, section["node"], prefix="node.")
 
 
 def load_controller_params(path: str | Path | None = None) -> ControllerParams:

@@ -2,7 +2,8 @@
 
 Flight phases (which law flies): NOMINAL (MPC + ADRC, eta = +1), FLIP (Algorithm 1 toward eta),
 INVERTED (Algorithm 1 holding eta = -1). The reported mode is the phase, except
-- FAILSAFE whenever the odometry is stale (> odom_timeout_s) or invalid (NaN/inf, non-unit quaternion);
+- FAILSAFE whenever the odometry is stale (> odom_timeout_s) or invalid (NaN/inf, non-unit quaternion,
+  physically impossible magnitudes);
 - DEGRADED when the risk stream is stale (> risk_timeout_s) or invalid and the phase is a steady one
   (NOMINAL or INVERTED; ``eta`` tells which): flight goes on and a rule on tilt and tilt rate stands in
   for the learned risk. A FLIP in progress keeps reporting FLIP (``risk_from_rule`` shows the fault).
@@ -27,6 +28,10 @@ from enum import IntEnum
 
 from .params import SupervisorParams
 
+# Values no flying quadrotor (or its estimator, when sane) can produce: beyond them the sample is invalid.
+_ODOM_LIMITS = (("p_world_m", 1e4), ("v_world_m_s", 1e3), ("q_wxyz", 2.0), ("w_body_rad_s", 1e3))
+_STAMP_EPS_S = 1e-9  # a sample exactly timeout old (5 periods at 100 Hz) is not stale: float round-off margin
+
 
 class Mode(IntEnum):
     """btc_msgs/ControllerState mode constants."""
@@ -45,16 +50,18 @@ def odometry_fault(now_s: float, estimate, timeout_s: float, quat_tol: float) ->
     stamp = estimate.stamp_s
     if not math.isfinite(stamp):
         return "odometry stamp not finite"
-    for name in ("p_world_m", "v_world_m_s", "q_wxyz", "w_body_rad_s"):
+    for name, limit in _ODOM_LIMITS:
         for v in getattr(estimate, name):
+            v = float(v)
             if not math.isfinite(v):
                 return f"odometry {name} not finite"
-    q = estimate.q_wxyz
-    norm = math.sqrt(sum(v * v for v in q))
+            if abs(v) > limit:
+                return f"odometry {name} out of range ({v:.3g}, |.| <= {limit:g})"
+    norm = math.sqrt(sum(float(v) * float(v) for v in estimate.q_wxyz))
     if abs(norm - 1.0) > quat_tol:
         return f"odometry quaternion norm {norm:.4f} is not 1"
     age = now_s - stamp
-    if age > timeout_s:
+    if age > timeout_s + _STAMP_EPS_S:
         return f"odometry stale: {age * 1e3:.0f} ms > {timeout_s * 1e3:.0f} ms"
     return ""
 
@@ -68,7 +75,7 @@ def risk_fault(now_s: float, risk, timeout_s: float) -> str:
     if not 0.0 <= risk.probability <= 1.0:
         return f"risk {risk.probability:.3f} outside [0, 1]"
     age = now_s - risk.stamp_s
-    if age > timeout_s:
+    if age > timeout_s + _STAMP_EPS_S:
         return f"risk stale: {age * 1e3:.0f} ms > {timeout_s * 1e3:.0f} ms"
     return ""
 

@@ -41,3 +41,16 @@ def thrust_attitude_from_accel(
     theta_d = math.atan((ux * c + uy * s) / uzg)
     phi_d = math.atan(math.cos(theta_d) * (ux * s - uy * c) / uzg)
     return thrust, phi_d, theta_d
+
+
+def attitude_quaternion_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """q = q_z(yaw) (x) q_y(pitch) (x) q_x(roll) in closed form (the NOMINAL attitude reference, [w, x, y, z])."""
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )

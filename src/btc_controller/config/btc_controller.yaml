@@ -4,6 +4,18 @@
 # SI units throughout; per-axis triples are (roll, pitch, yaw) for attitude and (x, y, z) for position.
 controller_node:
   ros__parameters:
+    # The ROS shell: how ticks are triggered and synchronised (the control law is below).
+    node:
+      # Lockstep graphs: the tick answering odometry t_k waits for the risk stamped t_k-1 (deterministic).
+      sync_risk: false
+      risk_sync_timeout_s: 0.5
+      risk_sync_max_misses: 3
+      # The risk node publishes once its 1-s window is full.
+      risk_expected_after_s: 1.0
+      best_effort: false
+      frame_world: map
+      frame_body: base_link
+      setpoint_min_altitude_m: 0.3
     rate_hz: 100.0
     # Empty: the installed btc_dynamics_sim config/btc_dynamics_sim.yaml; else a path to such a file.
     vehicle_params_file: ""
@@ -19,9 +31,11 @@ controller_node:
       # Feed the ESO the commanded moments passed through the motor-lag model (true) or as commanded.
       eso_motor_lag_model: true
       # Tracking differentiator: fhan speed factor r (rad/s^2) per channel; filter factor h0 = factor * dt.
-      td_speed: [400.0, 400.0, 40.0]
+      td_speed: [400.0, 400.0, 10.0]
       td_filter_factor: 2.0
-      # NLSEF u0 = beta4 fal(e1, a1, delta) + beta5 fal(e2, a2, delta); 0 < a1 < 1 < a2.
+      # NLSEF u0 = beta4 fal(e1, a1, delta) + beta5 fal(e2, a2, delta); 0 < a1 < 1 < a2. Kept near 1:
+      # inside |e| < delta fal scales the gains by delta^(a-1), and Han's 0.75 / 1.5 (2.1x stiffness,
+      # 0.22x damping) makes the roll loop limit-cycle on this airframe (measured in closed loop).
       nlsef_gain_p: [150.0, 150.0, 25.0]
       nlsef_gain_d: [20.0, 20.0, 8.0]
       nlsef_alpha: [0.9, 1.1]
@@ -47,6 +61,8 @@ controller_node:
       # Saturated PD used for a tick when the solver fails: U = clip(-kp e_p - kd v).
       fallback_kp: [4.0, 4.0, 6.0]
       fallback_kd: [3.0, 3.0, 4.0]
+      # Plan from the state predicted this far ahead with the last command (attitude and motor lag).
+      delay_compensation_s: 0.05
 
     flip:
       # Algorithm 1: a_des = -Kp e_p - Kv e_v + g e3; M = -K_R e_R - K_w e_w + w x I w.
@@ -65,6 +81,9 @@ controller_node:
       heading_rate_max_rad_s: 1.0
       # Feed the derivative of z_bd (from the model acceleration) into the desired body rates.
       use_rate_feedforward: true
+      # |e_R| floor beyond a 90 deg error: e_R = sin(angle) axis vanishes at 180 deg, so without it a
+      # flip commanded from rest would never start.
+      min_attitude_error: 0.5
 
     allocation:
       # NOMINAL per-rotor thrust range [f_min_nominal_n, F_max]; FLIP/INVERTED use [-eta_rev F_max, F_max].

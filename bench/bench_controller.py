@@ -1,0 +1,123 @@
+"""Controller step time: per-tick p50 / p99 of the MPC, ADRC, flip law, allocation and the whole tick.
+
+    python bench/bench_controller.py [--episodes 3] [--solver qpoases] [--scenario exp2]
+
+Flies the controller core in closed loop on the plant core at 100 Hz (no ROS) and times every tick
+with time.perf_counter inside BtcController.step. Scenario exp2 (default) covers every phase: hover,
+a 50 N hit with the flip forced by risk 1.0, inverted hover, a second hit flipping back upright,
+NOMINAL again. Sections are timed only on the ticks where they run (MPC and ADRC laws in NOMINAL; the
+flip law in FLIP/INVERTED; the ESO update, timed with ADRC, every tick; allocation every tick).
+Target (issue 4): whole tick p99 <= 0.5 ms on the 2-core development machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in ("btc_dynamics_sim", "btc_controller"):
+    sys.path.insert(0, str(ROOT / "src" / pkg))
+
+from btc_controller.controller import BtcController, RiskSample, StateEstimate  # noqa: E402
+from btc_controller.params import QP_SOLVERS, load_controller_params  # noqa: E402
+from btc_controller.supervisor import Mode  # noqa: E402
+from btc_dynamics_sim.params import load_vehicle_params  # noqa: E402
+from btc_dynamics_sim.plant import Impulse, Plant, arm_centre_point_body_m  # noqa: E402
+
+TARGET_P99_S = 0.5e-3
+
+
+def scenario(name: str, vp):
+    """(duration s, impulses, risk(t)) of a benchmark flight."""
+    arm = arm_centre_point_body_m(vp, 1)
+    if name == "hover":
+        return 10.0, [], lambda t: 0.0
+    if name == "exp1":
+        return 10.0, [Impulse((0, 0, 10.0), arm, 5.0, 0.1)], lambda t: 0.0
+    hits = [Impulse((0, 0, 50.0), arm, 5.0, 0.1), Impulse((0, 0, 50.0), arm, 8.0, 0.1)]
+    return 11.0, hits, lambda t: 1.0 if (5.0 <= t < 6.5 or t >= 8.0) else 0.0
+
+
+def fly(cp, vp, name: str):
+    seconds, impulses, risk = scenario(name, vp)
+    plant = Plant(vp)
+    plant.reset(plant.hover_state((0.0, 0.0, 2.0), 0.0))
+    for imp in impulses:
+        plant.schedule_impulse(imp)
+    ctl = BtcController(cp, vp)
+    rows = []
+    for _ in range(round(seconds / cp.dt_s)):
+        st = plant.state
+        t = st.t_s
+        out = ctl.step(t, StateEstimate(t, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s),
+                       RiskSample(t, risk(t)), ((0.0, 0.0, 2.0), 0.0))
+        s = out.section_times
+        rows.append((int(out.mode), out.step_time_s, s.mpc_s, s.adrc_s, s.flip_s, s.allocation_s,
+                     out.mpc_solve_time_s))
+        plant.step(out.rotor_speed_rad_s, cp.dt_s)
+    return np.array(rows), plant.outcome
+
+
+def line(label: str, ts_s: np.ndarray) -> str:
+    if ts_s.size == 0:
+        return f"  {label:<34} (not run)"
+    us = ts_s * 1e6
+    return (f"  {label:<34} n {us.size:6d}  p50 {np.percentile(us, 50):7.1f}  p99 {np.percentile(us, 99):7.1f}  "
+            f"max {us.max():8.1f} us")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 epilog="Prints one table; exit status 0 whether or not the target is met.")
+    ap.add_argument("--episodes", type=int, default=3, help="closed-loop flights to time (default 3)")
+    ap.add_argument("--scenario", choices=("exp2", "exp1", "hover"), default="exp2")
+    ap.add_argument("--solver", choices=QP_SOLVERS, help="MPC QP solver (default: the YAML's)")
+    ap.add_argument("--no-gc", action="store_true", help="disable the garbage collector while timing")
+    args = ap.parse_args(argv)
+    cp = load_controller_params()
+    if args.solver:
+        cp = dataclasses.replace(cp, mpc=dataclasses.replace(cp.mpc, solver=args.solver))
+    vp = load_vehicle_params()
+    fly(cp, vp, "hover")  # warm-up: imports, casadi JIT-free first calls, caches
+    if args.no_gc:
+        gc.disable()
+    parts = []
+    for _ in range(args.episodes):
+        rows, outcome = fly(cp, vp, args.scenario)
+        parts.append(rows)
+    gc.enable()
+    r = np.concatenate(parts)
+    mode = r[:, 0].astype(int)
+    nominal = mode == Mode.NOMINAL
+    flip = (mode == Mode.FLIP) | (mode == Mode.INVERTED)
+    print(f"controller step time: scenario {args.scenario}, {args.episodes} episode(s), {len(r)} ticks, "
+          f"solver {cp.mpc.solver} (N = {cp.mpc.horizon_steps}, dt = {cp.mpc.dt_s} s), "
+          f"{platform.processor() or platform.machine()}, python {platform.python_version()}"
+          f"{', gc off' if args.no_gc else ''}, load average {os.getloadavg()[0]:.2f} (2 cores: above ~1 the "
+          f"timings include preemption by other processes)")
+    print(line("MPC (solve() incl. bounds, check)", r[nominal, 2]))
+    print(line("  of which the QP evaluation", r[nominal, 6]))
+    print(line("ADRC (thrust map, TD/NLSEF, ESO)", r[nominal, 3]))
+    print(line("ESO update only (FLIP/INVERTED)", r[flip, 3]))
+    print(line("flip law (Algorithm 1, Hopf)", r[flip, 4]))
+    print(line("allocation (signed mix)", r[:, 5]))
+    print(line("whole tick, NOMINAL", r[nominal, 1]))
+    print(line("whole tick, FLIP/INVERTED", r[flip, 1]))
+    print(line("whole tick, all", r[:, 1]))
+    p99 = float(np.percentile(r[:, 1], 99))
+    verdict = "meets" if p99 <= TARGET_P99_S else "MISSES"
+    print(f"whole-tick p99 {p99 * 1e3:.3f} ms {verdict} the {TARGET_P99_S * 1e3:.1f} ms target; "
+          f"last flight outcome: crashed={outcome.crashed}, peak tilt {np.degrees(outcome.peak_tilt_rad):.0f} deg")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
