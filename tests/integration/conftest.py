@@ -47,6 +47,12 @@ class RosProbe:
         self.node.create_subscription(msg_type, topic, box.append, qos)
         return box
 
+    def wait_for_publishers(self, *topics: str, timeout_s: float = 30.0) -> None:
+        """Until every topic has a publisher on the graph, then a little more for endpoint matching."""
+        for topic in topics:
+            self.spin_until(lambda t=topic: self.node.count_publishers(t) > 0, timeout_s, f"a publisher on {topic}")
+        self.spin_for(0.3)
+
     def wait_for_subscriber(self, publisher, timeout_s: float = 15.0) -> None:
         self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout_s,
                         f"a subscriber on {publisher.topic_name}")

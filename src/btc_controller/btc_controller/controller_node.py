@@ -194,8 +194,11 @@ class ControllerNode(Node):
         out = self.ctrl.step(now_s, est, self.risk, self.setpoint)
         self.publish(now_s, out)
         if out.mode != self.last_mode:
-            log = self.get_logger().warn if out.mode in (Mode.FAILSAFE, Mode.DEGRADED) else self.get_logger().info
-            log(f"mode {Mode(out.mode).name} at t = {now_s:.3f} s: {out.mode_cause}")
+            text = f"mode {Mode(out.mode).name} at t = {now_s:.3f} s: {out.mode_cause}"
+            if out.mode in (Mode.FAILSAFE, Mode.DEGRADED):  # rclpy: one severity per call site
+                self.get_logger().warn(text)
+            else:
+                self.get_logger().info(text)
             self.last_mode = out.mode
 
     def publish(self, now_s: float, out: ControllerOutput) -> None:
