@@ -47,21 +47,23 @@ class Experiment:
 EXPERIMENTS = {"exp1": Experiment("Exp 1", 10.0), "exp2": Experiment("Exp 2", 50.0)}
 
 
-def graph_with_recorder(graph: GraphSpec, bag: Path) -> GraphSpec:
+def graph_with_recorder(graph: GraphSpec, bag: Path, topics: list[str] | None = None) -> GraphSpec:
+    params = {"output_dir": str(bag), "use_sim_time": True}
+    if topics:
+        params["topics"] = list(topics)
     recorder = NodeSpec(name="recorder", package="btc_bringup", executable="recorder",
-                        params_files=("btc_bringup:config/btc_bringup.yaml",),
-                        parameters={"output_dir": str(bag), "use_sim_time": True})
+                        params_files=("btc_bringup:config/btc_bringup.yaml",), parameters=params)
     return GraphSpec(nodes=(recorder, *graph.nodes), use_sim_time=graph.use_sim_time)
 
 
 def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: float, wall_timeout_s: float,
-                   verbose: bool = True) -> Path:
+                   verbose: bool = True, record_topics: list[str] | None = None) -> Path:
     """Run one experiment through the graph; returns the bag directory."""
     bag = out_dir / exp.name.lower().replace(" ", "")
     if bag.exists():
         raise FileExistsError(f"{bag} exists; choose another --out or remove it")
     vp = load_vehicle_params()
-    launcher = Launcher(graph_with_recorder(graph, bag), out_dir / "logs" / bag.name, verbose=verbose)
+    launcher = Launcher(graph_with_recorder(graph, bag, record_topics), out_dir / "logs" / bag.name, verbose=verbose)
     with launcher:
         node = rclpy.create_node("btc_demo")
         try:
@@ -81,7 +83,7 @@ def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: fl
             if not fut.done() or not fut.result().accepted:
                 raise LaunchError(f"impulse not accepted: {fut.result().message if fut.done() else 'no answer'}")
             deadline = time.monotonic() + wall_timeout_s
-            with tqdm(total=t_end_s, desc=f"{exp.name} sim time", unit="s", disable=not verbose,
+            with tqdm(total=t_end_s, desc=f"{exp.name} sim time", unit="s", disable=not verbose, mininterval=1.0,
                       bar_format="{l_bar}{bar}| {n:.2f}/{total:.1f} s [{elapsed}]") as bar:
                 while clock["t"] < t_end_s:
                     rclpy.spin_once(node, timeout_sec=0.05)
@@ -101,12 +103,14 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=10.0, help="sim seconds per experiment (default: %(default)s)")
     ap.add_argument("--wall-timeout", type=float, default=600.0, help="wall seconds per experiment before failing")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="graph parameter override")
+    ap.add_argument("--without", action="append", default=[], metavar="NODE",
+                    help="leave a node out of the graph (e.g. risk_node: the controller then runs DEGRADED)")
     ap.add_argument("--no-animation", action="store_true", help="skip the Exp 2 GIF")
     args = ap.parse_args(argv)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    graph = load_graph(default_graph_path()).with_parameters(parse_set(args.set))
+    graph = load_graph(default_graph_path()).with_parameters(parse_set(args.set)).without(*args.without)
     vp = load_vehicle_params()
     sim = load_sim_node_params()
     hover_point = sim.initial_position_m
