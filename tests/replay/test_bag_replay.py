@@ -42,13 +42,15 @@ def mode_sequence(states) -> list[int]:
     return seq
 
 
-def start_graph_without_sim(launch_node, bag: Path, gate_timeout_s: float):
+def start_graph_without_sim(ros, launch_node, bag: Path, gate_timeout_s: float):
     risk = launch_node("btc_frontend", "risk_node", parameters={"use_sim_time": True})
     ctrl = launch_node("btc_controller", "controller_node",
                        parameters={"use_sim_time": True, "node.sync_risk": True})
+    # The probe must hear the outputs from the first message on: wait for them before replaying.
+    ros.wait_for_publishers("/btc/risk", "/btc/motor_cmd", "/btc/controller_state")
     replay = launch_node("btc_bringup", "replay", parameters={
         "bag": str(bag), "topics": INPUTS, "mode": "lockstep", "gate_timeout_s": gate_timeout_s,
-        "wait_for_subscribers": ["/btc/odom", "/clock"], "start_delay_s": 1.0})
+        "wait_for_subscribers": ["/btc/odom", "/clock"], "min_subscribers": 2, "start_delay_s": 1.0})
     return risk, ctrl, replay
 
 
@@ -66,7 +68,7 @@ def test_replay_into_risk_and_controller_reproduces_recorded_outputs(ros, launch
     risks = ros.collect(RiskEstimate, "/btc/risk", 2000)
     cmds = ros.collect(MotorCommands, "/btc/motor_cmd", 2000)
     states = ros.collect(ControllerState, "/btc/controller_state", 2000)
-    risk, ctrl, replay = start_graph_without_sim(launch_node, FIXTURE, gate_timeout_s=5.0)
+    risk, ctrl, replay = start_graph_without_sim(ros, launch_node, FIXTURE, gate_timeout_s=5.0)
     ros.spin_until(lambda: replay.poll() is not None, 240.0, "the replay to finish")
     ros.spin_for(0.5)
     assert replay.poll() == 0, replay.output()
@@ -119,7 +121,7 @@ def test_corrupted_bag_drives_failure_modes_never_invalid_commands(ros, launch_n
     spans = corrupt(FIXTURE, bag)
     cmds = ros.collect(MotorCommands, "/btc/motor_cmd", 2000)
     states = ros.collect(ControllerState, "/btc/controller_state", 2000)
-    risk, ctrl, replay = start_graph_without_sim(launch_node, bag, gate_timeout_s=0.2)
+    risk, ctrl, replay = start_graph_without_sim(ros, launch_node, bag, gate_timeout_s=0.2)
     ros.spin_until(lambda: replay.poll() is not None, 240.0, "the replay to finish")
     ros.spin_for(0.5)
     assert replay.poll() == 0, replay.output()

@@ -16,6 +16,7 @@ class RecorderParams:
 
     def __post_init__(self):
         require(len(self.topics) > 0, "topics", "must list at least one topic")
+        require(self.min_subscribers >= 1, "min_subscribers", "must be >= 1")
         for t in self.topics:
             require(t.startswith("/"), "topics", f"'{t}' is not an absolute topic name")
 
@@ -30,7 +31,8 @@ class ReplayParams:
     gate_topic: str  # lockstep: the answer topic (header.stamp == step stamp)
     gate_type: str  # message type of gate_topic
     gate_timeout_s: float  # lockstep: wall seconds to wait for an answer before going on
-    wait_for_subscribers: tuple[str, ...]  # do not start before these topics have a subscriber
+    wait_for_subscribers: tuple[str, ...]  # do not start before these topics have min_subscribers subscribers
+    min_subscribers: int  # e.g. 2 for /btc/odom when replaying into risk_node and controller_node
     start_delay_s: float  # wall seconds after the subscribers appeared
     linger_s: float  # wall seconds to stay up after the last message
 
@@ -40,3 +42,4 @@ class ReplayParams:
         require(self.gate_timeout_s > 0, "gate_timeout_s", "must be > 0")
         require(self.start_delay_s >= 0 and self.linger_s >= 0, "linger_s", "delays must be >= 0")
         require(len(self.topics) > 0, "topics", "must list at least one topic")
+        require(self.min_subscribers >= 1, "min_subscribers", "must be >= 1")

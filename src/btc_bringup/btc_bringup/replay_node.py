@@ -64,7 +64,8 @@ class Replay(Node):
         self.answered.add(_stamp_ns(msg))
 
     def subscribers_ready(self) -> bool:
-        return all(self.pubs[t].get_subscription_count() > 0 for t in self.p.wait_for_subscribers if t in self.pubs)
+        return all(self.pubs[t].get_subscription_count() >= self.p.min_subscribers
+                   for t in self.p.wait_for_subscribers if t in self.pubs)
 
     def pump(self) -> None:
         if self.finished_at is not None:

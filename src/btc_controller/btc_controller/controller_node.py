@@ -24,8 +24,10 @@ import time
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 
 from btc_dynamics_sim.node_common import (
     control_qos,
@@ -76,9 +78,14 @@ class ControllerNode(Node):
         self.create_subscription(RiskEstimate, "/btc/risk", self.on_risk, cq)
         self.create_subscription(PoseStamped, "/btc/setpoint", self.on_setpoint, status_qos())
         self.create_service(CommandFlip, "/btc/command_flip", self.on_command_flip)
-        self.create_timer(self.dt, self.on_watchdog)
+        if self.get_parameter("use_sim_time").value:
+            # Sim time: check on every /clock message. A ROS-time timer only wakes when rcl notices the
+            # clock jump, which misses ticks when sim time runs faster than real time.
+            self.create_subscription(Clock, "/clock", lambda m: self.on_watchdog(stamp_to_s(m.clock)), cq)
+        else:
+            self.create_timer(self.dt, self.on_watchdog)
         if self.np.sync_risk:
-            self.create_timer(0.005, self.on_sync_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.005, self.on_sync_timeout, clock=RclClock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"controller at {self.cp.rate_hz:.0f} Hz, flipping "
             f"{'enabled' if self.cp.supervisor.flip_enabled else 'disabled'}, "
@@ -115,6 +122,8 @@ class ControllerNode(Node):
         if stamp_s - self.last_tick_stamp_s < self.dt - _EPS_S:
             self.last_estimate = est  # faster than the control rate: keep the newest, tick on schedule
             return
+        if self.pending is not None:
+            self.answer_pending_without_risk("newer odometry arrived")
         if self.waiting_for_risk(stamp_s):
             self.pending, self.pending_since = est, time.monotonic()
             return
@@ -146,13 +155,17 @@ class ControllerNode(Node):
 
     def on_sync_timeout(self) -> None:
         if self.pending is not None and time.monotonic() - self.pending_since > self.np.risk_sync_timeout_s:
-            self.sync_misses += 1
-            self.get_logger().warn(
-                f"no risk for t = {self.pending.stamp_s - self.dt:.3f} s after {self.np.risk_sync_timeout_s:.2f} s"
-                + ("; not waiting for risk until it is back" if self.sync_misses >= self.np.risk_sync_max_misses
-                   else ""))
-            est, self.pending = self.pending, None
-            self.tick(est)
+            self.answer_pending_without_risk(f"no risk after {self.np.risk_sync_timeout_s:.2f} s")
+
+    def answer_pending_without_risk(self, why: str) -> None:
+        """A tick waiting for its risk is answered with the risk we have (counted as a sync miss)."""
+        self.sync_misses += 1
+        self.get_logger().warn(
+            f"risk for t = {self.pending.stamp_s - self.dt:.3f} s missing ({why})"
+            + ("; not waiting for risk until it is back" if self.sync_misses >= self.np.risk_sync_max_misses
+               else ""))
+        est, self.pending = self.pending, None
+        self.tick(est)
 
     def on_setpoint(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self.np.frame_world:
@@ -175,10 +188,11 @@ class ControllerNode(Node):
         self.get_logger().info(f"flip to eta {request.target_eta}: {response.message}")
         return response
 
-    def on_watchdog(self) -> None:
+    def on_watchdog(self, now_s: float | None = None) -> None:
         if self.last_estimate is None:
             return
-        now_s = stamp_to_s(self.get_clock().now().to_msg())
+        if now_s is None:
+            now_s = stamp_to_s(self.get_clock().now().to_msg())
         if self.last_estimate.stamp_s > self.last_tick_stamp_s + _EPS_S and self.pending is None:
             if now_s - self.last_tick_stamp_s >= self.dt - _EPS_S:
                 self.tick(self.last_estimate)  # a faster odometry stream: tick on the newest sample
