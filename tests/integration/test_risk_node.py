@@ -17,7 +17,7 @@ import pytest
 import torch
 from nav_msgs.msg import Odometry
 
-from btc_dynamics_sim.node_common import control_qos, status_qos
+from btc_dynamics_sim.node_common import status_qos
 from btc_frontend.dataset import load_episodes
 from btc_frontend.model_file import load_model_file
 from btc_frontend.window import NS, offline_risk_trace
@@ -65,9 +65,11 @@ def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node
 
     node = launch_node("btc_frontend", "risk_node", parameters={"model_path": str(MODEL)})
     got: list[RiskEstimate] = ros.collect(RiskEstimate, "/btc/risk", status_qos())
-    pub_odom = ros.node.create_publisher(Odometry, "/btc/odom", control_qos())
+    # Depth 10 on the test's writers: a reliable keep-last-1 writer may overwrite a sample not yet acknowledged.
+    pub_odom = ros.node.create_publisher(Odometry, "/btc/odom", status_qos())
     pub_state = ros.node.create_publisher(ControllerState, "/btc/controller_state", status_qos())
-    ros.wait_for_subscriber(pub_odom, 60.0)
+    ros.spin_until(lambda: pub_odom.get_subscription_count() > 0 or not node.alive(), 60.0, "risk_node's subscription")
+    assert node.alive(), node.output()
     ros.wait_for_subscriber(pub_state, 30.0)
     ros.spin_until(lambda: ros.node.count_publishers("/btc/risk") > 0, 30.0, "the /btc/risk publisher")
     ros.spin_for(0.3)
@@ -91,7 +93,10 @@ def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node
         if int(stamps[k]) in exp_stamps:
             # Lockstep once the node answers: wait for this stamp's risk before sending the next tick.
             n_expected_so_far += 1
-            ros.spin_until(lambda n=n_expected_so_far: len(got) >= n, 10.0, f"risk for tick {k}")
+            try:
+                ros.spin_until(lambda n=n_expected_so_far: len(got) >= n, 10.0, f"risk for tick {k}")
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}; got {len(got)} risks; node log:\n{node.output()[-3000:]}") from exc
         else:
             t_end = time.monotonic() + 0.005
             ros.spin_for(max(0.0, t_end - time.monotonic()))

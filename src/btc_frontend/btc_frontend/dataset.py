@@ -261,7 +261,10 @@ def build_windows(eps: EpisodeSet, episodes: np.ndarray, window_steps: int, stri
         t_end.append(t[k[keep]])
         label.append(lab[keep])
         base += len(r)
-    cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))
+
+    def cat(a, dt):
+        return np.concatenate(a).astype(dt) if a else np.zeros(0, dt)
+
     return WindowSet(
         rows=np.concatenate(rows) if rows else np.zeros((0, N_CHANNELS)),
         newest=cat(newest, np.int64), episode=cat(episode, np.int64), t_end_s=cat(t_end, np.float64),
@@ -274,4 +277,5 @@ def describe(eps: EpisodeSet) -> dict:
     loc = np.isfinite(eps.meta["loc_time_s"])
     return {"episodes": eps.n_episodes, "ticks": eps.n_ticks,
             "impulse_episodes": int(np.sum(kind == "impulse")), "free_episodes": int(np.sum(kind == "free")),
-            "loc_episodes": int(loc.sum()), "config": json.loads(eps.config_json or "{}").get("name", "")}
+            "loc_episodes": int(loc.sum()), "seeds": sorted(int(v) for v in np.unique(eps.meta["seed"])),
+            "generator": json.loads(eps.config_json or "{}").get("name", "")}

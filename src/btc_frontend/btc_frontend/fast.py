@@ -4,8 +4,8 @@ Eager torch runs the 100-step GRU in ~1.5 ms per window on this CPU (per-op disp
 1); ONNX Runtime runs the same graph in well under 0.1 ms (bench/bench_predictor.py). A window's hidden
 states start from zero at its oldest sample, so a sliding one-step GRU update would compute a different
 model; the full window is evaluated every tick instead. On construction the graph is checked against the
-eager reference on probe windows (|difference| <= 1e-5 in probability, and in logit relative to max(1, |logit|)), so a file whose
-ONNX graph does not match its weights is refused.
+eager reference on probe windows (|difference| <= 1e-5 in probability, and in logit relative to
+max(1, |logit|)), so a file whose ONNX graph does not match its weights is refused.
 """
 
 from __future__ import annotations
@@ -63,7 +63,8 @@ class FastRiskPredictor:
         """Largest fast-vs-eager difference over probe windows spread around the model's normalisation."""
         m = self.loaded.model
         rng = np.random.default_rng(seed)
-        z = rng.standard_normal((n_probe, self.window_steps, N_CHANNELS)) * np.linspace(0.5, 4.0, n_probe)[:, None, None]
+        scale = np.linspace(0.5, 4.0, n_probe)[:, None, None]
+        z = rng.standard_normal((n_probe, self.window_steps, N_CHANNELS)) * scale
         x = (z * m.feature_std.numpy() + m.feature_mean.numpy()).astype(np.float32)
         logit, prob = self.logit_and_probability(x)
         with torch.inference_mode():

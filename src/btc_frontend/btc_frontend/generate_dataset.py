@@ -8,14 +8,16 @@ controller (``btc_controller.controller.BtcController``, with ``supervisor.flip_
 hard hit really loses control) reads the plant state at t_k and answers with its command, eta and its
 ESO disturbances d_k; the plant (``btc_dynamics_sim.plant.Plant``) then integrates 10 ms with that
 command. The controller gets a risk sample stamped t_(k-1) (value 0: with flipping disabled the risk
-only keeps the risk stream fresh). Tick k's row is (state at t_k, d_k, eta_k) (features.py). An episode
+only keeps the risk stream fresh, so the supervisor stays NOMINAL instead of DEGRADED; the control law
+is the same in both). Tick k's row is (state at t_k, d_k, eta_k) (features.py). An episode
 ends at its planned duration or at the first tick at or after loss of control.
 
 Sampling (config/btc_frontend.yaml, section ``generate_dataset``): impulse episodes sweep the impact
 magnitude, application point (along each arm or anywhere on the airframe disc), direction (from below,
-oblique, lateral), duration and start time; impulse-free flights have small random gusts (through the
-plant's impulse mechanism) and setpoint manoeuvres; every episode starts near hover at 1-3 m with
-noise on position, attitude, velocity and rates, at a random heading. Episode i is a fixed function of
+oblique, lateral), duration (a share at the paper's 0.1 s, the rest uniform) and start time;
+impulse-free flights have small random gusts (through the plant's impulse mechanism) and setpoint
+manoeuvres; every episode starts near hover at 1-3 m with noise on position, attitude, velocity and
+rates, at a random heading. Episode i is a fixed function of
 (seed, i), so shards are reproducible and a run can resume: shards already on disk are skipped.
 Runs shards on a process pool (default: every CPU core) and reports episodes per second.
 """
@@ -26,7 +28,9 @@ import argparse
 import json
 import math
 import os
+import shutil
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
@@ -129,8 +133,9 @@ def sample_episode(gp: GeneratorParams, vp: VehicleParams, base_seed: int, episo
             point_kind = f"arm{arm}"
             x, y, _ = _uniform(rng, gp.arm_fraction) * vp.rotor_positions_body_m[arm - 1]
             point = (float(x), float(y), float(rng.uniform(-gp.point_z_max_m, gp.point_z_max_m)))
-        impulse = Impulse(tuple(force), point, start_s=_uniform(rng, gp.impulse_start_s),
-                          duration_s=_uniform(rng, gp.impulse_duration_s))
+        duration_s = (gp.impulse_duration_mode_s if rng.uniform() < gp.impulse_duration_mode_fraction
+                      else _uniform(rng, gp.impulse_duration_s))
+        impulse = Impulse(tuple(force), point, start_s=_uniform(rng, gp.impulse_start_s), duration_s=duration_s)
         duration = max(duration, impulse.end_s + gp.min_time_after_impulse_s)
     with_gusts = kind == "free" or rng.uniform() < gp.impulse_episode_gust_probability
     gusts = _gusts(rng, gp, vp, duration) if with_gusts else ()
@@ -175,20 +180,18 @@ def run_episode(spec: EpisodeSpec, plant: Plant, controller) -> tuple[dict[str, 
     t_s = np.zeros(n)
     p, q, d = np.zeros((n, 3)), np.zeros((n, 4)), np.zeros((n, 3))
     eta = np.zeros(n, dtype=np.int8)
-    risk = None
     not_nominal = 0
     k = 0
     for k in range(n):
         st = plant.state
         t = k * TICK_PERIOD_S
         out = controller.step(t, StateEstimate(t, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s),
-                              risk, spec.setpoint_at(t))
+                              (t - TICK_PERIOD_S, 0.0), spec.setpoint_at(t))
         t_s[k], p[k], q[k], d[k], eta[k] = t, st.p_world_m, st.q_wxyz, out.disturbance, out.eta
         not_nominal += int(out.mode != 0)
         if plant.outcome.loc_time_s is not None or plant.outcome.crashed:
             break
         plant.step(out.rotor_speed_rad_s, TICK_PERIOD_S)
-        risk = (t, 0.0)
     k += 1
     o = plant.outcome
     imp = spec.impulse
@@ -229,6 +232,9 @@ _WORKER: dict = {}
 def _worker_init(gp_dict: dict, controller_config: str | None) -> None:
     # One plant and one controller per process (the QP is built once); numerics single-threaded.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # The QP solver's C library prints its licence banner on stdout in every process: workers print nothing.
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
     from btc_controller.controller import BtcController
     from btc_controller.params import load_controller_params
 
@@ -263,7 +269,8 @@ def generate(out: str | Path, episodes: int, seed: int, workers: int, shard_size
              controller_config: str | None = None, single_file: bool = False, quiet: bool = False) -> dict:
     """Write ``episodes`` episodes as shards under ``out`` (or one file); returns counts and episodes/s."""
     out = Path(out)
-    shard_dir = out.with_name(out.name + ".shards") if single_file else out
+    # One file: shards go to a scratch directory next to nothing under version control, merged at the end.
+    shard_dir = Path(tempfile.mkdtemp(prefix="btc_frontend_shards_")) if single_file else out
     shard_dir.mkdir(parents=True, exist_ok=True)
     config_json = generation_config(gp, seed, controller_config)
     stamp = shard_dir / "generator.json"
@@ -292,6 +299,7 @@ def generate(out: str | Path, episodes: int, seed: int, workers: int, shard_size
                  episodes_per_s=stats["episodes"] / elapsed if stats["episodes"] else 0.0)
     if single_file:
         save_episodes(out, load_episodes(shard_dir))
+        shutil.rmtree(shard_dir)
         stats["file"] = str(out)
     eps = load_episodes(out)
     stats["total_episodes"] = eps.n_episodes
@@ -303,7 +311,8 @@ def generate(out: str | Path, episodes: int, seed: int, workers: int, shard_size
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="generate_dataset", description=__doc__.split("\n\n")[0],
-                                 epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, help="output directory of shards (or file with --single-file)")
     ap.add_argument("--episodes", type=int, required=True, help="number of episodes (ids 0..N-1)")
     ap.add_argument("--seed", type=int, default=0, help="base seed: episode i is a fixed function of (seed, i)")
@@ -311,7 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--shard-size", type=int, default=20, help="episodes per shard file (the unit of resuming)")
     ap.add_argument("--config", default=None, help="btc_frontend.yaml to read the generate_dataset section from")
     ap.add_argument("--controller-config", default=None, help="btc_controller.yaml (default: the package's)")
-    ap.add_argument("--single-file", action="store_true", help="also merge the shards into the one file --out")
+    ap.add_argument("--single-file", action="store_true",
+                    help="write one file --out (shards in a scratch directory; not resumable)")
     ap.add_argument("--quiet", action="store_true")
     return ap
 

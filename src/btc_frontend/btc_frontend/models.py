@@ -5,7 +5,8 @@ within the horizon. The train-set standardisation (mean/std per channel) and the
 correction and a temperature, train.py) are buffers of the module, so a model file carries everything
 needed to go from features to a probability, and the exported ONNX graph does the same arithmetic.
 
-    z = (x - mean) / std
+    z = asinh((x - mean) / std)   (train-set standardisation; asinh keeps |z| < 1 linear and compresses the
+                                   10-100 sigma of an impact logarithmically instead of saturating the gates)
     GRU:      h_1..h_W = GRU(z)                       (one layer, hidden H)
     CNN-LSTM: h_1..h_W' = LSTM(maxpool(relu(conv1d(z))))   (reference [11] of the paper)
     attention (one head, additive, queried by the newest state h_W):
@@ -16,7 +17,7 @@ needed to go from features to a probability, and the exported ONNX graph does th
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import torch
 from torch import nn
@@ -39,6 +40,7 @@ class ModelConfig:
     conv_kernel: int = 5
     pool: int = 2
     horizon_s: float = 0.5
+    input_squash: str = "asinh"  # "asinh" or "none", applied to the standardised input
     n_channels: int = N_CHANNELS
     channels: tuple[str, ...] = CHANNELS
 
@@ -47,6 +49,8 @@ class ModelConfig:
             raise ValueError(f"architecture must be one of {ARCHITECTURES}, got {self.architecture!r}")
         if self.n_channels != N_CHANNELS or tuple(self.channels) != CHANNELS:
             raise ValueError(f"model input must be the {N_CHANNELS} channels {CHANNELS}, got {self.channels}")
+        if self.input_squash not in ("asinh", "none"):
+            raise ValueError(f"input_squash must be 'asinh' or 'none', got {self.input_squash!r}")
         if self.window_steps < 2 or self.stride < 1:
             raise ValueError("window_steps must be >= 2 and stride >= 1")
         object.__setattr__(self, "channels", tuple(self.channels))
@@ -62,9 +66,20 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
+        """Strict: every field must be present (a file must never pick up a default it was not trained with)."""
+        names = [f.name for f in fields(cls)]
+        missing, unknown = sorted(set(names) - set(d)), sorted(set(d) - set(names))
+        if missing or unknown:
+            raise ValueError(f"model config keys: missing {missing}, unknown {unknown}")
         d = dict(d)
-        d["channels"] = tuple(d.get("channels", CHANNELS))
+        d["channels"] = tuple(d["channels"])
         return cls(**d)
+
+
+def asinh(z: torch.Tensor) -> torch.Tensor:
+    """sign(z) log(|z| + sqrt(z^2 + 1)), written out: the ONNX exporter has no aten::asinh."""
+    a = torch.abs(z)
+    return torch.sign(z) * torch.log(a + torch.sqrt(a * a + 1.0))
 
 
 class TemporalAttention(nn.Module):
@@ -102,7 +117,10 @@ class RiskModel(nn.Module):
 
     def raw_logit(self, x: torch.Tensor) -> torch.Tensor:
         """Uncalibrated logit (B,) of raw feature windows x (B, W, 9): what training optimises."""
-        h = self.encode((x - self.feature_mean) / self.feature_std)
+        z = (x - self.feature_mean) / self.feature_std
+        if self.cfg.input_squash == "asinh":
+            z = asinh(z)
+        h = self.encode(z)
         context, _ = self.attention(h)
         return self.head(torch.cat([context, h[:, -1, :]], dim=-1)).squeeze(-1)
 

@@ -58,6 +58,8 @@ class GeneratorParams:
     free_fraction: float  # share of impulse-free flights (gusts and manoeuvres only)
     impulse_magnitude_n: Range
     impulse_duration_s: Range
+    impulse_duration_mode_s: float  # a share of the impacts lasts exactly this long (the paper's 0.1 s) ...
+    impulse_duration_mode_fraction: float  # ... this share; the rest is uniform in impulse_duration_s
     impulse_start_s: Range
     direction_weights: tuple[float, float, float]  # from below, oblique, lateral
     below_cone_rad: float  # "from below": within this angle of +z world
@@ -86,8 +88,9 @@ class GeneratorParams:
                   "below_cone_rad", "lateral_elevation_max_rad", "point_z_max_m", "gust_rate_hz",
                   "manoeuvre_step_xy_m", "manoeuvre_step_z_m", "manoeuvre_yaw_step_rad"):
             require(getattr(self, k) >= 0, k, "must be >= 0")
-        for k in ("free_fraction", "off_arm_fraction", "impulse_episode_gust_probability",
-                  "manoeuvre_probability_free", "manoeuvre_probability_impulse"):
+        require(self.impulse_duration_mode_s > 0, "impulse_duration_mode_s", "must be > 0")
+        for k in ("free_fraction", "off_arm_fraction", "impulse_duration_mode_fraction",
+                  "impulse_episode_gust_probability", "manoeuvre_probability_free", "manoeuvre_probability_impulse"):
             require(0 <= getattr(self, k) <= 1, k, "must be in [0, 1]")
         _range(self.impulse_magnitude_n, "impulse_magnitude_n", 0, 1000)
         _range(self.impulse_duration_s, "impulse_duration_s", 1e-3, 10)
@@ -112,6 +115,7 @@ class TrainParams:
     conv_channels: int
     conv_kernel: int
     pool: int
+    input_squash: str  # "asinh" (compress impact-sized standardised inputs) or "none"
     split_seed: int
     split_fractions: tuple[float, float, float]  # train, val, test (by episode)
     seed: int
@@ -123,6 +127,7 @@ class TrainParams:
     max_epochs: int
     patience: int  # epochs without a better validation loss before stopping
     negatives_per_positive: float  # negatives drawn afresh each epoch per positive window
+    class_weight_power: float  # pos_weight = (#neg / #pos of the epoch) ** power: 1 balanced, 0 unweighted
     max_positives_per_epoch: int
     val_negative_stride: int  # validation keeps every n-th negative window (weighted by n)
 
@@ -131,6 +136,7 @@ class TrainParams:
         require(self.window_steps >= 2, "window_steps", "must be >= 2")
         require(self.stride >= 1, "stride", "must be >= 1")
         require(self.horizon_s > 0, "horizon_s", "must be > 0")
+        require(self.input_squash in ("asinh", "none"), "input_squash", "must be 'asinh' or 'none'")
         for k in ("hidden_size", "attention_size", "conv_channels", "conv_kernel", "pool", "threads",
                   "batch_size", "max_epochs", "patience", "max_positives_per_epoch", "val_negative_stride"):
             require(getattr(self, k) >= 1, k, "must be >= 1")
@@ -140,6 +146,7 @@ class TrainParams:
         require(self.weight_decay >= 0, "weight_decay", "must be >= 0")
         require(self.grad_clip > 0, "grad_clip", "must be > 0")
         require(self.negatives_per_positive > 0, "negatives_per_positive", "must be > 0")
+        require(0 <= self.class_weight_power <= 1, "class_weight_power", "must be in [0, 1]")
 
 
 @dataclass(frozen=True)

@@ -7,13 +7,17 @@ Recipe (defaults in config/btc_frontend.yaml, section ``train``):
 - split by episode (dataset.split_of: a fixed function of the episode id), windows labelled by labels.py;
 - standardisation mean/std fitted on the training windows only, stored in the model;
 - each epoch: every positive training window (at most max_positives_per_epoch) and a fresh random draw of
-  negatives_per_positive times as many negatives; BCE-with-logits with pos_weight = #neg / #pos of the
-  epoch (class weighting: both classes weigh the same); Adam, gradient clipping;
+  r = negatives_per_positive times as many negatives; BCE-with-logits with class weighting
+  pos_weight = r ** class_weight_power (1: both classes weigh the same); Adam, gradient clipping;
 - early stopping on the validation loss (same class weighting, every val positive and every
   val_negative_stride-th negative weighted by the stride); the best epoch's weights are kept;
-- calibration on validation: balanced training shifts the logit by the log prior odds, so
-  prior_offset = log(#neg / #pos) of the training windows is subtracted (exact for the balanced
-  objective), then one temperature is fitted by minimising the unweighted validation NLL;
+- calibration on validation: subsampling negatives and weighting positives multiply the training odds
+  by pos_weight * N_neg / (r N_pos), so prior_offset = log(N_neg / N_pos) - (1 - power) log r (N of the
+  training windows) is subtracted from the logit, then one temperature is fitted by minimising the
+  validation NLL (natural class mix). The smaller that offset, the less a finite logit of a clear
+  positive is pulled down by it: a fully balanced objective (power 1, r = 8: offset 5.4) left the
+  model's clear positives at p ~ 0.5-0.7 (val recall at 0.8 of 12 %); r = 20 with power 0 (offset 2.4)
+  beat power 0.5 (offset 3.9) on validation Brier, PR-AUC and recall/precision at 0.8, hence the defaults;
 - deterministic from ``seed``: numpy and torch seeded, torch.use_deterministic_algorithms, fixed threads.
 """
 
@@ -25,16 +29,19 @@ import math
 import shlex
 import sys
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 from tqdm import tqdm
+
+from btc_dynamics_sim.params_io import dataclass_from_dict
 
 from . import metrics
 from .dataset import WindowSet, build_windows, describe, load_episodes, split_episodes
-from .model_file import save_model_file
+from .model_file import export_onnx, save_model_file
 from .models import ModelConfig, RiskModel, build_model, count_parameters
 from .params import TrainParams, load_train_params
 
@@ -50,7 +57,7 @@ def set_determinism(seed: int, threads: int) -> None:
 def model_config(p: TrainParams) -> ModelConfig:
     return ModelConfig(architecture=p.architecture, window_steps=p.window_steps, stride=p.stride,
                        hidden_size=p.hidden_size, attention_size=p.attention_size, conv_channels=p.conv_channels,
-                       conv_kernel=p.conv_kernel, pool=p.pool, horizon_s=p.horizon_s)
+                       conv_kernel=p.conv_kernel, pool=p.pool, horizon_s=p.horizon_s, input_squash=p.input_squash)
 
 
 def raw_logits(model: RiskModel, ws: WindowSet, sel: np.ndarray, batch: int = EVAL_BATCH) -> np.ndarray:
@@ -116,12 +123,13 @@ def train(data: str | Path, out: str | Path, p: TrainParams, quiet: bool = False
         raise SystemExit(f"need positive and negative windows in train and val (train: {n_pos} pos, {n_neg} neg)")
     cfg = model_config(p)
     model = build_model(cfg)
+    export_onnx(model)  # fail now, not after training, if the graph cannot be exported
     mean, std = tr.channel_moments(seed=p.seed)
     model.set_normalisation(mean, std)
     opt = torch.optim.Adam(model.parameters(), lr=p.learning_rate, weight_decay=p.weight_decay)
     val_sel, val_w = validation_subset(va, p.val_negative_stride)
     val_y = va.label[val_sel].astype(np.float64)
-    val_pos_weight = float(np.sum(val_w[val_y == 0]) / np.sum(val_w[val_y == 1]))
+    val_pos_weight = float(np.sum(val_w[val_y == 0]) / np.sum(val_w[val_y == 1])) ** p.class_weight_power
     pos_idx = np.flatnonzero(tr.label == 1)
     neg_idx = np.flatnonzero(tr.label == 0)
     info_data = describe(eps)
@@ -130,6 +138,7 @@ def train(data: str | Path, out: str | Path, p: TrainParams, quiet: bool = False
         f"({int(np.sum(va.label == 1))} positive); {cfg.architecture}: {count_parameters(model)} parameters")
 
     history = []
+    epoch_log_ratio: list[float] = []
     best = (math.inf, -1, None)
     for epoch in range(p.max_epochs):
         t_epoch = time.time()
@@ -138,7 +147,8 @@ def train(data: str | Path, out: str | Path, p: TrainParams, quiet: bool = False
         n_draw = min(len(neg_idx), int(round(p.negatives_per_positive * len(pos))))
         neg = rng.choice(neg_idx, size=n_draw, replace=False)
         batch_idx = rng.permutation(np.concatenate([pos, neg]))
-        pos_weight = torch.tensor(len(neg) / len(pos))
+        pos_weight = torch.tensor((len(neg) / len(pos)) ** p.class_weight_power)
+        epoch_log_ratio.append(math.log(len(neg) / len(pos)))
         total, seen = 0.0, 0
         bar = tqdm(range(0, len(batch_idx), p.batch_size), desc=f"epoch {epoch + 1}/{p.max_epochs}",
                    disable=quiet, leave=False, unit="batch")
@@ -151,7 +161,7 @@ def train(data: str | Path, out: str | Path, p: TrainParams, quiet: bool = False
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), p.grad_clip)
             opt.step()
-            total += float(loss) * len(sel)
+            total += loss.item() * len(sel)
             seen += len(sel)
             bar.set_postfix(loss=f"{total / seen:.4f}")
         logit = raw_logits(model, va, val_sel)
@@ -170,7 +180,9 @@ def train(data: str | Path, out: str | Path, p: TrainParams, quiet: bool = False
             break
     model.load_state_dict(best[2])
 
-    prior_offset = math.log(n_neg / n_pos)
+    # Training odds = natural odds x pos_weight x (positive / negative sampling fraction).
+    # With r negatives per positive in an epoch and pos_weight r^power that is log(#neg/#pos) - (1 - power) log r.
+    prior_offset = math.log(n_neg / n_pos) - (1.0 - p.class_weight_power) * float(np.mean(epoch_log_ratio))
     logit = raw_logits(model, va, val_sel)
     temperature = fit_temperature(logit - prior_offset, val_y, val_w)
     model.set_calibration(prior_offset, temperature)
@@ -183,7 +195,8 @@ def train(data: str | Path, out: str | Path, p: TrainParams, quiet: bool = False
         f"val Brier {calib['val_brier']:.4f}, ECE {calib['val_ece']:.4f}")
     info = {
         "command": command, "seed": p.seed, "train_params": asdict(p), "data": str(data), "dataset": info_data,
-        "windows": {"train": len(tr), "train_positive": n_pos, "val": len(va), "val_positive": int(np.sum(va.label == 1)),
+        "windows": {"train": len(tr), "train_positive": n_pos, "val": len(va),
+                    "val_positive": int(np.sum(va.label == 1)),
                     "split_episodes": {k: int(len(v)) for k, v in splits.items()}},
         "history": history, "best_epoch": best[1], "calibration": calib, "parameters": count_parameters(model),
         "train_seconds": time.time() - t_start, "torch": torch.__version__,
@@ -205,6 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--window-steps", type=int, help="override window_steps (20 with --stride 5: 50 ms variant)")
     ap.add_argument("--stride", type=int, help="override stride")
     ap.add_argument("--threads", type=int, help="override torch threads")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override any key of the train section (YAML value), e.g. --set hidden_size=64")
     ap.add_argument("--quiet", action="store_true")
     return ap
 
@@ -216,7 +231,12 @@ def main(argv: list[str] | None = None) -> int:
     overrides = {k: v for k, v in {"architecture": args.architecture, "seed": args.seed, "max_epochs": args.max_epochs,
                                    "window_steps": args.window_steps, "stride": args.stride,
                                    "threads": args.threads}.items() if v is not None}
-    p = replace(p, **overrides)
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set needs KEY=VALUE, got {item!r}")
+        overrides[key] = yaml.safe_load(value)
+    p = dataclass_from_dict(TrainParams, {**asdict(p), **overrides})
     info = train(args.data, args.out, p, quiet=args.quiet, command="train " + shlex.join(argv))
     print(json.dumps({"best_epoch": info["best_epoch"], **info["calibration"]}, indent=1))
     return 0

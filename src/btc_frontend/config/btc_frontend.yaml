@@ -23,12 +23,16 @@ generate_dataset:
     attitude_noise_rad: 0.03
     velocity_noise_m_s: 0.05
     rate_noise_rad_s: 0.05
-    free_fraction: 0.3
+    free_fraction: 0.25
     impulse_magnitude_n: [0.0, 80.0]
     impulse_duration_s: [0.02, 0.2]
+    # Half of the impacts last the paper's 0.1 s (its Exp 1 / Exp 2), the rest are uniform in
+    # impulse_duration_s: the paper's case is sampled densely, and the sweep still covers 20-200 ms.
+    impulse_duration_mode_s: 0.1
+    impulse_duration_mode_fraction: 0.5
     impulse_start_s: [1.5, 4.5]
     # Weights of the impact directions: from below (+z world), oblique, lateral.
-    direction_weights: [0.5, 0.3, 0.2]
+    direction_weights: [0.6, 0.25, 0.15]
     below_cone_rad: 0.2
     oblique_elevation_rad: [-0.5, 1.2]
     lateral_elevation_max_rad: 0.15
@@ -58,19 +62,25 @@ train:
     conv_channels: 32
     conv_kernel: 5
     pool: 2
+    # asinh of the standardised input: linear within ~1 sigma, logarithmic for the 10-100 sigma of an impact.
+    input_squash: asinh
     split_seed: 0
     split_fractions: [0.7, 0.15, 0.15]
     seed: 0
     threads: 1
     batch_size: 256
-    learning_rate: 0.003
+    learning_rate: 0.001
     weight_decay: 1.0e-5
     grad_clip: 1.0
-    max_epochs: 30
-    patience: 5
-    negatives_per_positive: 4.0
+    max_epochs: 40
+    patience: 8
+    # Class weighting: each epoch keeps every positive and 20 random negatives per positive (the natural
+    # ratio is ~230), and pos_weight = 20 ** class_weight_power on top (1: both classes weigh the same).
+    # Chosen on validation (Brier, PR-AUC, recall/precision at 0.8): power 0 over 0.5 and 1 (README).
+    negatives_per_positive: 20.0
+    class_weight_power: 0.0
     max_positives_per_epoch: 8000
-    val_negative_stride: 4
+    val_negative_stride: 8
 
 evaluate:
   ros__parameters:

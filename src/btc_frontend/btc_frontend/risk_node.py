@@ -1,0 +1,117 @@
+"""risk_node: the learned frontend on the ROS graph (thin shell around window.RiskPipeline + fast.py).
+
+Subscribes /btc/odom (nav_msgs/Odometry) and /btc/controller_state (btc_msgs/ControllerState, whose
+header.stamp is the odometry stamp it answered; disturbance_x/y/z and eta are read), pairs them by exact
+stamp, keeps the causal window and publishes /btc/risk (btc_msgs/RiskEstimate, header.stamp = the
+newest sample's stamp t_k) for every paired tick once the window is full. Invalid or out-of-order input
+is logged with the reason and restarts the window; nothing is published until the window is full again.
+
+Parameters (config/btc_frontend.yaml, section risk_node): model_path ('' = the shipped model
+<share>/btc_frontend/models/gru_attention.pt). A missing model file, or one that is not a 9-channel
+risk model, stops the node at start-up with exit status 2 and the reason.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+
+from btc_dynamics_sim.node_common import control_qos, load_node_parameters, run_node, status_qos, typed_parameters
+from btc_dynamics_sim.params_io import ParameterError
+from btc_msgs.msg import ControllerState, RiskEstimate
+
+from .fast import FastRiskPredictor
+from .model_file import MODEL_VERSION, ModelFileError, load_model_file
+from .params import PACKAGE, RiskNodeParams
+from .window import CtrlState, Odom, RiskPipeline, stamp_ns
+
+DEFAULT_MODEL = "gru_attention.pt"
+INPUT_QUEUE_DEPTH = 100
+
+
+def shipped_model_path() -> Path:
+    """The model installed with the package (share/btc_frontend/models/), or the source tree's."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        p = Path(get_package_share_directory(PACKAGE)) / "models" / DEFAULT_MODEL
+        if p.is_file():
+            return p
+    except Exception:  # not installed: fall back to the source tree
+        pass
+    return Path(__file__).resolve().parents[1] / "models" / DEFAULT_MODEL
+
+
+class RiskNode(Node):
+    def __init__(self):
+        super().__init__("risk_node", automatically_declare_parameters_from_overrides=True)
+        values = load_node_parameters(self, PACKAGE, "risk_node")
+        self.p: RiskNodeParams = typed_parameters(values, RiskNodeParams, exclude=())
+        path = Path(self.p.model_path) if self.p.model_path else shipped_model_path()
+        try:
+            self.model = load_model_file(path)
+            self.predictor = FastRiskPredictor(self.model)
+        except ModelFileError as exc:
+            raise ParameterError("model_path", str(exc)) from exc
+        cfg = self.model.config
+        self.pipeline = RiskPipeline(self.predictor, cfg.window_steps, cfg.stride, self.p.max_sample_gap_s,
+                                     self.p.max_pending)
+        self.model_name = f"{cfg.architecture} v{MODEL_VERSION}"
+        self.window_length_s = float(cfg.window_length_s)
+        self.window_samples = int(cfg.window_steps)
+        self.published = 0
+
+        # Inputs keep a queue (1 s), not "latest wins": the window needs every sample, and one dropped by a
+        # scheduling hiccup would restart it (1 s without risk). Depth is not part of QoS matching.
+        in_qos = status_qos()
+        in_qos.depth = INPUT_QUEUE_DEPTH
+        if self.p.best_effort_input:
+            in_qos.reliability = control_qos(best_effort=True).reliability
+        # Subscriptions first: a graph that waits for /btc/risk to appear then finds the inputs heard too.
+        self.create_subscription(Odometry, "/btc/odom", self.on_odom, in_qos)
+        self.create_subscription(ControllerState, "/btc/controller_state", self.on_state, in_qos)
+        self.pub = self.create_publisher(RiskEstimate, "/btc/risk", status_qos())
+        self.get_logger().info(
+            f"risk model {path} ({cfg.architecture}, {cfg.window_steps} samples x {cfg.stride * 10} ms, "
+            f"horizon {cfg.horizon_s:.2f} s); publishing /btc/risk once the window is full")
+
+    def on_odom(self, msg: Odometry) -> None:
+        pos, q = msg.pose.pose.position, msg.pose.pose.orientation
+        self.on_result(self.pipeline.add_odom(Odom(stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec),
+                                                np.array([pos.x, pos.y, pos.z]), np.array([q.w, q.x, q.y, q.z]))))
+
+    def on_state(self, msg: ControllerState) -> None:
+        d = np.array([msg.disturbance_x, msg.disturbance_y, msg.disturbance_z])
+        self.on_result(self.pipeline.add_ctrl(CtrlState(stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec), d,
+                                                     int(msg.eta))))
+
+    def on_result(self, result) -> None:
+        if result.reason:
+            # Two call sites, two throttles: a burst of bad input must not hide a gap (and vice versa).
+            if result.restarted and result.reason.startswith("gap"):
+                self.get_logger().warn(result.reason, throttle_duration_sec=1.0)
+            else:
+                self.get_logger().warn(result.reason, throttle_duration_sec=1.0)
+        if result.probability is None:
+            return
+        out = RiskEstimate()
+        out.header.stamp.sec, out.header.stamp.nanosec = divmod(result.stamp_ns, 1_000_000_000)
+        out.header.frame_id = self.p.frame_id
+        out.probability = float(result.probability)
+        out.model_name = self.model_name
+        out.window_length_s = self.window_length_s
+        out.window_samples = self.window_samples
+        self.pub.publish(out)
+        self.published += 1
+
+
+def main(args=None):
+    sys.exit(run_node(RiskNode, args))
+
+
+if __name__ == "__main__":
+    main()
