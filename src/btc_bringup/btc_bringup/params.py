@@ -16,7 +16,6 @@ class RecorderParams:
 
     def __post_init__(self):
         require(len(self.topics) > 0, "topics", "must list at least one topic")
-        require(self.min_subscribers >= 1, "min_subscribers", "must be >= 1")
         for t in self.topics:
             require(t.startswith("/"), "topics", f"'{t}' is not an absolute topic name")
 

@@ -81,7 +81,8 @@ class ControllerNode(Node):
         if self.get_parameter("use_sim_time").value:
             # Sim time: check on every /clock message. A ROS-time timer only wakes when rcl notices the
             # clock jump, which misses ticks when sim time runs faster than real time.
-            self.create_subscription(Clock, "/clock", lambda m: self.on_watchdog(stamp_to_s(m.clock)), cq)
+            # Every clock message is checked (a burst of them, e.g. from a replay, must not collapse into one).
+            self.create_subscription(Clock, "/clock", lambda m: self.on_watchdog(stamp_to_s(m.clock)), status_qos())
         else:
             self.create_timer(self.dt, self.on_watchdog)
         if self.np.sync_risk:
