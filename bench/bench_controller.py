@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import gc
+import json
 import os
 import platform
 import sys
@@ -81,6 +82,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", choices=("exp2", "exp1", "hover"), default="exp2")
     ap.add_argument("--solver", choices=QP_SOLVERS, help="MPC QP solver (default: the YAML's)")
     ap.add_argument("--no-gc", action="store_true", help="disable the garbage collector while timing")
+    ap.add_argument("--json", help="also write the p50/p99 of every part (us) to this file (bench/run_all.py)")
     args = ap.parse_args(argv)
     cp = load_controller_params()
     if args.solver:
@@ -112,6 +114,12 @@ def main(argv=None) -> int:
     print(line("whole tick, NOMINAL", r[nominal, 1]))
     print(line("whole tick, FLIP/INVERTED", r[flip, 1]))
     print(line("whole tick, all", r[:, 1]))
+    if args.json:
+        parts = {"mpc": r[nominal, 2], "adrc": r[nominal, 3], "flip": r[flip, 4], "allocation": r[:, 5],
+                 "total": r[:, 1]}
+        Path(args.json).write_text(json.dumps({k: {"p50_us": float(np.percentile(v, 50) * 1e6),
+                                                   "p99_us": float(np.percentile(v, 99) * 1e6), "n": int(v.size)}
+                                               for k, v in parts.items() if v.size}))
     p99 = float(np.percentile(r[:, 1], 99))
     verdict = "meets" if p99 <= TARGET_P99_S else "MISSES"
     print(f"whole-tick p99 {p99 * 1e3:.3f} ms {verdict} the {TARGET_P99_S * 1e3:.1f} ms target; "

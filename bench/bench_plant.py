@@ -13,6 +13,7 @@ nothing except an optional figure in bench/out/ (git-ignored) with --plot.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -83,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=1000.0, help="physics rate in Hz (default 1000)")
     ap.add_argument("--repeats", type=int, default=3, help="runs per case; the best is reported (default 3)")
     ap.add_argument("--plot", action="store_true", help="also write bench/out/bench_plant.png")
+    ap.add_argument("--json", help="also write the episode-steps/s of every path to this file (bench/run_all.py)")
     args = ap.parse_args(argv)
 
     vp = load_vehicle_params()
@@ -97,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         call_us = n * substeps / sps * 1e6  # wall time of one step(cmd, 0.01) call for all N episodes
         print(f"{name:<20} {sps:>16,.0f} {1e6 / sps:>16.2f} {sps / args.rate:>17.1f} {call_us:>10.0f}")
 
+    if args.json:
+        Path(args.json).write_text(json.dumps({name: {"n": n, "steps_per_s": sps} for name, n, sps in rows}))
     if args.plot:
         import matplotlib
 

@@ -41,6 +41,7 @@ class NodeSpec:
 class GraphSpec:
     nodes: tuple[NodeSpec, ...]
     use_sim_time: bool
+    settle_s: float = 0.0  # wall seconds after each node is up, so its subscriptions match before the next starts
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -80,8 +81,8 @@ def resolve_share_path(spec: str) -> Path:
 
 def load_graph(path: str | Path) -> GraphSpec:
     doc = yaml.safe_load(Path(path).read_text())
-    if not isinstance(doc, dict) or set(doc) - {"nodes", "use_sim_time"} or "nodes" not in doc:
-        raise ParameterError(str(path), "graph file needs 'nodes' (and optionally 'use_sim_time') only")
+    if not isinstance(doc, dict) or set(doc) - {"nodes", "use_sim_time", "settle_s"} or "nodes" not in doc:
+        raise ParameterError(str(path), "graph file needs 'nodes' (and optionally 'use_sim_time', 'settle_s') only")
     use_sim_time = bool(doc.get("use_sim_time", False))
     nodes = []
     for i, raw in enumerate(doc["nodes"]):
@@ -106,7 +107,10 @@ def load_graph(path: str | Path) -> GraphSpec:
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):
         raise ParameterError(str(path), f"duplicate node names in {names}")
-    return GraphSpec(nodes=tuple(nodes), use_sim_time=use_sim_time)
+    settle_s = float(doc.get("settle_s", 0.0))
+    if not 0.0 <= settle_s <= 10.0:
+        raise ParameterError("settle_s", "must be in [0, 10] s")
+    return GraphSpec(nodes=tuple(nodes), use_sim_time=use_sim_time, settle_s=settle_s)
 
 
 def default_graph_path() -> Path:

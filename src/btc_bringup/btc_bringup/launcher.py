@@ -71,6 +71,7 @@ class Launcher:
         self.procs[spec.name] = proc
         self.log(f"started {spec.name} (pid {proc.pid}): {' '.join(argv)}")
         self.wait_ready(spec, proc)
+        time.sleep(self.graph.settle_s)
         return proc
 
     def wait_ready(self, spec: NodeSpec, proc: NodeProcess) -> None:

@@ -3,12 +3,16 @@
 # Jazzy install. params_files entries 'pkg:path' are relative to that package's share directory.
 # For hardware, drop sim_node and start mocap_node (odometry from motion capture) + mavlink_bridge.
 use_sim_time: true
+# After each node is up, let DDS match its subscriptions before the next one starts (the lockstep sim
+# starts moving as soon as the controller answers; the risk node must already hear both of its inputs).
+settle_s: 0.2
 nodes:
   - name: sim_node
     package: btc_dynamics_sim
     executable: sim_node
     params_files: ["btc_dynamics_sim:config/btc_dynamics_sim.yaml"]
-    parameters: {lockstep: true}
+    # Start once risk_node and controller_node both listen to /btc/odom, plus 1 s for the rest to match.
+    parameters: {lockstep: true, lockstep_min_subscribers: 2, lockstep_start_delay_s: 1.0}
     ready_topics: [/clock, /btc/odom]
   - name: risk_node
     package: btc_frontend

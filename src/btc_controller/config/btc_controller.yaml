@@ -116,6 +116,27 @@ controller_node:
       # Fresh valid odometry for this long ends FAILSAFE (only during the descent phase).
       failsafe_recover_hold_s: 0.1
 
+# The geometric SE(3) baseline (Lee, Leok, McClamroch 2010) with forward-only rotors: what the safety
+# sweep compares BTC against (btc_controller.geometric_se3; no node runs it by default).
+geometric_se3:
+  ros__parameters:
+    rate_hz: 100.0
+    # F_d = -k_x e_x - k_v e_v + m g e3; M = -k_R e_R - k_W e_W + W x J W - J (...). Attitude: Lee et al.'s
+    # gains scaled by inertia (theirs: k_R = 8.81, k_W = 2.54 for J_xx = 0.082) except yaw, whose k_R / J_zz
+    # saturates this airframe's small yaw authority (z sags 0.8 m in a 1 rad turn). Position: k_x/m = 8,
+    # k_v/m = 4 (theirs 16 and 5.6 leave the position loop too close to the attitude loop here: a 10 N hit
+    # tilted 34 deg instead of 9); 1 m steps settle (2 %) in 2.1 s (x, no overshoot) and 1.3 s (z, 1.5 %).
+    k_x: [11.2, 11.2, 11.2]
+    k_v: [5.6, 5.6, 5.6]
+    k_r: [2.26, 2.35, 1.5]
+    k_w: [0.65, 0.68, 0.3]
+    # |e_x| cap (m) and the hemisphere guard on F_d: F_d,z >= fraction m g and tilt(F_d) <= tilt_max.
+    position_error_max_m: 2.0
+    thrust_z_min_fraction_of_weight: 0.3
+    tilt_max_rad: 0.6
+    # W_d from b3d' (F_d' from the model acceleration of the commanded thrust); W_d' = 0.
+    use_rate_feedforward: true
+
 mavlink_bridge:
   ros__parameters:
     # Empty: the installed btc_dynamics_sim config/btc_dynamics_sim.yaml (kf, eta_rev, omega_max of the

@@ -123,6 +123,8 @@ class SimNodeParams:
     odom_rate_hz: float
     lockstep: bool  # advance one control period only after the command for the latest state
     lockstep_timeout_s: float  # wall time to wait for a command before holding (and warning)
+    lockstep_min_subscribers: int  # lockstep: the first state goes out once /btc/odom has this many subscribers
+    lockstep_start_delay_s: float  # ... and this many wall seconds more (lets the rest of the graph match up)
     real_time_factor: float  # in real-time mode: sim seconds per wall second
     command_timeout_s: float  # sim time without a valid command before rotors are commanded to zero
     initial_position_m: Vec3
@@ -138,6 +140,8 @@ class SimNodeParams:
         ratio = self.physics_rate_hz / self.odom_rate_hz
         require(abs(ratio - round(ratio)) < 1e-9, "odom_rate_hz", "physics_rate_hz must be a multiple of it")
         require(self.lockstep_timeout_s > 0, "lockstep_timeout_s", "must be > 0")
+        require(self.lockstep_min_subscribers >= 0, "lockstep_min_subscribers", "must be >= 0")
+        require(self.lockstep_start_delay_s >= 0, "lockstep_start_delay_s", "must be >= 0")
         require(self.real_time_factor > 0, "real_time_factor", "must be > 0")
         require(self.command_timeout_s > 0, "command_timeout_s", "must be > 0")
         require(self.initial_position_m[2] >= 0, "initial_position_m", "z must be >= 0 (ground at z = 0)")

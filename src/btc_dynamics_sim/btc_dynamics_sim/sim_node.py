@@ -44,6 +44,7 @@ from .node_common import (
     stamp_to_s,
     status_qos,
     typed_parameters,
+    wall_time_s,
 )
 from .params import PACKAGE, SimNodeParams, VehicleParams
 from .params_io import dataclass_from_dict
@@ -114,7 +115,9 @@ class SimNode(Node):
         if self.p.lockstep:
             # Poll for the answer; the period only bounds re-publication, not the stepping rate.
             self.create_timer(self.p.lockstep_timeout_s, self.on_lockstep_timeout)
-            self.publish_state()
+            self.started = False
+            self.ready_since: float | None = None
+            self.start_timer = self.create_timer(0.02, self.on_lockstep_start)
         else:
             self.create_timer(self.dt_s / self.p.real_time_factor, self.on_realtime_tick)
             self.publish_state()
@@ -138,7 +141,8 @@ class SimNode(Node):
             self.command = speeds
             self.last_cmd_stamp_s = stamp_s
             self.last_valid_cmd_time_s = self.plant.state.t_s
-        if self.p.lockstep and abs(stamp_s - self.plant.state.t_s) < _STAMP_EPS_S and not self.answered:
+        if self.p.lockstep and self.started and abs(stamp_s - self.plant.state.t_s) < _STAMP_EPS_S \
+                and not self.answered:
             self.answered = True
             self.advance()
 
@@ -185,8 +189,20 @@ class SimNode(Node):
     def on_realtime_tick(self) -> None:
         self.advance()
 
+    def on_lockstep_start(self) -> None:
+        """The first state goes out once the graph listens (subscribers, then a settling delay)."""
+        if self.pub_odom.get_subscription_count() < self.p.lockstep_min_subscribers:
+            return
+        now = wall_time_s()
+        if self.ready_since is None:
+            self.ready_since = now
+        if now - self.ready_since >= self.p.lockstep_start_delay_s:
+            self.start_timer.cancel()
+            self.started = True
+            self.publish_state()
+
     def on_lockstep_timeout(self) -> None:
-        if not self.answered:
+        if self.started and not self.answered:
             self.get_logger().warn(f"lockstep: no command for t = {self.plant.state.t_s:.3f} s yet; re-publishing",
                                    throttle_duration_sec=5.0)
             self.publish_state()

@@ -31,6 +31,8 @@ sim_node:
     odom_rate_hz: 100.0
     lockstep: false
     lockstep_timeout_s: 2.0
+    lockstep_min_subscribers: 0
+    lockstep_start_delay_s: 0.0
     real_time_factor: 1.0
     command_timeout_s: 0.5
     initial_position_m: [0.0, 0.0, 2.0]

@@ -57,6 +57,7 @@ class RiskNode(Node):
             self.predictor = FastRiskPredictor(self.model)
         except ModelFileError as exc:
             raise ParameterError("model_path", str(exc)) from exc
+        self.get_logger().info(f"ONNX fast path vs weights at start-up: {self.predictor.startup_difference:.1e}")
         cfg = self.model.config
         self.pipeline = RiskPipeline(self.predictor, cfg.window_steps, cfg.stride, self.p.max_sample_gap_s,
                                      self.p.max_pending)

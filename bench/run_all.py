@@ -1,0 +1,126 @@
+#!/usr/bin/env python3
+"""`make bench`: run every bench/bench_*.py and print ONE table of the numbers that matter.
+
+    source tools/env.sh && python bench/run_all.py [--only controller predictor ...] [--timeout 900]
+
+Each script runs in its own process with --json (its own printout goes to bench/out/<script>.log) and
+the table is built from those files: controller tick p50/p99 per part and total, predictor tick p50/p99,
+plant steps/s single and batched, closed-loop core sim real-time factor, node-graph lockstep real-time
+factor, real-time-mode latency /btc/odom -> /btc/motor_cmd over DDS, and Monte Carlo throughput.
+Benchmarks never fail on timing; the exit status is 1 only if a script itself failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+BENCH = Path(__file__).resolve().parent
+OUT = BENCH / "out"
+
+
+def run(script: Path, timeout_s: float) -> tuple[dict | None, float, str]:
+    OUT.mkdir(parents=True, exist_ok=True)
+    js = OUT / f"{script.stem}.json"
+    js.unlink(missing_ok=True)
+    log = OUT / f"{script.stem}.log"
+    t0 = time.monotonic()
+    with log.open("w") as fh:
+        try:
+            rc = subprocess.run([sys.executable, str(script), "--json", str(js)], stdout=fh, stderr=subprocess.STDOUT,
+                                timeout=timeout_s, env={**os.environ, "MPLBACKEND": "Agg"}).returncode
+        except subprocess.TimeoutExpired:
+            return None, time.monotonic() - t0, f"timed out after {timeout_s:.0f} s (see {log})"
+    dt = time.monotonic() - t0
+    if rc != 0 or not js.exists():
+        return None, dt, f"exit {rc} (see {log})"
+    return json.loads(js.read_text()), dt, ""
+
+
+def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
+    """(metric, value / p50, p99) rows of one script's JSON."""
+    out = []
+    if name == "bench_controller":
+        labels = {"mpc": "MPC (NOMINAL ticks)", "adrc": "ADRC (NOMINAL ticks)", "flip": "flip law (FLIP/INVERTED)",
+                  "allocation": "allocation", "total": "whole tick"}
+        for k, label in labels.items():
+            if k in d:
+                out.append((f"controller tick: {label}", f"{d[k]['p50_us'] / 1e3:.3f} ms",
+                            f"{d[k]['p99_us'] / 1e3:.3f} ms"))
+    elif name == "bench_predictor":
+        for model, r in d.items():
+            out.append((f"predictor tick: {model}, ONNX fast path", f"{r['fast']['p50_ms']:.3f} ms",
+                        f"{r['fast']['p99_ms']:.3f} ms"))
+            out.append((f"predictor tick: {model}, node core (pair+window+model)", f"{r['node_core']['p50_ms']:.3f} ms",
+                        f"{r['node_core']['p99_ms']:.3f} ms"))
+    elif name == "bench_plant":
+        for path, r in d.items():
+            out.append((f"plant: {path} (1 kHz RK4)", f"{r['steps_per_s']:,.0f} steps/s", ""))
+    elif name == "bench_closed_loop":
+        labels = {"mpc_adrc_uni": "plant + MPC/ADRC", "btc_rule": "plant + BTC",
+                  "btc_learned": "plant + BTC + frontend"}
+        for k, r in d.items():
+            out.append((f"closed-loop core sim RTF: {labels.get(k, k)}", f"{r['real_time_factor']:.1f} x", ""))
+    elif name == "bench_graph":
+        ls, rt = d.get("lockstep", {}), d.get("realtime", {})
+        out.append(("node graph lockstep RTF (sim + risk + controller)",
+                    f"{ls['real_time_factor']:.2f} x" if "real_time_factor" in ls else ls.get("error", "-"), ""))
+        out.append(("real-time latency /btc/odom -> /btc/motor_cmd (DDS)",
+                    f"{rt['p50_ms']:.3f} ms" if "p50_ms" in rt else rt.get("error", "-"),
+                    f"{rt['p99_ms']:.3f} ms" if "p99_ms" in rt else ""))
+    elif name == "bench_monte_carlo":
+        out.append((f"Monte Carlo: controller-episodes/s ({d['workers']} workers, {d['mean_episode_s']:.1f} s "
+                    "episodes)", f"{d['runs_per_s']:.2f} /s", ""))
+        out.append((f"Monte Carlo: episodes/s, all {len(d['controllers'])} controllers",
+                    f"{d['episodes_per_s']:.3f} /s", ""))
+        out.append(("Monte Carlo: 10,000 controller-episodes", f"{d['minutes_per_10000_runs']:.1f} min", ""))
+        for c, r in d["controllers"].items():
+            out.append((f"Monte Carlo: {c} single-process episodes/s",
+                        f"{r['single_process_episodes_per_s']:.2f} /s", ""))
+    else:  # a bench script this table does not know yet: show its top-level numbers
+        for k, v in d.items():
+            if isinstance(v, (int, float)):
+                out.append((f"{name}: {k}", f"{v:g}", ""))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", help="run only these scripts (e.g. controller graph)")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per script before it is stopped")
+    args = ap.parse_args(argv)
+    order = ["bench_controller", "bench_predictor", "bench_plant", "bench_closed_loop", "bench_graph",
+             "bench_monte_carlo"]  # the table's order; scripts added later follow alphabetically
+    scripts = sorted(BENCH.glob("bench_*.py"), key=lambda p: (order.index(p.stem) if p.stem in order else 99, p.stem))
+    if args.only:
+        scripts = [s for s in scripts if s.stem.removeprefix("bench_") in args.only or s.stem in args.only]
+    table, failed = [], []
+    t_all = time.monotonic()
+    for s in scripts:
+        print(f"[bench] {s.name} ...", end=" ", flush=True)
+        data, dt, err = run(s, args.timeout)
+        print(f"{dt:.0f} s" + (f": FAILED, {err}" if err else ""), flush=True)
+        if err:
+            failed.append(s.name)
+            table.append((f"{s.stem}: FAILED", err, ""))
+        else:
+            table.extend(rows_for(s.stem, data))
+    w = max(len(r[0]) for r in table) + 2
+    print()
+    print(f"BTC benchmarks: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+          f"load average {os.getloadavg()[0]:.2f}, {time.monotonic() - t_all:.0f} s (logs in {OUT})")
+    print(f"{'metric':<{w}} {'p50 / value':>20} {'p99':>12}")
+    print("-" * (w + 34))
+    for metric, value, p99 in table:
+        print(f"{metric:<{w}} {value:>20} {p99:>12}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

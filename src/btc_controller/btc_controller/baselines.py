@@ -1,0 +1,118 @@
+"""The controllers the safety evaluation compares (no rclpy): BTC and the baselines it must beat.
+
+Each is a real controller with BtcController's ``step(now_s, estimate, risk, setpoint)``; where a
+variant is only a different setting of the BTC core, it is that core with ``dataclasses.replace``d
+parameters, not new code:
+
+| name            | controller                              | NOMINAL rotor range     | flips | risk input         |
+|-----------------|-----------------------------------------|-------------------------|-------|--------------------|
+| mpc_adrc_uni    | MPC + ADRC, rotors clamped >= 0         | [f_min, F_max]          | no    | fresh 0 (NOMINAL)  |
+| se3_uni         | geometric SE(3), Lee et al. 2010        | [0, F_max]              | no    | ignored            |
+| mpc_adrc_signed | MPC + ADRC, full signed per-rotor range | [-eta_rev F_max, F_max] | no    | fresh 0 (NOMINAL)  |
+| btc_learned     | BTC (MPC + ADRC, flip law, supervisor)  | [f_min, F_max]; flip: ± | yes   | learned frontend   |
+| btc_oracle      | BTC                                     | [f_min, F_max]; flip: ± | yes   | true future LOC    |
+| btc_rule        | BTC                                     | [f_min, F_max]; flip: ± | yes   | none: rule trigger |
+
+``risk input`` says what the evaluation feeds the supervisor (btc_bringup.safety_sweep does it):
+the learned frontend's probability of the previous tick's window, the oracle's 0/1 from a no-flip
+rollout of the same episode, or no risk stream at all (so the supervisor runs DEGRADED on its rule on
+tilt and tilt rate). mpc_adrc_signed is the strongest non-flipping use of reversible motors: where BTC
+beats it is where flipping, not merely reversing, pays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from btc_dynamics_sim.params import VehicleParams
+
+from .controller import BtcController, ControllerOutput
+from .geometric_se3 import GeometricSe3Controller, Se3Params
+from .params import ControllerParams
+
+RISK_ZERO = "zero"  # a fresh risk of 0 every tick: the supervisor stays NOMINAL (never DEGRADED)
+RISK_LEARNED = "learned"
+RISK_ORACLE = "oracle"
+RISK_NONE = "none"  # no risk stream: DEGRADED, the rule-based trigger decides
+RISK_IGNORED = "ignored"
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    label: str  # for figures and tables
+    risk_source: str
+    flips: bool
+    unidirectional: bool  # every rotor forward-only, whatever the mode
+
+
+VARIANTS: dict[str, Variant] = {v.name: v for v in (
+    Variant("mpc_adrc_uni", "MPC+ADRC unidirectional", RISK_ZERO, False, True),
+    Variant("se3_uni", "SE(3) geometric unidirectional", RISK_IGNORED, False, True),
+    Variant("mpc_adrc_signed", "MPC+ADRC signed, no flip", RISK_ZERO, False, False),
+    Variant("btc_learned", "BTC, learned risk", RISK_LEARNED, True, False),
+    Variant("btc_oracle", "BTC, oracle risk", RISK_ORACLE, True, False),
+    Variant("btc_rule", "BTC, rule trigger", RISK_NONE, True, False),
+)}
+CONTROLLER_NAMES = tuple(VARIANTS)
+
+
+def unidirectional_params(cp: ControllerParams) -> ControllerParams:
+    """(a) MPC + ADRC, forward-only rotors in NOMINAL and no flipping."""
+    return dataclasses.replace(
+        cp, supervisor=dataclasses.replace(cp.supervisor, flip_enabled=False),
+        allocation=dataclasses.replace(cp.allocation, nominal_allows_reversal=False))
+
+
+def signed_nominal_params(cp: ControllerParams) -> ControllerParams:
+    """(f) MPC + ADRC allowed the full signed per-rotor range, never flipping."""
+    return dataclasses.replace(
+        cp, supervisor=dataclasses.replace(cp.supervisor, flip_enabled=False),
+        allocation=dataclasses.replace(cp.allocation, nominal_allows_reversal=True))
+
+
+def btc_params(cp: ControllerParams) -> ControllerParams:
+    """(c)-(e) BTC: flipping enabled; the variants differ only in the risk they are fed."""
+    return dataclasses.replace(cp, supervisor=dataclasses.replace(cp.supervisor, flip_enabled=True))
+
+
+class ForwardOnly:
+    """A controller behind forward-only ESCs: every rotor command is clamped to >= 0.
+
+    With flipping disabled and forward-only NOMINAL allocation BtcController asks for reversal in one
+    corner only (resuming from a FAILSAFE while upside down, when its flip law takes over); a
+    unidirectional vehicle cannot do that, so the clamp states the hardware limit instead of trusting it.
+    """
+
+    def __init__(self, inner: BtcController):
+        self.inner = inner
+        self.cp = inner.cp
+        self.omega_max = inner.omega_max
+        self.kf = inner.vp.kf_n_s2_rad2
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, now_s: float, estimate, risk, setpoint) -> ControllerOutput:
+        out = self.inner.step(now_s, estimate, risk, setpoint)
+        if np.all(out.rotor_speed_rad_s >= 0.0):
+            return out
+        omega = np.maximum(out.rotor_speed_rad_s, 0.0)
+        return dataclasses.replace(out, rotor_speed_rad_s=omega, normalized=omega / self.omega_max,
+                                   thrust_n=self.kf * omega * omega)
+
+
+def build_controller(name: str, cp: ControllerParams, vp: VehicleParams, se3: Se3Params):
+    """The controller of variant ``name`` (see VARIANTS) from the packages' base parameters."""
+    if name not in VARIANTS:
+        raise ValueError(f"unknown controller '{name}' (known: {', '.join(CONTROLLER_NAMES)})")
+    if name == "se3_uni":
+        return GeometricSe3Controller(se3, vp)
+    if name == "mpc_adrc_uni":
+        return ForwardOnly(BtcController(unidirectional_params(cp), vp))
+    if name == "mpc_adrc_signed":
+        return BtcController(signed_nominal_params(cp), vp)
+    return BtcController(btc_params(cp), vp)

@@ -1,0 +1,201 @@
+"""Geometric tracking controller on SE(3) (Lee, Leok, McClamroch, CDC 2010), unidirectional thrust. No rclpy.
+
+The baseline a normal quadrotor flies: forward-only rotors, no flip. With z up (their paper has z down):
+  e_x = x - x_d,  e_v = v - v_d;  F_d = -k_x e_x - k_v e_v + m g e3 + m x''_d         (eq. 11 analogue)
+  f = F_d . R e3, clamped >= 0 (the rotors cannot pull)                                 (eq. 11)
+  b3d = F_d / |F_d|;  b2d = b3d x b1d / |b3d x b1d|;  R_d = [b2d x b3d, b2d, b3d]       (Sec. III-A)
+  e_R = 1/2 (R_d^T R - R^T R_d)^vee;  e_W = W - R^T R_d W_d                             (eq. 10)
+  M = -k_R e_R - k_W e_W + W x J W - J (hat(W) R^T R_d W_d - R^T R_d W_d')              (eq. 12)
+b1d points along the setpoint heading. W_d = (R_d^T R_d')^vee comes from b3d' with F_d' estimated as
+-k_x e_v - k_v a, a the acceleration the commanded thrust gives (no accelerometer in the estimate);
+W_d' needs jerk and is taken as 0. Two practical guards (documented where they act): |e_x| is capped
+(a far setpoint must not ask for full tilt) and F_d keeps a minimum upward part and a tilt limit, so
+b3d stays on the upper hemisphere: a unidirectional vehicle never asks to be inverted. The wrench goes
+through the same prioritized allocator as BTC with each rotor in [0, F_max].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from btc_dynamics_sim.params import VehicleParams
+from btc_dynamics_sim.params_io import dataclass_from_dict, node_section, read_params_file, require
+from btc_dynamics_sim.rotations import euler_zyx_from_quat, quat_to_rot
+
+from .allocation import Allocator
+from .flip import attitude_error, rate_error, vee
+from .hopf import unit_vector_derivative
+from .params import Vec3, default_config_path
+from .supervisor import Mode
+
+SECTION = "geometric_se3"
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Se3Params:
+    """Gains and guards of the SE(3) baseline (section ``geometric_se3`` of btc_controller.yaml)."""
+
+    rate_hz: float
+    k_x: Vec3  # N/m
+    k_v: Vec3  # N s/m
+    k_r: Vec3  # N m / rad
+    k_w: Vec3  # N m s / rad
+    position_error_max_m: float
+    thrust_z_min_fraction_of_weight: float
+    tilt_max_rad: float
+    use_rate_feedforward: bool
+
+    def __post_init__(self):
+        require(math.isfinite(self.rate_hz) and self.rate_hz >= 10, "rate_hz", "must be >= 10")
+        for name in ("k_x", "k_v", "k_r", "k_w"):
+            require(all(math.isfinite(v) and v > 0 for v in getattr(self, name)), name, "all must be finite and > 0")
+        require(self.position_error_max_m > 0, "position_error_max_m", "must be > 0")
+        require(0 < self.thrust_z_min_fraction_of_weight <= 1, "thrust_z_min_fraction_of_weight", "must be in (0, 1]")
+        require(0 < self.tilt_max_rad < math.pi / 2, "tilt_max_rad", "must be in (0, pi/2)")
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def load_se3_params(path: str | Path | None = None) -> Se3Params:
+    """The ``geometric_se3`` section of btc_controller.yaml (default: the package's own)."""
+    return dataclass_from_dict(Se3Params, node_section(read_params_file(path or default_config_path()), SECTION))
+
+
+def desired_force(e_x, e_v, k_x, k_v, mass_kg: float, g_m_s2: float, accel_ref=None) -> np.ndarray:
+    """F_d = -k_x e_x - k_v e_v + m g e3 + m x''_d (Lee et al. eq. 11, z up)."""
+    f = -np.asarray(k_x) * e_x - np.asarray(k_v) * e_v + mass_kg * g_m_s2 * E3
+    return f if accel_ref is None else f + mass_kg * np.asarray(accel_ref)
+
+
+def limit_desired_force(f_d, df_d, fz_min_n: float, tilt_max_rad: float):
+    """Keep F_d on the upper hemisphere: F_d,z >= fz_min and tilt(F_d) <= tilt_max (clipped parts: F_d' = 0)."""
+    f = np.array(f_d, dtype=float)
+    df = np.array(df_d, dtype=float)
+    if f[2] < fz_min_n:
+        f[2] = fz_min_n
+        df[2] = 0.0
+    horiz = math.hypot(f[0], f[1])
+    limit = f[2] * math.tan(tilt_max_rad)
+    if horiz > limit:
+        f[0] *= limit / horiz
+        f[1] *= limit / horiz
+        df[0] = df[1] = 0.0
+    return f, df
+
+
+def desired_attitude(b3d, db3d, b1d) -> tuple[np.ndarray, np.ndarray]:
+    """R_d = [b2d x b3d, b2d, b3d] with b2d = b3d x b1d / |b3d x b1d|, and R_d' for a constant b1d."""
+    b1d = np.asarray(b1d, dtype=float)
+    b2d, db2d = unit_vector_derivative(np.cross(b3d, b1d), np.cross(db3d, b1d))
+    b1 = np.cross(b2d, b3d)
+    db1 = np.cross(db2d, b3d) + np.cross(b2d, db3d)
+    return np.column_stack([b1, b2d, b3d]), np.column_stack([db1, db2d, db3d])
+
+
+def lee_moment(e_r, e_w, w_body, inertia_diag, k_r, k_w, rot, rot_d, w_d, dw_d=None) -> np.ndarray:
+    """M = -k_R e_R - k_W e_W + W x J W - J (hat(W) R^T R_d W_d - R^T R_d W_d') (Lee et al. eq. 12)."""
+    j = np.asarray(inertia_diag, dtype=float)
+    w = np.asarray(w_body, dtype=float)
+    rtrd = rot.T @ rot_d
+    w_d_body = rtrd @ w_d
+    ff = np.cross(w, w_d_body)
+    if dw_d is not None:
+        ff = ff - rtrd @ dw_d
+    return -np.asarray(k_r) * e_r - np.asarray(k_w) * e_w + np.cross(w, j * w) - j * ff
+
+
+@dataclass(frozen=True)
+class Se3Output:
+    """What one tick commands; the fields the sweep and the nodes read share BtcController's names."""
+
+    rotor_speed_rad_s: np.ndarray  # (4,) >= 0
+    thrust_n: np.ndarray  # (4,) per-rotor, >= 0
+    normalized: np.ndarray  # (4,) in [0, 1]
+    collective_thrust_n: float
+    moment_body_nm: np.ndarray  # (3,) achieved by the allocation
+    force_desired_world_n: np.ndarray
+    attitude_error: np.ndarray  # e_R
+    rate_error_rad_s: np.ndarray  # e_W
+    mode: Mode  # always NOMINAL: this controller has one law
+    eta: int  # always +1
+    disturbance: np.ndarray  # (3,) zeros: no observer
+    step_time_s: float
+
+
+class GeometricSe3Controller:
+    """Lee et al.'s SE(3) controller with forward-only rotors; ``step`` has BtcController's signature."""
+
+    def __init__(self, params: Se3Params, vehicle_params: VehicleParams):
+        self.params, self.vp = params, vehicle_params
+        self.dt = params.dt_s
+        self.m = vehicle_params.mass_kg
+        self.g = vehicle_params.gravity_m_s2
+        self.inertia = np.asarray(vehicle_params.inertia_diag_kg_m2, dtype=float)
+        self.allocator = Allocator(vehicle_params, sign_iterations=1)
+        self.f_max = vehicle_params.max_thrust_per_rotor_n
+        self.reset()
+
+    def reset(self) -> None:
+        self._setpoint = None
+        self._thrust_n = self.m * self.g
+
+    def step(self, now_s: float, estimate, risk=None, setpoint=None) -> Se3Output:
+        """One tick. ``estimate``: StateEstimate-like (p, v, q, w); ``risk`` is ignored (nothing to trigger)."""
+        t0 = time.perf_counter()
+        prm = self.params
+        p = np.asarray(estimate.p_world_m, dtype=float)
+        v = np.asarray(estimate.v_world_m_s, dtype=float)
+        q = np.asarray(estimate.q_wxyz, dtype=float)
+        w = np.asarray(estimate.w_body_rad_s, dtype=float)
+        rot = quat_to_rot(q / math.sqrt(float(q @ q)))
+        if setpoint is not None:
+            pos, yaw = (setpoint.position_m, setpoint.yaw_rad) if hasattr(setpoint, "yaw_rad") else setpoint
+            self._setpoint = (np.asarray(pos, dtype=float), float(yaw))
+        elif self._setpoint is None:  # hold where it started
+            self._setpoint = (p.copy(), float(euler_zyx_from_quat(q)[2]))
+        p_ref, yaw_ref = self._setpoint
+        e_x = p - p_ref
+        n_ex = math.sqrt(float(e_x @ e_x))
+        capped = n_ex > prm.position_error_max_m
+        if capped:  # a far setpoint must not demand more than hover-and-tilt can give
+            e_x *= prm.position_error_max_m / n_ex
+        f_d = desired_force(e_x, v, prm.k_x, prm.k_v, self.m, self.g)
+        if prm.use_rate_feedforward:
+            accel = (self._thrust_n / self.m) * rot[:, 2] - self.g * E3
+            df_d = (0.0 if capped else -np.asarray(prm.k_x) * v) - np.asarray(prm.k_v) * accel
+        else:
+            df_d = np.zeros(3)
+        f_d, df_d = limit_desired_force(f_d, df_d, prm.thrust_z_min_fraction_of_weight * self.m * self.g,
+                                        prm.tilt_max_rad)
+        b3d, db3d = unit_vector_derivative(f_d, df_d)
+        rot_d, drot_d = desired_attitude(b3d, db3d, (math.cos(yaw_ref), math.sin(yaw_ref), 0.0))
+        w_d = vee(rot_d.T @ drot_d)
+        e_r = attitude_error(rot, rot_d)
+        e_w = rate_error(rot, rot_d, w, w_d)
+        moment = lee_moment(e_r, e_w, w, self.inertia, prm.k_r, prm.k_w, rot, rot_d, w_d)
+        thrust = max(0.0, float(f_d @ rot[:, 2]))  # unidirectional: no pulling
+        mixed = self.allocator.mix((thrust, *moment), 0.0, self.f_max)
+        self._thrust_n = float(mixed.wrench_achieved[0])
+        omega = np.maximum(mixed.rotor_speed_rad_s, 0.0)  # forward-only ESCs (exact 0 never goes negative)
+        return Se3Output(
+            rotor_speed_rad_s=omega,
+            thrust_n=mixed.thrust_n,
+            normalized=omega / self.vp.omega_max_rad_s,
+            collective_thrust_n=self._thrust_n,
+            moment_body_nm=mixed.wrench_achieved[1:].copy(),
+            force_desired_world_n=f_d,
+            attitude_error=e_r,
+            rate_error_rad_s=e_w,
+            mode=Mode.NOMINAL,
+            eta=1,
+            disturbance=np.zeros(3),
+            step_time_s=time.perf_counter() - t0,
+        )
