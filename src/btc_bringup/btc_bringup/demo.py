@@ -53,10 +53,6 @@ def graph_with_recorder(graph: GraphSpec, bag: Path, topics: list[str] | None = 
         params["topics"] = list(topics)
     recorder = NodeSpec(name="recorder", package="btc_bringup", executable="recorder",
                         params_files=("btc_bringup:config/btc_bringup.yaml",), parameters=params)
-    # The lockstep sim must also wait for the recorder, which subscribes to /btc/odom too.
-    sim = graph.node("sim_node")
-    graph = graph.with_parameters({"sim_node": {
-        "lockstep_min_subscribers": int(sim.parameters.get("lockstep_min_subscribers", 0)) + 1}})
     return GraphSpec(nodes=(recorder, *graph.nodes), use_sim_time=graph.use_sim_time, settle_s=graph.settle_s)
 
 

@@ -11,8 +11,7 @@ nodes:
     package: btc_dynamics_sim
     executable: sim_node
     params_files: ["btc_dynamics_sim:config/btc_dynamics_sim.yaml"]
-    # Start once risk_node and controller_node both listen to /btc/odom, plus 1 s for the rest to match.
-    parameters: {lockstep: true, lockstep_min_subscribers: 2, lockstep_start_delay_s: 1.0}
+    parameters: {lockstep: true}
     ready_topics: [/clock, /btc/odom]
   - name: risk_node
     package: btc_frontend
