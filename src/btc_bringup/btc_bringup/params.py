@@ -34,6 +34,7 @@ class ReplayParams:
     min_subscribers: int  # e.g. 2 for /btc/odom when replaying into risk_node and controller_node
     start_delay_s: float  # wall seconds after the subscribers appeared
     linger_s: float  # wall seconds to stay up after the last message
+    clock_pacing_s: float  # lockstep: wall seconds after each /clock message before the next message
 
     def __post_init__(self):
         require(self.mode in ("timed", "lockstep"), "mode", "must be 'timed' or 'lockstep'")
@@ -42,3 +43,4 @@ class ReplayParams:
         require(self.start_delay_s >= 0 and self.linger_s >= 0, "linger_s", "delays must be >= 0")
         require(len(self.topics) > 0, "topics", "must list at least one topic")
         require(self.min_subscribers >= 1, "min_subscribers", "must be >= 1")
+        require(0 <= self.clock_pacing_s < 1, "clock_pacing_s", "must be in [0, 1) s")

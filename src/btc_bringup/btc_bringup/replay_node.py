@@ -57,6 +57,7 @@ class Replay(Node):
         self.wait_started = 0.0
         self.started = False
         self.finished_at: float | None = None
+        self.resume_at = 0.0
         self.create_timer(0.001, self.pump)
         self.get_logger().info(f"replaying {sorted(self.types)} from {self.p.bag} ({self.p.mode})")
 
@@ -78,6 +79,8 @@ class Replay(Node):
                 return
             self.started = True
             time.sleep(self.p.start_delay_s)  # let the subscribers' matching settle
+        if time.monotonic() < self.resume_at:
+            return
         budget = time.monotonic() + 0.02
         while time.monotonic() < budget:
             if self.waiting_for is not None:
@@ -104,6 +107,11 @@ class Replay(Node):
                     time.sleep(min(delay, 0.02))
             self.pubs[rec.topic].publish(rec.data)
             self.sent += 1
+            if self.p.mode == "lockstep" and rec.topic == "/clock" and self.p.clock_pacing_s > 0:
+                # Let the nodes see each clock tick (their watchdogs) before the next: a burst of /clock
+                # with no odometry in between would otherwise be handled after the next odometry.
+                self.resume_at = time.monotonic() + self.p.clock_pacing_s
+                return
             if self.p.mode == "lockstep" and rec.topic == self.p.step_topic:
                 self.waiting_for = _stamp_ns(deserialize_message(rec.data, self.step_cls))
                 self.wait_started = time.monotonic()

@@ -29,6 +29,7 @@ replay:
     min_subscribers: 1
     start_delay_s: 0.5
     linger_s: 0.5
+    clock_pacing_s: 0.003
 
 # safety_sweep (btc_bringup.safety_sweep): Monte Carlo survival of BTC against the baselines. Defaults of
 # the command-line tool; every list below is one axis of the factorial design (episodes = the product of
