@@ -28,7 +28,7 @@ from btc_dynamics_sim.params_io import dataclass_from_dict, node_section, read_p
 from btc_dynamics_sim.rotations import euler_zyx_from_quat, quat_to_rot
 
 from .allocation import Allocator
-from .flip import attitude_error, rate_error, vee
+from .flip import attitude_error, limit_desired_acceleration, rate_error, vee
 from .hopf import unit_vector_derivative
 from .params import Vec3, default_config_path
 from .supervisor import Mode
@@ -76,19 +76,10 @@ def desired_force(e_x, e_v, k_x, k_v, mass_kg: float, g_m_s2: float, accel_ref=N
 
 
 def limit_desired_force(f_d, df_d, fz_min_n: float, tilt_max_rad: float):
-    """Keep F_d on the upper hemisphere: F_d,z >= fz_min and tilt(F_d) <= tilt_max (clipped parts: F_d' = 0)."""
-    f = np.array(f_d, dtype=float)
-    df = np.array(df_d, dtype=float)
-    if f[2] < fz_min_n:
-        f[2] = fz_min_n
-        df[2] = 0.0
-    horiz = math.hypot(f[0], f[1])
-    limit = f[2] * math.tan(tilt_max_rad)
-    if horiz > limit:
-        f[0] *= limit / horiz
-        f[1] *= limit / horiz
-        df[0] = df[1] = 0.0
-    return f, df
+    """Keep F_d on the upper hemisphere: F_d,z >= fz_min and tilt(F_d) <= tilt_max (clipped parts: F_d' = 0).
+
+    The same cone limit as the flip law's (it is scale-free, so force or acceleration alike)."""
+    return limit_desired_acceleration(f_d, df_d, fz_min_n, tilt_max_rad)
 
 
 def desired_attitude(b3d, db3d, b1d) -> tuple[np.ndarray, np.ndarray]:
