@@ -101,3 +101,48 @@ def launch_node(tmp_path):
     yield _start
     for proc in reversed(started):
         proc.stop()
+
+
+# ---------------------------------------------------------------- module-scoped variants
+# For suites that keep one node process (and one probe) for a whole module or class, e.g. the
+# property-based fuzz suite, where starting a node per example would dominate the run time.
+
+
+@pytest.fixture(scope="module")
+def ros_module():
+    """Like ``ros``, shared by every test of a module (rclpy initialised once for the module)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init()
+    node = rclpy.create_node(f"test_probe_{int(time.monotonic() * 1e6) % 1_000_000}")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    yield RosProbe(node, executor)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+@pytest.fixture(scope="module")
+def launch_node_module(tmp_path_factory):
+    """Like ``launch_node`` with module lifetime: nodes started through it are stopped after the module
+    (or earlier with their own ``stop()``); logs and overrides go to a per-module temporary directory."""
+    from btc_bringup.processes import NodeProcess, resolve_executable, ros_args
+
+    tmp = tmp_path_factory.mktemp("nodes")
+    started: list = []
+
+    def _start(package: str, executable: str, name: str | None = None, params_files=(), parameters=None,
+               remaps=None, namespace: str = "btc") -> NodeProcess:
+        name = name or executable
+        exe = resolve_executable(package, executable)
+        argv = [str(exe), *ros_args(name, params_files, parameters, remaps, tmp / f"overrides-{len(started)}",
+                                    namespace=namespace)]
+        proc = NodeProcess(name, argv, tmp / f"{name}-{len(started)}.log").start()
+        started.append(proc)
+        return proc
+
+    yield _start
+    for proc in reversed(started):
+        proc.stop()

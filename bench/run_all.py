@@ -6,7 +6,9 @@
 Each script runs in its own process with --json (its own printout goes to bench/out/<script>.log) and
 the table is built from those files: controller tick p50/p99 per part and total, predictor tick p50/p99,
 plant steps/s single and batched, closed-loop core sim real-time factor, node-graph lockstep real-time
-factor, real-time-mode latency /btc/odom -> /btc/motor_cmd over DDS, and Monte Carlo throughput.
+factor, real-time-mode latency /btc/odom -> /btc/motor_cmd over DDS, Monte Carlo throughput, and the soak
+(the real-time graph under 2x CPU load: spurious FAILSAFE / DEGRADED, tick jitter, RSS growth; a 2-min soak
+here, `python bench/bench_soak.py` alone runs the 10 min of issue 12).
 Benchmarks never fail on timing; the exit status is 1 only if a script itself failed.
 """
 
@@ -25,6 +27,9 @@ BENCH = Path(__file__).resolve().parent
 OUT = BENCH / "out"
 
 
+EXTRA_ARGS = {"bench_soak": ["--minutes", "2"]}  # keep `make bench` short; the soak alone defaults to 10 min
+
+
 def run(script: Path, timeout_s: float) -> tuple[dict | None, float, str]:
     OUT.mkdir(parents=True, exist_ok=True)
     js = OUT / f"{script.stem}.json"
@@ -33,7 +38,8 @@ def run(script: Path, timeout_s: float) -> tuple[dict | None, float, str]:
     t0 = time.monotonic()
     with log.open("w") as fh:
         try:
-            rc = subprocess.run([sys.executable, str(script), "--json", str(js)], stdout=fh, stderr=subprocess.STDOUT,
+            rc = subprocess.run([sys.executable, str(script), "--json", str(js), *EXTRA_ARGS.get(script.stem, [])],
+                                stdout=fh, stderr=subprocess.STDOUT,
                                 timeout=timeout_s, env={**os.environ, "MPLBACKEND": "Agg"}).returncode
         except subprocess.TimeoutExpired:
             return None, time.monotonic() - t0, f"timed out after {timeout_s:.0f} s (see {log})"
@@ -83,6 +89,18 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
         for c, r in d["controllers"].items():
             out.append((f"Monte Carlo: {c} single-process episodes/s",
                         f"{r['single_process_episodes_per_s']:.2f} /s", ""))
+    elif name == "bench_soak":
+        m, ld = d["minutes"], d["load"]
+        out.append((f"soak {m:.0f} min at {ld}x load: spurious FAILSAFE / DEGRADED entries",
+                    f"{d['failsafe_entries']} / {d['degraded_entries']}", ""))
+        ia = d["motor_cmd_interarrival"]
+        out.append((f"soak: motor_cmd inter-arrival ({d['skipped_ticks']} ticks skipped)",
+                    f"{ia.get('p50_ms', float('nan')):.2f} ms", f"{ia.get('p99_ms', float('nan')):.2f} ms"))
+        la = d["latency_odom_to_cmd"]
+        out.append(("soak: latency odom -> motor_cmd", f"{la.get('p50_ms', float('nan')):.2f} ms",
+                    f"{la.get('p99_ms', float('nan')):.2f} ms"))
+        growth = ", ".join(f"{k.removesuffix('_node')} {r['growth_mb']:+.1f}" for k, r in d["rss"].items())
+        out.append(("soak: RSS growth (MB)", growth, ""))
     else:  # a bench script this table does not know yet: show its top-level numbers
         for k, v in d.items():
             if isinstance(v, (int, float)):
@@ -96,7 +114,7 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per script before it is stopped")
     args = ap.parse_args(argv)
     order = ["bench_controller", "bench_predictor", "bench_plant", "bench_closed_loop", "bench_graph",
-             "bench_monte_carlo"]  # the table's order; scripts added later follow alphabetically
+             "bench_monte_carlo", "bench_soak"]  # the table's order; scripts added later follow alphabetically
     scripts = sorted(BENCH.glob("bench_*.py"), key=lambda p: (order.index(p.stem) if p.stem in order else 99, p.stem))
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in args.only or s.stem in args.only]

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.rosbag2 import WriterError
 
 from btc_common.node_common import load_node_parameters, run_node, typed_parameters
 from btc_common.params_io import ParameterError
@@ -42,8 +43,11 @@ class Recorder(Node):
         out = Path(self.p.output_dir)
         if out.exists():
             raise ParameterError("output_dir", f"{out} exists already (a bag is never overwritten)")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        self.writer = BagWriter(out)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            self.writer = BagWriter(out)
+        except (OSError, WriterError) as exc:
+            raise ParameterError("output_dir", f"cannot create the bag {out}: {exc}") from exc
         self.counts: dict[str, int] = {}
         self.pending = {self.resolve_topic_name(t) for t in self.p.topics}
         self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)

@@ -19,9 +19,11 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rosbags.rosbag2 import ReaderError
 
 from btc_common.node_common import control_qos, load_node_parameters, run_node, typed_parameters
 from btc_common.odometry import stamp_to_ns
@@ -39,7 +41,7 @@ class Replay(Node):
         self.p: ReplayParams = typed_parameters(values, ReplayParams)
         if not self.p.bag:
             raise ParameterError("bag", "must name the bag directory to replay")
-        available = bag_topics(self.p.bag)
+        available = _bag_topics_or_error(self.p.bag)
         topics = [self.resolve_topic_name(t) for t in self.p.topics]
         self.step_topic = self.resolve_topic_name(self.p.step_topic)
         missing = [t for t in topics if t not in available]
@@ -52,7 +54,10 @@ class Replay(Node):
         if self.p.mode == "lockstep":
             if self.step_cls is None:
                 raise ParameterError("step_topic", f"{self.step_topic} is not among the replayed topics")
-            gate_type = import_message(self.p.gate_type)
+            try:
+                gate_type = import_message(self.p.gate_type)
+            except ValueError as exc:
+                raise ParameterError("gate_type", str(exc)) from exc
             self.create_subscription(gate_type, self.p.gate_topic, self.on_gate, control_qos())
         self.messages = read_bag(self.p.bag, list(self.types))
         self.sent = 0
@@ -121,6 +126,17 @@ class Replay(Node):
             if self.p.mode == "lockstep" and rec.topic == self.step_topic:
                 self.waiting_for = _stamp_ns(deserialize_message(rec.data, self.step_cls))
                 self.wait_started = time.monotonic()
+
+
+def _bag_topics_or_error(bag: str) -> dict[str, tuple[str, int]]:
+    """The bag's topics; a missing or unreadable bag is a ParameterError naming ``bag`` and the path."""
+    path = Path(bag)
+    if not path.exists():
+        raise ParameterError("bag", f"{path} does not exist")
+    try:
+        return bag_topics(path)
+    except (ReaderError, OSError) as exc:
+        raise ParameterError("bag", f"{path} is not a readable rosbag2 bag: {exc}") from exc
 
 
 def _stamp_ns(msg) -> int:

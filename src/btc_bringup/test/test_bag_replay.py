@@ -42,6 +42,22 @@ def mode_sequence(states) -> list[int]:
     return seq
 
 
+def last_stamp(bag: Path, topic: str, cls) -> float:
+    return max(stamp_to_s(deserialize_message(rec.data, cls).header.stamp) for rec in read_bag(bag, [topic]))
+
+
+def first_per_stamp(msgs, until_s: float) -> list:
+    """Messages in arrival order, the first one of each stamp, up to ``until_s``: what answered the replayed
+    inputs (a watchdog tick after the replay ended, stamped with the stopped clock, is not one of them)."""
+    seen, out = set(), []
+    for m in msgs:
+        t = round(stamp_to_s(m.header.stamp), 6)
+        if t <= until_s + 1e-9 and t not in seen:
+            seen.add(t)
+            out.append(m)
+    return out
+
+
 def start_graph_without_sim(ros, launch_node, bag: Path, gate_timeout_s: float):
     risk = launch_node("btc_frontend", "risk_node", parameters={"use_sim_time": True})
     ctrl = launch_node("btc_controller", "controller_node",
@@ -70,13 +86,16 @@ def test_replay_into_risk_and_controller_reproduces_recorded_outputs(ros, launch
     states = ros.collect(ControllerState, "/btc/controller_state", 2000)
     risk, ctrl, replay = start_graph_without_sim(ros, launch_node, FIXTURE, gate_timeout_s=5.0)
     ros.spin_until(lambda: replay.poll() is not None, 240.0, "the replay to finish")
-    ros.spin_for(0.5)
     assert replay.poll() == 0, replay.output()
     assert "0 gate time-outs" in replay.output(), replay.output()[-2000:]
 
     rec_risk = recorded("/btc/risk", RiskEstimate)
     rec_cmd = recorded("/btc/motor_cmd", MotorCommands)
     rec_state = recorded("/btc/controller_state", ControllerState)
+    # The outputs answering the last replayed inputs are in (lockstep: the replay waited for each answer).
+    t_end = max(rec_state)
+    ros.spin_until(lambda: states and max(round(stamp_to_s(s.header.stamp), 6) for s in states) >= t_end, 30.0,
+                   f"the controller state answering t = {t_end:.2f} s")
     got_risk = {round(stamp_to_s(m.header.stamp), 6): m for m in risks}
     got_cmd = {round(stamp_to_s(m.header.stamp), 6): m for m in cmds}
 
@@ -91,7 +110,7 @@ def test_replay_into_risk_and_controller_reproduces_recorded_outputs(ros, launch
                   for t in common)
     assert err_cmd <= 1e-3, err_cmd
 
-    assert mode_sequence(states) == mode_sequence(rec_state.values())
+    assert mode_sequence(first_per_stamp(states, t_end)) == mode_sequence(rec_state.values())
     assert risk.alive() and ctrl.alive()
 
 
@@ -123,8 +142,10 @@ def test_corrupted_bag_drives_failure_modes_never_invalid_commands(ros, launch_n
     states = ros.collect(ControllerState, "/btc/controller_state", 2000)
     risk, ctrl, replay = start_graph_without_sim(ros, launch_node, bag, gate_timeout_s=0.2)
     ros.spin_until(lambda: replay.poll() is not None, 240.0, "the replay to finish")
-    ros.spin_for(0.5)
     assert replay.poll() == 0, replay.output()
+    t_end = last_stamp(bag, "/btc/odom", Odometry)
+    ros.spin_until(lambda: cmds and max(stamp_to_s(c.header.stamp) for c in cmds) >= t_end - 1e-6, 30.0,
+                   f"the command answering the last odometry (t = {t_end:.2f} s)")
 
     assert cmds, "no motor command"
     for c in cmds:

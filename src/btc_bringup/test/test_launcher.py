@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -47,6 +46,16 @@ def children(pid: int) -> list[int]:
     return [int(x) for x in out.split()]
 
 
+def poll_until(predicate, timeout_s: float, what: str, period_s: float = 0.02):
+    """Poll ``predicate`` until it returns a true value (returned) or fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not (value := predicate()):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        time.sleep(period_s)
+    return value
+
+
 @pytest.fixture
 def graph_file(tmp_path):
     path = tmp_path / "graph.yaml"
@@ -62,11 +71,13 @@ def test_launcher_starts_graph_and_reports_a_crash(graph_file, tmp_path):
         assert set(pids) == {"sim_node", "mocap_node"}
         launcher.check_alive()
         os.kill(pids["mocap_node"], signal.SIGKILL)  # a node crashes
-        deadline = time.monotonic() + 10
+
+        def crash_reported() -> bool:
+            launcher.check_alive()  # raises LaunchError once the launcher has seen the death
+            return False
+
         with pytest.raises(LaunchError, match="mocap_node died with exit code -9"):
-            while time.monotonic() < deadline:
-                launcher.check_alive()
-                time.sleep(0.05)
+            poll_until(crash_reported, 10.0, "the launcher to report the crash")
     assert not any(alive(pid) for pid in pids.values())
 
 
@@ -85,12 +96,9 @@ def test_launch_graph_cli_tears_down_without_orphans(graph_file, tmp_path):
     proc = subprocess.Popen([str(exe), str(graph_file), "--log-dir", str(tmp_path / "logs")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        kids = []
-        while time.monotonic() < deadline and len(kids) < 2:
-            kids = children(proc.pid)
-            time.sleep(0.1)
-        assert len(kids) == 2, "launch_graph should have started two node processes"
+        kids = poll_until(lambda: k if len(k := children(proc.pid)) >= 2 else None, 60.0,
+                          "launch_graph to start its two node processes")
+        assert len(kids) == 2, f"launch_graph should have started two node processes, not {kids}"
         # Wait until the graph is up (both nodes discovered), then crash one node.
         for line in proc.stdout:
             if "graph up" in line:
@@ -100,8 +108,8 @@ def test_launch_graph_cli_tears_down_without_orphans(graph_file, tmp_path):
         err = proc.stderr.read()
         assert rc == 1, err
         assert "died with exit code -9" in err
-        time.sleep(0.5)
-        assert not any(alive(pid) for pid in kids), "a node outlived the launcher"
+        # The launcher has exited: its other node must be gone (or going: SIGKILL delivery is asynchronous).
+        poll_until(lambda: not any(alive(pid) for pid in kids), 5.0, "no node to outlive the launcher")
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -132,4 +140,3 @@ def test_launch_graph_help_and_bad_file(tmp_path):
     bad.write_text("nodes:\n  - name: x\n    package: btc_dynamics_sim\n    executable: sim_node\n    colour: red\n")
     out = subprocess.run([str(exe), str(bad)], capture_output=True, text=True)
     assert out.returncode == 2 and "nodes[0].colour" in out.stderr
-    assert sys.executable  # the test runs in the venv that has rclpy

@@ -7,12 +7,21 @@ key of the package YAML is an error naming the key, the merged values (YAML defa
 validated by the core's typed dataclass, and every parameter is then declared with that value and a
 descriptor from the dataclass's field metadata (description and unit, constraints, range; read-only,
 since the nodes read their parameters once at start-up). Invalid parameters make the process exit
-with status 2 and a message naming the bad key.
+with status 2 and one line on stderr naming the bad key or file: that includes what rcl itself parses
+before any node code runs (the ``--params-file`` files and ``-p`` rules of the command line: a missing
+file, malformed YAML, a list of mixed types), which :func:`run_node` checks first.
+
+The airframe: a node that loads the vehicle (``with_vehicle``) declares ``vehicle.*`` from vehicle.yaml;
+any other node given ``vehicle.*`` overrides (one airframe file passed to every node of a graph) validates
+them through VehicleParams too, so a negative mass is an error naming ``vehicle.mass_kg`` for every node.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
+import tempfile
 import time
 from array import array
 from collections.abc import Callable, Mapping
@@ -20,6 +29,7 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -27,6 +37,8 @@ from .odometry import s_to_stamp, stamp_to_s  # noqa: F401 - re-exported (define
 from .parameter_descriptors import describe
 from .params_io import (
     ParameterError,
+    check_ros_parameter_override,
+    check_ros_params_file,
     dataclass_from_dict,
     dataclass_to_dict,
     flatten,
@@ -66,6 +78,8 @@ def load_node_parameters(node: Node, package: str, node_key: str | None = None, 
     """
     node_key = node_key or node.get_name()
     section = node_section(read_params_file(package_config_path(package)), node_key)
+    if not with_vehicle and any(name.split(".", 1)[0] == "vehicle" for name in node._parameters):
+        with_vehicle = True  # given an airframe it does not use: still a valid one (VehicleParams), declared
     if with_vehicle:
         section = {**node_section(read_params_file(vehicle_config_path()), node_key), **section}
     defaults = flatten(section)
@@ -141,12 +155,110 @@ def status_qos() -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
+# rcl command-line options that take the next argument (skipped when looking for params files and -p rules).
+_ROS_OPTIONS_WITH_ARGUMENT = {"-r", "--remap", "-e", "--enclave", "--log-level", "--log-config-file",
+                              "--log-file-name"}
+
+
+def ros_command_line_parameters(argv: list[str]) -> tuple[list[str], list[str]]:
+    """``(params files, -p rules)`` of the ``--ros-args`` blocks of ``argv``, in order (as rcl reads them)."""
+    files: list[str] = []
+    rules: list[str] = []
+    in_ros, i = False, 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file":
+            if i + 1 < len(argv):
+                files.append(argv[i + 1])
+            else:
+                raise ParameterError("--params-file", "no file path after it")
+            i += 1
+        elif in_ros and a in ("-p", "--param"):
+            if i + 1 < len(argv):
+                rules.append(argv[i + 1])
+            else:
+                raise ParameterError(a, "no NAME:=VALUE after it")
+            i += 1
+        elif in_ros and a in _ROS_OPTIONS_WITH_ARGUMENT:
+            i += 1
+        i += 1
+    return files, rules
+
+
+def check_ros_command_line(argv: list[str]) -> None:
+    """Raise :class:`ParameterError` (naming the file or key) for what rcl would fail to parse in ``argv``."""
+    files, rules = ros_command_line_parameters(argv)
+    for f in files:
+        check_ros_params_file(f)
+    for r in rules:
+        check_ros_parameter_override(r)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+@contextlib.contextmanager
+def _stderr_captured():
+    """Collect what C code writes to fd 2 (rcl's own '[ERROR] [rcl]: ...' lines) into a list of lines."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(tmp.read().decode(errors="replace").splitlines())
+
+
+def _fatal(message: str) -> int:
+    print(f"[FATAL] {_one_line(message)}", file=sys.stderr, flush=True)
+    return EXIT_BAD_PARAMETERS
+
+
+def _init_rclpy(args: list[str] | None) -> None:
+    """rclpy.init, with rcl's own error lines kept off stderr (the caller reports the failure in one line)."""
+    with _stderr_captured() as captured:
+        try:
+            rclpy.init(args=args)
+        except _rclpy.RCLError:
+            captured.clear()  # rcl's "[ERROR] [rcl]: Failed to parse global arguments": the caller says why
+            raise
+    for line in captured:  # a successful init may warn: pass it on
+        print(line, file=sys.stderr)
+
+
+def _rcl_reason(exc: Exception) -> str:
+    """rcl's error without its source locations (', at /project/src/parse.c:435')."""
+    text = _one_line(str(exc)).replace("failed to initialize rcl: ", "")
+    return text.split(", at /")[0]
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Standard main(): init, build the node, spin a SingleThreadedExecutor, shut down cleanly.
 
-    A :class:`ParameterError` while building the node is reported on stderr and exits with 2.
+    Bad parameters exit with status 2 and one line on stderr naming the key or the file: the command
+    line's params files and ``-p`` rules are checked before rcl parses them (:func:`check_ros_command_line`),
+    anything else rcl refuses while initialising is reported in one line too, and a
+    :class:`ParameterError` while building the node (the package YAML, the overrides, a missing bag...).
     """
-    rclpy.init(args=args)
+    try:
+        check_ros_command_line(list(sys.argv if args is None else args))
+    except ParameterError as exc:
+        return _fatal(f"invalid parameters: {exc}")
+    try:
+        _init_rclpy(args)
+    except _rclpy.RCLError as exc:  # the command line rcl could not parse
+        return _fatal(f"invalid ROS arguments: {_rcl_reason(exc)}")
     node = None
     try:
         node = factory()
@@ -154,8 +266,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         executor.add_node(node)
         executor.spin()
     except ParameterError as exc:
-        print(f"[FATAL] invalid parameters: {exc}", file=sys.stderr, flush=True)
-        return EXIT_BAD_PARAMETERS
+        return _fatal(f"invalid parameters: {exc}")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -3,7 +3,10 @@
 ``VehicleParams`` is the single source of the airframe: the simulator, the controller's allocation and
 the hardware bridges' thrust curve all read it (never a copy of its numbers). vehicle.yaml is a ROS 2
 params file (``/**: ros__parameters: vehicle: ...``), so the same file can be passed to any node with
-``--ros-args --params-file``; every node that needs the airframe declares the ``vehicle.*`` parameters.
+``--ros-args --params-file``; every node that needs the airframe declares the ``vehicle.*`` parameters,
+and every other node given them validates them all the same (btc_common.node_common): a physically
+impossible airframe (negative mass, inertia violating the triangle inequality, rotors that cannot lift
+it or lie on one line, overlapping propellers...) is an error naming the ``vehicle.*`` key in every node.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ class VehicleParams:
                                      constraints="must obey the triangle inequality (Ixx + Iyy >= Izz, ...)")
     arm_length_m: float = param("distance l from the centre to each rotor axis", "m", gt=0)
     rotor_angles_deg: Vec4 = param("position angle of rotor i from +x_body, counter-clockwise (X: 45, 135, ...)",
-                                   "deg", ge=-360, le=360)
+                                   "deg", ge=-360, le=360,
+                                   constraints="the rotors must give roll and pitch authority (not all on one line)")
     spin_directions: tuple[int, int, int, int] = param(
         "spin direction s_i: +1 counter-clockwise seen from above, -1 clockwise", DIMENSIONLESS, ge=-1, le=1,
         constraints="each must be +1 or -1, two of each (the reaction torques cancel)")
@@ -55,7 +59,8 @@ class VehicleParams:
                                    constraints="must give 4 kf omega_max^2 > m g (the rotors can lift the vehicle)")
     esc_dead_band_rad_s: float = param("commands with |Omega_cmd| below this give Omega = 0 (ESC dead band)", "rad/s",
                                        ge=0, constraints="must be < omega_max_rad_s")
-    prop_diameter_m: float = param("propeller diameter", "m", gt=0)
+    prop_diameter_m: float = param("propeller diameter", "m", gt=0,
+                                   constraints="must be < the distance between neighbouring rotor axes (no overlap)")
     drag_linear_n_s_m: Vec3 = param("linear drag K1..K3 (world frame)", "N s/m", ge=0)
     drag_angular_nm_s_rad: Vec3 = param("angular drag K4..K6 (body frame)", "N m s/rad", ge=0)
     gravity_m_s2: float = param("gravitational acceleration g", "m/s^2", gt=0)
@@ -70,6 +75,15 @@ class VehicleParams:
                 "must be in [0, omega_max_rad_s)")
         require(self.max_total_thrust_n > self.mass_kg * self.gravity_m_s2, "omega_max_rad_s",
                 "the rotors cannot lift the vehicle (4 kf omega_max^2 <= m g)")
+        r = self.rotor_positions_body_m
+        # Thrust, roll and pitch from the four thrusts: rows 1, y_i, -x_i must have rank 3 (rotors on a line
+        # or on one spot leave an axis without authority; the allocation would be singular).
+        mix = np.vstack([np.ones(4), r[:, 1], -r[:, 0]])
+        require(np.linalg.matrix_rank(mix, tol=1e-6 * self.arm_length_m) == 3, "rotor_angles_deg",
+                "the rotors lie on one line: no roll or pitch authority")
+        gap = min(float(np.linalg.norm(r[i] - r[j])) for i in range(4) for j in range(i + 1, 4))
+        require(self.prop_diameter_m < gap, "prop_diameter_m",
+                f"propellers of {self.prop_diameter_m:g} m overlap (closest rotor axes {gap:.3g} m apart)")
 
     # Derived quantities (one place, so nobody re-derives them differently).
     @property

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 
 from btc_common.params_io import (
     ParameterError,
+    ParameterFileError,
+    check_ros_parameter_override,
+    check_ros_params_file,
     dataclass_from_dict,
     meta,
     param,
@@ -163,3 +167,83 @@ def test_vehicle_yaml_loads_and_its_errors_name_vehicle_keys():
     section = {"vehicle": {**dataclasses.asdict(vp), "spin_directions": [1, 1, 1, -1]}}
     with pytest.raises(ParameterError, match="vehicle.spin_directions.*cancel"):
         vehicle_from_section(section)
+
+
+# ------------------------------------------------ what rcl refuses in a params file, named (issue 12, case 5)
+
+ROS_PARAMS_FILE_ERRORS = {
+    "malformed": ("/**:\n  ros__parameters:\n    a: [1.0, 2.0\n", "not valid YAML: .* at line 4"),
+    "tab": ("/**:\n\tros__parameters:\n", "not valid YAML"),
+    "mixed list": ('/**:\n  ros__parameters:\n    a: [1.0, "x"]\n', "'a': .* mixes float and string"),
+    "int in float list": ("/**:\n  ros__parameters:\n    b:\n      a: [1.0, 2]\n", "'b.a': .*\\(write 1.0, not 1"),
+    "bool in int list": ("/**:\n  ros__parameters:\n    a: [true, 1]\n", "'a': .* mixes bool and integer"),
+    "nested list": ("/**:\n  ros__parameters:\n    a: [[1.0]]\n", "'a': .* scalars only"),
+    "no value": ("n:\n  ros__parameters:\n    a:\n", "'a': in .* \\(n\\): no value"),
+    "value beside ros__parameters": ("/**:\n  ros__parameters:\n    a: 1\n  b: 2\n", "'/\\*\\*': .* 'b' beside"),
+    "no ros__parameters": ("/**:\n  a: 1\n", "section must contain 'ros__parameters'"),
+    "null ros__parameters": ("/**:\n  ros__parameters:\n", "must be a mapping of parameters"),
+    "top-level list": ("- a\n", "top level must be a mapping"),
+    "alias": ("/**:\n  ros__parameters:\n    a: &x 1\n    b: *x\n", "aliases"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ROS_PARAMS_FILE_ERRORS))
+def test_params_files_rcl_refuses_are_errors_naming_the_key_or_the_path(tmp_path, case):
+    text, pattern = ROS_PARAMS_FILE_ERRORS[case]
+    path = tmp_path / "p.yaml"
+    path.write_text(text)
+    with pytest.raises(ParameterError, match=pattern) as info:
+        check_ros_params_file(path)
+    assert "\n" not in str(info.value)
+
+
+def test_a_missing_params_file_names_its_path(tmp_path):
+    with pytest.raises(ParameterFileError, match=r"^parameter file '.*nowhere.yaml': does not exist$") as info:
+        check_ros_params_file(tmp_path / "nowhere.yaml")
+    assert info.value.key == str(tmp_path / "nowhere.yaml")
+
+
+def test_params_files_rcl_accepts_pass(tmp_path):
+    ok = ("btc:\n  mocap_node:\n    ros__parameters:\n      a: [1.0, 2.0]\n      b: {c: 'x', d: [1, 2]}\n"
+          "/**:\n  ros__parameters:\n    e: []\n    f: yes\n")
+    path = tmp_path / "ok.yaml"
+    path.write_text(ok)
+    check_ros_params_file(path)
+    (tmp_path / "empty.yaml").write_text("")
+    check_ros_params_file(tmp_path / "empty.yaml")
+    root = Path(__file__).resolve().parents[2]
+    shipped = [p for p in root.glob("*/config/*.yaml") if "ros__parameters" in p.read_text()]
+    assert len(shipped) >= 6
+    for p in shipped:  # every params file of the workspace is one rcl loads
+        check_ros_params_file(p)
+
+
+@pytest.mark.parametrize(("rule", "pattern"), [
+    ("a:=[1.0, x]", "'a': .* mixes float and string"),
+    ("a:=[1,", "'a': -p value .* not valid YAML"),
+    ("a:=", "'a': -p a:=: no value"),
+    ("novalue", "NAME:=VALUE"),
+    ("a:={b: 1}", "mapping"),
+])
+def test_command_line_overrides_rcl_refuses_are_errors_naming_the_key(rule, pattern):
+    with pytest.raises(ParameterError, match=pattern):
+        check_ros_parameter_override(rule)
+
+
+def test_command_line_overrides_rcl_accepts_pass():
+    for rule in ("a:=1", "a.b:=[1.0, 2.0]", "a:=[]", "a:=null", "a:=hello world", "a:=[x, y]"):
+        check_ros_parameter_override(rule)
+
+
+@pytest.mark.parametrize(("changes", "pattern"), [
+    ({"mass_kg": -1.0}, r"'vehicle.mass_kg': must be > 0"),
+    ({"inertia_diag_kg_m2": [0.01, 0.01, 0.05]}, r"'vehicle.inertia_diag_kg_m2': violates the triangle"),
+    ({"mass_kg": 5.0}, r"'vehicle.omega_max_rad_s': the rotors cannot lift"),
+    ({"rotor_angles_deg": [45.0, 45.0, 225.0, 225.0]}, r"'vehicle.rotor_angles_deg': .* one line"),
+    ({"prop_diameter_m": 0.4}, r"'vehicle.prop_diameter_m': propellers of 0.4 m overlap"),
+    ({"spin_directions": [1, 1, 1, -1]}, r"'vehicle.spin_directions': must cancel"),
+])
+def test_physically_impossible_airframes_name_the_vehicle_key(changes, pattern):
+    vp = load_vehicle_params()
+    with pytest.raises(ParameterError, match=pattern):
+        vehicle_from_section({"vehicle": {**dataclasses.asdict(vp), **changes}})

@@ -10,12 +10,18 @@ commanded to give (optionally through the motor-lag model), mapped to Euler-angl
 d_x, d_y, d_z stay meaningful upright and inverted (near pitch +-90 deg, mid-flip, no Euler angle is).
 Whatever arrives, the motor command is finite and within [-omega_max, omega_max] (normalized in [-1, 1]).
 ``snapshot()`` / ``restore()`` cover every piece of internal state (btc_common.types.Controller).
+Risk staleness is counted in the controller's own ticks: the risk node answers the state of each tick,
+so the risk is stale when more than risk_timeout_s worth of this controller's ticks (on valid odometry)
+have gone unanswered. With regular ticks this is exactly ``now - stamp > risk_timeout_s``; after the
+controller itself was starved (a loaded computer skipping ticks) it does not blame the risk stream for
+ticks that were never published, so a single late tick does not enter DEGRADED.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,6 +125,7 @@ class ControllerSnapshot:
     setpoint: Setpoint | None
     last_flip: FlipOutput | None
     last_accel_cmd: np.ndarray
+    tick_times: tuple[float, ...] = ()
 
 
 class BtcController:
@@ -145,6 +152,8 @@ class BtcController:
             for i in range(3)
         ]
         self.rotor_model = RotorLagModel(vp, self.dt) if a.eso_motor_lag_model else None
+        # Times of the last ticks on valid odometry (the ticks the risk node can answer).
+        self._tick_times: deque[float] = deque(maxlen=int(math.ceil(cp.supervisor.risk_timeout_s / self.dt)) + 2)
         self._signed_limits = thrust_limits_n(vp, True)
         nominal_signed = cp.allocation.nominal_allows_reversal
         self._nominal_limits = thrust_limits_n(vp, nominal_signed, cp.allocation.f_min_nominal_n)
@@ -162,6 +171,7 @@ class BtcController:
         self._setpoint: Setpoint | None = None
         self._last_flip = None
         self._last_accel_cmd = np.zeros(3)
+        self._tick_times.clear()
 
     # ---- public API ----------------------------------------------------------------------------------
 
@@ -179,7 +189,7 @@ class BtcController:
             self.supervisor.snapshot(), self.mpc.snapshot(), self.flip.snapshot(), self.allocator.snapshot(),
             tuple(ch.snapshot() for ch in self.channels),
             None if self.rotor_model is None else self.rotor_model.snapshot(), self._applied_thrust_n,
-            self._last_phase, self._setpoint, self._last_flip, self._last_accel_cmd.copy())
+            self._last_phase, self._setpoint, self._last_flip, self._last_accel_cmd.copy(), tuple(self._tick_times))
 
     def restore(self, snap: ControllerSnapshot) -> None:
         self.supervisor.restore(snap.supervisor)
@@ -193,6 +203,8 @@ class BtcController:
         self._applied_thrust_n, self._last_phase = snap.applied_thrust_n, snap.last_phase
         self._setpoint, self._last_flip = snap.setpoint, snap.last_flip
         self._last_accel_cmd = snap.last_accel_cmd.copy()
+        self._tick_times.clear()
+        self._tick_times.extend(snap.tick_times)
 
     def step(self, now_s: float, estimate: StateEstimate | None, risk: RiskSample | None,
              setpoint: Setpoint | None) -> ControllerOutput:
@@ -205,6 +217,8 @@ class BtcController:
         t_start = time.perf_counter()
         meas = self._measure(now_s, estimate, setpoint)
         sup = self._supervise(now_s, meas, risk)
+        if not meas.odom_fault:
+            self._tick_times.append(now_s)
         if sup.mode == Mode.FAILSAFE:
             self._last_phase = None
             self._last_flip = None
@@ -252,12 +266,22 @@ class BtcController:
 
     def _supervise(self, now_s: float, meas: _Measured, risk: RiskSample | None) -> SupervisorOutput:
         """2. Mode and eta from the faults, the risk (or the rule) and the flip law's last errors."""
-        r_fault = risk_fault(now_s, risk, self.cp.supervisor.risk_timeout_s)
+        r_fault = self._risk_fault(now_s, risk)
         last = self._last_flip
         return self.supervisor.update(SupervisorInput(
             now_s, meas.odom_fault, None if r_fault else float(risk.probability), r_fault, meas.cos_tilt,
             meas.tilt_rate_rad_s, None if last is None else last.z_error,
             None if last is None else last.rate_error_rad_s))
+
+    def _risk_fault(self, now_s: float, risk: RiskSample | None) -> str:
+        """risk_fault, with staleness counted in this controller's unanswered ticks (module docstring)."""
+        timeout = self.cp.supervisor.risk_timeout_s
+        fault = risk_fault(now_s, risk, timeout)
+        if fault.startswith("risk stale"):
+            unanswered = sum(1 for t in self._tick_times if t > risk.stamp_s + 1e-9)
+            if (unanswered + 1) * self.dt <= timeout + 1e-9:
+                return ""  # the controller's own ticks were missing, not the risk stream's answers
+        return fault
 
     def _nominal_law(self, meas: _Measured, yaw: float) -> _LawResult:
         """3a. NOMINAL: MPC -> U -> (T, phi_d, theta_d) -> ADRC moments; forward (or signed) rotor range."""

@@ -6,6 +6,23 @@ phase lag; a watchdog timer (node clock, honours use_sim_time) keeps ticking whe
 the core then reports FAILSAFE. The risk of the tick answering odometry t_k is the newest risk,
 which the risk node stamps t_k-1 (it needs this tick's ESO estimates for its window).
 
+Inputs pass the one stamp policy (btc_common.stamp_policy, one StampGate per topic): a stamp more than
+``node.future_tolerance_s`` ahead of the node clock, out of order or not finite is rejected with its
+reason (logged, throttled); odometry already older than ``supervisor.odom_timeout_s`` on arrival too.
+Odometry staleness is measured from the arrival of the last accepted sample on the node clock, and
+confirmed once more after the executor has taken what is already waiting in the subscriptions (a guard
+condition: rclpy runs guard callbacks after the subscriptions of the same wake-up): a controller starved
+by a loaded CPU may wake up to a /clock message before the odometry queued behind it, and that odometry
+gets its chance first. The confirmation costs no clock time, so lockstep runs stay deterministic.
+Two watchdogs: the node-clock one (every /clock message under use_sim_time, else a timer) and a second
+one on the steady clock: with no odometry arrival for ``node.steady_odom_timeout_s`` and no tick
+published, FAILSAFE is computed and published at the control rate even when /clock has stopped (sim
+killed); its messages carry the node clock, which has stopped with /clock, and the FAILSAFE descent
+timer (sim time) does not advance until the clock does. The node clock jumping back (sim restarted)
+resets the core and every gate: a new flight starts.
+Setpoints: outside the box ``node.setpoint_box_min_m .. setpoint_box_max_m`` (map) they are rejected;
+a zero stamp means "unstamped" (``ros2 topic pub``) and skips the order check.
+
 With `node.sync_risk` (lockstep graphs) the tick for t_k waits until the risk stamped >= t_k-1 has
 arrived, bounded by `node.risk_sync_timeout_s` of wall time, so a lockstep run is deterministic.
 
@@ -18,6 +35,8 @@ Service: command_flip (btc_msgs/srv/CommandFlip).
 
 from __future__ import annotations
 
+import dataclasses
+import gc
 import math
 import sys
 import time
@@ -37,9 +56,10 @@ from btc_common.node_common import (
     status_qos,
     vehicle_parameters,
 )
-from btc_common.odometry import odometry_frame_error, odometry_to_estimate, s_to_stamp, stamp_to_s
+from btc_common.odometry import odometry_frame_error, odometry_to_estimate, s_to_stamp, stamp_to_ns, stamp_to_s
 from btc_common.params_io import dataclass_from_dict
 from btc_common.rotations import euler_zyx_from_quat
+from btc_common.stamp_policy import NS_PER_S, ClockWatch, StampGate
 from btc_msgs.msg import ControllerState, MotorCommands, RiskEstimate
 from btc_msgs.srv import CommandFlip
 
@@ -62,16 +82,15 @@ class ControllerNode(Node):
         self.dt = self.cp.dt_s
 
         self.setpoint: Setpoint | None = None
-        self.last_estimate: StateEstimate | None = None
-        self.last_odom_stamp_s = -math.inf
-        self.last_tick_stamp_s = -math.inf
-        self.first_odom_stamp_s: float | None = None
-        self.risk: RiskSample | None = None
-        self.pending: StateEstimate | None = None
-        self.pending_since = 0.0
-        self.sync_misses = 0
-        self.last_mode: Mode | None = None
+        tol = self.np.future_tolerance_s
+        self.odom_gate = StampGate("odometry", tol, max_age_s=self.cp.supervisor.odom_timeout_s)
+        self.risk_gate = StampGate("risk", tol)
+        self.setpoint_gate = StampGate("setpoint", tol)
+        self.clock_watch = ClockWatch()
         self.rejected = 0
+        self.steady_failsafe_ticks = 0
+        self.steady_active = False  # the steady-clock watchdog is publishing FAILSAFE
+        self.restart_state()
 
         cq = control_qos(self.np.best_effort)
         self.pub_cmd = self.create_publisher(MotorCommands, "motor_cmd", cq)
@@ -84,32 +103,82 @@ class ControllerNode(Node):
             # Sim time: check on every /clock message. A ROS-time timer only wakes when rcl notices the
             # clock jump, which misses ticks when sim time runs faster than real time.
             # Every clock message is checked (a burst of them, e.g. from a replay, must not collapse into one).
-            self.create_subscription(Clock, "/clock", lambda m: self.on_watchdog(stamp_to_s(m.clock)), status_qos())
+            self.create_subscription(Clock, "/clock", lambda m: self.on_watchdog(stamp_to_ns(m.clock)), status_qos())
         else:
             self.create_timer(self.dt, self.on_watchdog)
+        self.stale_guard = self.create_guard_condition(self.on_stale_confirm)
+        steady = RclClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.dt, self.on_steady_watchdog, clock=steady)
         if self.np.sync_risk:
-            self.create_timer(0.005, self.on_sync_timeout, clock=RclClock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.005, self.on_sync_timeout, clock=steady)
         self.get_logger().info(
             f"controller at {self.cp.rate_hz:.0f} Hz, flipping "
             f"{'enabled' if self.cp.supervisor.flip_enabled else 'disabled'}, "
             f"risk sync {'on' if self.np.sync_risk else 'off'}")
+        # The start-up objects (casadi, rclpy: a 9 ms full collection) live as long as the node: keep them
+        # out of the cyclic collector, so a gen-2 collection cannot stall a tick (later garbage still goes).
+        gc.collect()
+        gc.freeze()
+
+    def restart_state(self) -> None:
+        """What the shell remembers of one flight (start-up, and after the node clock jumped back)."""
+        self.last_estimate: StateEstimate | None = None
+        self.ever_odom = False
+        self.last_tick_stamp_s = -math.inf
+        self.last_tick_steady_s = -math.inf
+        self.stale_pending_ns: int | None = None  # node time at which the odometry was seen stale, unconfirmed
+        self.stale_confirmed = False
+        self.first_odom_stamp_s: float | None = None
+        self.risk: RiskSample | None = None
+        self.pending: StateEstimate | None = None
+        self.pending_since = 0.0
+        self.sync_misses = 0
+        self.last_mode: Mode | None = None
+
+    # ------------------------------------------------------------------ clock
+    def now_ns(self) -> int:
+        """The node clock (sim time under use_sim_time), checked for a backward jump (sim restarted)."""
+        now_ns = self.get_clock().now().nanoseconds
+        self.observe_clock(now_ns)
+        return now_ns
+
+    def observe_clock(self, now_ns: int) -> None:
+        before = self.clock_watch.now_ns
+        if self.clock_watch.update(now_ns):
+            self.get_logger().warn(f"node clock jumped back from {before / NS_PER_S:.3f} s to "
+                                   f"{now_ns / NS_PER_S:.3f} s (sim restarted?): controller reset, inputs forgotten")
+            self.ctrl.reset()
+            for gate in (self.odom_gate, self.risk_gate, self.setpoint_gate):
+                gate.reset()
+            had_odom = self.ever_odom
+            self.restart_state()
+            self.ever_odom = had_odom  # the steady watchdog keeps FAILSAFE published until odometry is back
 
     # ------------------------------------------------------------------ inputs
     def reject(self, what: str, reason: str) -> None:
+        """Log a rejected input (throttled; ``reason`` names the input when it starts with it)."""
         self.rejected += 1
-        self.get_logger().warn(f"{what} rejected ({self.rejected}): {reason}", throttle_duration_sec=1.0)
+        text = reason if reason.startswith(what) else f"{what} rejected: {reason}"
+        self.get_logger().warn(f"{text} ({self.rejected} inputs rejected)", throttle_duration_sec=1.0)
 
     def on_odom(self, msg: Odometry) -> None:
+        now_ns = self.now_ns()
         frame_error = odometry_frame_error(msg, self.np.frame_world, self.np.frame_body)
         if frame_error:
             self.reject("odometry", frame_error)
             return
+        verdict = self.odom_gate.check(stamp_to_ns(msg.header.stamp), now_ns)
+        if not verdict:
+            if verdict.reason:  # '' = the same stamp again: a lockstep re-publication of the state answered
+                self.reject("odometry", verdict.reason)
+            return
         stamp_s = stamp_to_s(msg.header.stamp)
-        if stamp_s <= self.last_odom_stamp_s + _EPS_S:
-            if stamp_s < self.last_odom_stamp_s - _EPS_S:
-                self.reject("odometry", f"out of order: {stamp_s:.3f} s after {self.last_odom_stamp_s:.3f} s")
-            return  # a lockstep re-publication of the state already answered
-        self.last_odom_stamp_s = stamp_s
+        self.ever_odom = True
+        self.stale_pending_ns, self.stale_confirmed = None, False
+        if self.steady_active:
+            self.steady_active = False
+            self.get_logger().info(f"odometry back at t = {stamp_s:.3f} s after {self.steady_failsafe_ticks} "
+                                   "steady-clock FAILSAFE ticks")
         if self.first_odom_stamp_s is None:
             self.first_odom_stamp_s = stamp_s
         # Twist is in base_link (REP-105); the estimate carries world velocity. NaN passes through: the
@@ -133,15 +202,17 @@ class ControllerNode(Node):
         return self.risk is None or self.risk.stamp_s < stamp_s - self.dt - _EPS_S
 
     def on_risk(self, msg: RiskEstimate) -> None:
+        now_ns = self.now_ns()
         p = float(msg.probability)
-        stamp_s = stamp_to_s(msg.header.stamp)
         if not (math.isfinite(p) and 0.0 <= p <= 1.0):
             self.reject("risk", f"probability {p} not in [0, 1]")
             return
-        if self.risk is not None and stamp_s < self.risk.stamp_s - _EPS_S:
-            self.reject("risk", f"out of order: {stamp_s:.3f} s after {self.risk.stamp_s:.3f} s")
+        verdict = self.risk_gate.check(stamp_to_ns(msg.header.stamp), now_ns)
+        if not verdict:
+            if verdict.reason:
+                self.reject("risk", verdict.reason)
             return
-        self.risk = RiskSample(stamp_s, p)
+        self.risk = RiskSample(stamp_to_s(msg.header.stamp), p)
         if self.sync_misses >= self.np.risk_sync_max_misses:
             self.get_logger().info("risk stream back: synchronising again")
         self.sync_misses = 0
@@ -164,6 +235,7 @@ class ControllerNode(Node):
         self.tick(est)
 
     def on_setpoint(self, msg: PoseStamped) -> None:
+        now_ns = self.now_ns()
         if msg.header.frame_id != self.np.frame_world:
             self.reject("setpoint", f"frame '{msg.header.frame_id}' is not '{self.np.frame_world}'")
             return
@@ -173,9 +245,17 @@ class ControllerNode(Node):
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3):
             self.reject("setpoint", "non-finite position or non-unit orientation")
             return
-        if p[2] < self.np.setpoint_min_altitude_m:
-            self.reject("setpoint", f"altitude {p[2]:.2f} m below {self.np.setpoint_min_altitude_m:.2f} m")
+        lo, hi = np.array(self.np.setpoint_box_min_m), np.array(self.np.setpoint_box_max_m)
+        if np.any(p < lo) or np.any(p > hi):
+            self.reject("setpoint", f"position {np.array2string(p, precision=3)} m outside the geofence "
+                                    f"{lo.tolist()} .. {hi.tolist()} m")
             return
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        if stamp_ns != 0:  # zero = unstamped (ros2 topic pub): no order to keep
+            verdict = self.setpoint_gate.check(stamp_ns, now_ns)
+            if not (verdict or verdict.duplicate):  # a new setpoint with the same stamp is still a setpoint
+                self.reject("setpoint", verdict.reason)
+                return
         self.setpoint = Setpoint(tuple(p), euler_zyx_from_quat(q / np.linalg.norm(q))[2])
         self.get_logger().info(f"setpoint {p.round(3).tolist()} m, yaw {self.setpoint.yaw_rad:.3f} rad")
 
@@ -184,23 +264,60 @@ class ControllerNode(Node):
         self.get_logger().info(f"flip to eta {request.target_eta}: {response.message}")
         return response
 
-    def on_watchdog(self, now_s: float | None = None) -> None:
+    def on_watchdog(self, now_ns: int | None = None) -> None:
+        """Node-clock watchdog: every /clock message (sim time) or a control-rate timer (system time)."""
+        clock_ns = self.now_ns()  # jumps are judged on the node clock only (one source of truth)
+        now_ns = clock_ns if now_ns is None else now_ns
         if self.last_estimate is None:
             return
-        if now_s is None:
-            now_s = stamp_to_s(self.get_clock().now().to_msg())
+        now_s = now_ns / NS_PER_S
         if self.last_estimate.stamp_s > self.last_tick_stamp_s + _EPS_S and self.pending is None:
             if now_s - self.last_tick_stamp_s >= self.dt - _EPS_S:
                 self.tick(self.last_estimate)  # a faster odometry stream: tick on the newest sample
             return
-        if now_s - self.last_odom_stamp_s > self.cp.supervisor.odom_timeout_s:
-            self.tick(self.last_estimate, now_s=now_s)  # stale: the core answers with FAILSAFE
+        # Stale: no odometry arrived for longer than the timeout (node clock, from the arrival of the last
+        # accepted sample): the core answers with FAILSAFE (its own test, from the stamp, agrees: it is older).
+        if self.odom_gate.age_s(now_ns) > self.cp.supervisor.odom_timeout_s + _EPS_S:
+            if self.stale_confirmed:
+                self.tick(self.last_estimate, now_s=now_s)
+            elif self.stale_pending_ns is None:
+                self.stale_pending_ns = now_ns
+                self.stale_guard.trigger()  # -> on_stale_confirm, after the waiting subscriptions
+
+    def on_stale_confirm(self) -> None:
+        """Stale odometry confirmed: no odometry was taken since it was seen stale (see the module docstring)."""
+        if self.stale_pending_ns is None or self.last_estimate is None:
+            return  # odometry arrived meanwhile (or the flight restarted)
+        now_ns, self.stale_pending_ns = self.stale_pending_ns, None
+        self.stale_confirmed = True
+        self.tick(self.last_estimate, now_s=now_ns / NS_PER_S)
+
+    def on_steady_watchdog(self) -> None:
+        """Steady-clock watchdog: FAILSAFE at the control rate when odometry and every tick have stopped."""
+        if not self.ever_odom or self.pending is not None:
+            return  # nothing to fly yet, or a tick is ours to answer (risk sync has its own time-out)
+        silence = self.odom_gate.silence_s()
+        if silence <= self.np.steady_odom_timeout_s or time.monotonic() - self.last_tick_steady_s < 1.5 * self.dt:
+            return  # odometry arrives, or the node-clock watchdog is publishing FAILSAFE itself
+        now_s = self.now_ns() / NS_PER_S
+        # The core judges staleness from the stamp; the node clock has stopped with /clock, so the estimate
+        # handed to it carries its steady-clock age: the FAILSAFE cause reads "odometry stale: 512 ms".
+        est = None if self.last_estimate is None else dataclasses.replace(self.last_estimate,
+                                                                          stamp_s=now_s - silence)
+        if not self.steady_active:
+            self.steady_active = True
+            self.get_logger().error(f"no odometry for {silence:.2f} s of steady time and no tick published "
+                                    f"(node clock at {now_s:.3f} s): FAILSAFE from the steady-clock watchdog")
+        self.steady_failsafe_ticks += 1
+        self.tick(est, now_s=now_s, keep=False)
 
     # ------------------------------------------------------------------ tick
-    def tick(self, est: StateEstimate, now_s: float | None = None) -> None:
+    def tick(self, est: StateEstimate | None, now_s: float | None = None, keep: bool = True) -> None:
         now_s = est.stamp_s if now_s is None else now_s
-        self.last_estimate = est
+        if keep:
+            self.last_estimate = est
         self.last_tick_stamp_s = now_s
+        self.last_tick_steady_s = time.monotonic()
         out = self.ctrl.step(now_s, est, self.risk, self.setpoint)
         self.publish(now_s, out)
         if out.mode != self.last_mode:
@@ -210,6 +327,11 @@ class ControllerNode(Node):
             else:
                 self.get_logger().info(text)
             self.last_mode = out.mode
+
+    def destroy_node(self) -> None:
+        for gate in (self.odom_gate, self.risk_gate, self.setpoint_gate):
+            self.get_logger().info(f"stamp policy: {gate.summary()}")
+        super().destroy_node()
 
     def publish(self, now_s: float, out: ControllerOutput) -> None:
         stamp = s_to_stamp(now_s)

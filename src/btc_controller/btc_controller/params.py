@@ -121,6 +121,8 @@ class SupervisorParams:
     risk_low_hold_s: float = param("an explicit command_flip needs the risk below risk_rearm this long", "s", ge=0)
     odom_timeout_s: float = param("no odometry for longer than this: FAILSAFE", "s", gt=0)
     risk_timeout_s: float = param("no risk for longer than this: DEGRADED with the rule-based trigger", "s", gt=0)
+    risk_restore_hold_s: float = param("DEGRADED ends only after fresh risk has been back this long (no flapping)",
+                                       "s", ge=0)
     quaternion_norm_tolerance: float = param("odometry with | |q| - 1 | above this is invalid", ONE, gt=0, lt=0.5)
     settle_z_error: float = param("FLIP ends when |z_b - z_bd| stays below this ...", ONE, gt=0, lt=2)
     settle_rate_error_rad_s: float = param("... and |e_w| below this ...", "rad/s", gt=0)
@@ -172,7 +174,17 @@ class ControllerNodeParams:
     best_effort: bool = param("control topics best effort (real-time links) instead of reliable")
     frame_world: str = param("world frame id (REP-105 map)", min_len=1)
     frame_body: str = param("body frame id (REP-105 base_link)", min_len=1)
-    setpoint_min_altitude_m: float = param("setpoints below this altitude are rejected", "m")
+    future_tolerance_s: float = param("stamp policy: inputs stamped further ahead of the node clock are rejected",
+                                      "s", ge=0, le=1)
+    steady_odom_timeout_s: float = param("steady-clock watchdog: no odometry arrival for this long (and no tick "
+                                         "published) gives FAILSAFE at the control rate, even when /clock stops",
+                                         "s", gt=0, le=10)
+    setpoint_box_min_m: Vec3 = param("geofence: setpoints below this corner (map x y z) are rejected", "m")
+    setpoint_box_max_m: Vec3 = param("geofence: setpoints above this corner (map x y z) are rejected", "m")
+
+    def __post_init__(self):
+        require(all(lo < hi for lo, hi in zip(self.setpoint_box_min_m, self.setpoint_box_max_m, strict=True)),
+                "setpoint_box_max_m", "must be > setpoint_box_min_m on every axis")
 
 
 def controller_params_from_section(section: dict) -> ControllerParams:

@@ -7,6 +7,10 @@ INVERTED (Algorithm 1 holding eta = -1). The reported mode is the phase, except
 - DEGRADED when the risk stream is stale (> risk_timeout_s) or invalid and the phase is a steady one
   (NOMINAL or INVERTED; ``eta`` tells which): flight goes on and a rule on tilt and tilt rate stands in
   for the learned risk. A FLIP in progress keeps reporting FLIP (``risk_from_rule`` shows the fault).
+  Hold times, so NOMINAL <-> DEGRADED cannot flap on a jittery risk stream: DEGRADED is entered only
+  once the risk has been stale for risk_timeout_s (the stale test itself), and left only once fresh risk
+  has been back for risk_restore_hold_s. During that hold the mode stays DEGRADED and the trigger uses
+  max(learned risk, rule): a real high risk flips at once, the rule still guards.
 Risk hysteresis: a hit is risk >= risk_enter while armed; it disarms, and re-arms only once the risk
 is back below risk_rearm. A hit in NOMINAL flips to inverted (eta = -1) when flipping is enabled; a hit
 while INVERTED flips back upright (eta = +1); hits during a FLIP are absorbed. A FLIP ends (INVERTED or
@@ -120,7 +124,7 @@ class Transition:
 
 _STATE_FIELDS = ("phase", "eta", "mode", "cause", "armed", "low_since", "settled_since", "failsafe_start",
                  "failsafe_eta", "valid_since", "ever_valid", "last_cos_tilt", "last_now", "pending_flip",
-                 "risk_used", "risk_from_rule")
+                 "risk_used", "risk_from_rule", "risk_fresh_since")
 
 
 class Supervisor:
@@ -146,6 +150,7 @@ class Supervisor:
         self.pending_flip: int | None = None
         self.risk_used = 0.0
         self.risk_from_rule = True
+        self.risk_fresh_since: float | None = None  # since when the learned risk has been fresh (None: stale)
 
     def snapshot(self) -> tuple:
         """Every field of the supervisor's state, transitions included (all immutable values)."""
@@ -243,14 +248,25 @@ class Supervisor:
         self.pending_flip = None
         return self._report(now, self.phase, cause)
 
+    def _restoring(self, now: float) -> bool:
+        """DEGRADED and the learned risk fresh again for less than risk_restore_hold_s."""
+        return (self.mode == Mode.DEGRADED and self.risk_fresh_since is not None
+                and now - self.risk_fresh_since < self.params.risk_restore_hold_s - _STAMP_EPS_S)
+
     def _risk_and_hit(self, inp: SupervisorInput) -> tuple[float, bool, bool]:
-        """2. Risk: learned when fresh, else the rule; (risk, from_rule, hit) with the re-arm hysteresis."""
+        """2. Risk: learned when fresh, else the rule (the larger while restoring); (risk, from_rule, hit)."""
         prm, now = self.params, inp.now_s
         if inp.risk is None:
+            self.risk_fresh_since = None
             risk = rule_based_risk(inp.cos_tilt, inp.tilt_rate_rad_s, self.eta, prm)
             from_rule = True
         else:
+            if self.risk_fresh_since is None:
+                self.risk_fresh_since = now
             risk, from_rule = float(inp.risk), False
+            if self._restoring(now):
+                rule = rule_based_risk(inp.cos_tilt, inp.tilt_rate_rad_s, self.eta, prm)
+                risk, from_rule = max(risk, rule), rule > risk
         self.risk_used, self.risk_from_rule = risk, from_rule
         if risk < prm.risk_rearm:
             self.armed = True
@@ -301,15 +317,16 @@ class Supervisor:
         return f"flip settled: |z_b - z_bd| = {ze:.3f}, |e_w| = {re:.2f} rad/s"
 
     def _report_mode(self, now: float, risk_fault: str, from_rule: bool, cause: str) -> bool:
-        """4. Reported mode: the phase, or DEGRADED in a steady phase on the rule; returns 'changed'."""
-        if self.phase != Mode.FLIP and from_rule:
+        """4. Reported mode: the phase, or DEGRADED in a steady phase on the rule (or restoring); 'changed'."""
+        if self.phase != Mode.FLIP and (from_rule or self._restoring(now)):
             mode = Mode.DEGRADED
             if self.mode != Mode.DEGRADED and not cause:
                 cause = f"{risk_fault}: rule-based trigger"
         else:
             mode = self.phase
             if self.mode == Mode.DEGRADED and not cause:
-                cause = "risk stream restored"
+                cause = (f"risk stream restored (fresh for {now - self.risk_fresh_since:.2f} s)"
+                         if self.risk_fresh_since is not None else "risk stream restored")
         if mode != self.mode:
             return self._report(now, mode, cause or self.cause)
         if cause:  # phase change inside DEGRADED (e.g. inverted <-> upright): keep the cause current

@@ -15,7 +15,23 @@ controller_node:
       best_effort: false
       frame_world: map
       frame_body: base_link
-      setpoint_min_altitude_m: 0.3
+      # Stamp policy (btc_common.stamp_policy) for odom, risk and setpoint: a sample stamped more than this
+      # ahead of the node clock is rejected. Measured skew stamp - node clock at arrival in this node:
+      # +10 ms lockstep and real time (/clock and odometry of a tick arrive in either order), up to +50 ms
+      # in real time on a heavily loaded machine (rclpy's best-effort /clock lags): twice that.
+      future_tolerance_s: 0.1
+      # Second watchdog on the steady clock: no odometry arrival for this long (and no tick published by the
+      # node-clock watchdog) -> FAILSAFE published at the control rate, stamped with the (stopped) node clock.
+      # This is what catches a killed sim under use_sim_time: /clock stops too, so the node-clock watchdog
+      # (odom_timeout_s) never runs. While /clock runs, or under system time, that one acts first (50 ms).
+      # With /clock stopped the simulated world is frozen as well, so this is no flight deadline but the
+      # time after which the fault is published: 2 s = the lockstep sim's own lockstep_timeout_s, the
+      # longest a healthy lockstep graph (or a bag replay's linger) may be silent.
+      steady_odom_timeout_s: 2.0
+      # Geofence of setpoints (map, m): outside the box they are rejected with the reason (z min = lowest
+      # allowed hover altitude).
+      setpoint_box_min_m: [-100.0, -100.0, 0.3]
+      setpoint_box_max_m: [100.0, 100.0, 50.0]
     rate_hz: 100.0
 
     adrc:
@@ -98,8 +114,16 @@ controller_node:
       risk_rearm: 0.3
       # An explicit command_flip needs the risk below risk_rearm for this long.
       risk_low_hold_s: 1.0
+      # No odometry for > odom_timeout_s: FAILSAFE. Measured from the arrival of the last accepted sample
+      # on the node clock (btc_common.stamp_policy), not from its stamp: 50 ms is five periods, so four
+      # consecutive missed samples (or a 40 ms scheduling stall) are ridden through and the fifth is the
+      # fault; a sample already older than this on arrival is rejected. See node.steady_odom_timeout_s
+      # for the watchdog that works when /clock stops.
       odom_timeout_s: 0.05
+      # No fresh risk for > risk_timeout_s: DEGRADED (rule-based trigger); back to NOMINAL only after fresh
+      # risk has been back for risk_restore_hold_s (while holding, the trigger is max(learned, rule)).
       risk_timeout_s: 0.1
+      risk_restore_hold_s: 0.5
       quaternion_norm_tolerance: 0.01
       # FLIP ends when |z_b - z_bd| and |e_w| stay below these for settle_hold_s.
       settle_z_error: 0.1

@@ -32,7 +32,10 @@ def test_closed_loop_hover_with_sim_over_dds(ros, launch_node):
     odoms = ros.collect(Odometry, "/btc/odom", 1000)
     cmds = ros.collect(MotorCommands, "/btc/motor_cmd", 1000)
     states = ros.collect(ControllerState, "/btc/controller_state", 1000)
-    ros.spin_until(lambda: odoms and stamp_to_s(odoms[-1].header.stamp) >= 3.0, 120.0, "3 s of lockstep sim time")
+    # The lockstep run does not wait for this probe: under load it may match the controller's publishers
+    # after the sim has passed 3 s. The run goes on, so wait for what the assertions look at, all of it.
+    ros.spin_until(lambda: odoms and stamp_to_s(odoms[-1].header.stamp) >= 3.0 and cmds and states, 120.0,
+                   "3 s of lockstep sim time, motor commands and controller states")
     assert_valid(cmds)
     late = [o for o in odoms if stamp_to_s(o.header.stamp) > 2.0]
     err = max(math.dist((o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z), (0, 0, 2))
@@ -80,30 +83,37 @@ def test_bad_odometry_and_risk_drive_the_modes_never_invalid_commands(ros, launc
     def modes_since(t0: float) -> set[int]:
         return {s.mode for s in states if stamp_to_s(s.header.stamp) >= t0 - 1e-9}
 
+    def wait_mode(mode: int, t0: float, what: str) -> None:
+        """Until a state of ``mode`` stamped >= t0 arrived (the node answers in its own time, under load too)."""
+        ros.spin_until(lambda: mode in modes_since(t0) or not ctrl.alive(), 10.0, what)
+
+    def wait_answered(t: float) -> None:
+        ros.spin_until(lambda: any(stamp_to_s(c.header.stamp) >= t - 1e-9 for c in cmds[-5:]), 10.0,
+                       f"the command answering t = {t:.2f} s")
+
     k = 1
     for _ in range(100):  # 1 s of healthy hover with a live risk stream
         step(k, risk=0.05)
         k += 1
-    ros.spin_for(0.2)
-    assert ControllerState.NOMINAL in modes_since(0.5), [(stamp_to_s(s.header.stamp), s.mode_cause) for s in states]
+    wait_mode(ControllerState.NOMINAL, 0.5, "NOMINAL with a live risk stream")
 
     t_nan = 0.01 * k
     for _ in range(10):  # NaN odometry
         step(k, nan=True, risk=0.05)
         k += 1
-    ros.spin_for(0.2)
-    assert ControllerState.FAILSAFE in modes_since(t_nan)
+    wait_mode(ControllerState.FAILSAFE, t_nan, "FAILSAFE on NaN odometry")
     assert any("not finite" in s.mode_cause for s in states if stamp_to_s(s.header.stamp) >= t_nan)
 
     for _ in range(100):  # healthy again: leaves FAILSAFE during the controlled descent
         step(k, risk=0.05)
         k += 1
-    ros.spin_for(0.2)
+    wait_answered(0.01 * (k - 1))
     t_stale = 0.01 * k
     for _ in range(20):  # the clock runs on, odometry stops: stale after 50 ms
         step(k, send_odom=False, risk=0.05)
         k += 1
-    ros.spin_for(0.2)
+    ros.spin_until(lambda: any(s.mode == ControllerState.FAILSAFE and "stale" in s.mode_cause for s in states
+                               if stamp_to_s(s.header.stamp) >= t_stale), 10.0, "FAILSAFE on stale odometry")
     stale = [s for s in states if stamp_to_s(s.header.stamp) >= t_stale]
     assert any(s.mode == ControllerState.FAILSAFE and "stale" in s.mode_cause for s in stale), \
         [s.mode_cause for s in stale[-3:]]
@@ -117,8 +127,7 @@ def test_bad_odometry_and_risk_drive_the_modes_never_invalid_commands(ros, launc
     for _ in range(30):  # risk stream stops (and a NaN risk arrives): DEGRADED, still flying
         step(k, risk=float("nan") if _ == 0 else None)
         k += 1
-    ros.spin_for(0.2)
-    assert ControllerState.DEGRADED in modes_since(t_norisk)
+    wait_mode(ControllerState.DEGRADED, t_norisk, "DEGRADED without a risk stream")
     assert ctrl.alive(), ctrl.output()
     assert "risk rejected" in ctrl.output()
     assert_valid(cmds)

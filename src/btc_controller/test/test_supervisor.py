@@ -191,8 +191,34 @@ def test_stale_risk_degrades_and_uses_the_rule_then_restores():
     assert out.mode == Mode.FLIP and out.eta == -1 and "rule" in out.cause
     out = d.run(0.2, risk=None, cos_tilt=-1.0, z_error=0.01, rate_error=0.1)
     assert out.mode == Mode.DEGRADED and out.phase == Mode.INVERTED and out.eta == -1
-    out = d.tick(risk=0.1)
-    assert out.mode == Mode.INVERTED and out.cause == "risk stream restored"
+    out = d.tick(risk=0.1, cos_tilt=-1.0)  # fresh risk is back: DEGRADED is held for risk_restore_hold_s
+    assert out.mode == Mode.DEGRADED and not out.risk_from_rule and out.risk_used == pytest.approx(0.1)
+    out = d.run(PRM.risk_restore_hold_s - 0.02, risk=0.1, cos_tilt=-1.0)
+    assert out.mode == Mode.DEGRADED
+    out = d.run(0.02, risk=0.1, cos_tilt=-1.0)
+    assert out.mode == Mode.INVERTED and out.cause.startswith("risk stream restored (fresh for 0.50 s")
+
+
+def test_degraded_and_nominal_cannot_flap_on_a_jittery_risk_stream():
+    """Issue 12, case 3: risk stale for a tick every 200 ms: one DEGRADED entry, not one per gap."""
+    assert PRM.risk_restore_hold_s >= 0.2
+    d = Driver()
+    d.run(0.5)
+    entries = 0
+    for _ in range(10):  # 2 s: 190 ms of fresh risk, then one stale tick
+        for k in range(20):
+            out = d.tick(risk=None if k == 19 else 0.05)
+            entries += out.changed and out.mode == Mode.DEGRADED
+    assert entries == 1 and out.mode == Mode.DEGRADED
+    out = d.run(PRM.risk_restore_hold_s + 0.01, risk=0.05)
+    assert out.mode == Mode.NOMINAL
+
+
+def test_a_high_learned_risk_flips_during_the_restore_hold():
+    d = Driver()
+    d.run(0.3, risk=None)
+    out = d.tick(risk=0.95)  # the first fresh risk after an outage is high: flip now, do not wait
+    assert out.mode == Mode.FLIP and out.eta == -1 and "learned risk 0.95" in out.cause
 
 
 def test_startup_without_odometry_commands_zero_and_never_latches():
@@ -201,3 +227,32 @@ def test_startup_without_odometry_commands_zero_and_never_latches():
     assert out.mode == Mode.FAILSAFE and out.failsafe_eta == 0 and not d.sup.failsafe_latched
     out = d.tick()
     assert out.mode == Mode.NOMINAL and d.sup.transitions[-1].cause == "odometry valid"
+
+
+def test_risk_staleness_counts_the_controllers_own_ticks():
+    """Issue 12, case 3: a controller starved for 150 ms (no ticks) does not blame the risk stream."""
+    import numpy as np
+
+    from btc_common.vehicle import load_vehicle_params
+    from btc_controller.controller import BtcController
+    from btc_controller.params import load_controller_params as load
+
+    ctrl = BtcController(load(), load_vehicle_params())
+    hover = lambda t: StateEstimate(t, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # noqa: E731
+    t = 0.0
+    for _ in range(50):  # regular ticks, each answered by the risk of the tick before
+        out = ctrl.step(t, hover(t), RiskSample(t - 0.01, 0.05), None)
+        t = round(t + 0.01, 10)
+    assert out.mode == Mode.NOMINAL
+    last_risk = round(t - 0.01, 10)
+    t = round(t + 0.15, 10)  # 15 ticks never happened: the risk is 160 ms old, but only one tick is unanswered
+    out = ctrl.step(t, hover(t), RiskSample(last_risk, 0.05), None)
+    assert out.mode == Mode.NOMINAL and not out.risk_from_rule
+    n = 0
+    while out.mode != Mode.DEGRADED and n < 20:  # the risk stream really stops
+        t = round(t + 0.01, 10)
+        out = ctrl.step(t, hover(t), RiskSample(last_risk, 0.05), None)
+        n += 1
+    # DEGRADED once more than 100 ms of ticks are unanswered: the 0.65 s tick and the 10 after it.
+    assert out.mode == Mode.DEGRADED and "risk stale" in out.mode_cause and n == 10
+    assert np.isfinite(out.rotor_speed_rad_s).all()

@@ -43,8 +43,9 @@ from btc_common.node_common import (
     vehicle_parameters,
     wall_time_s,
 )
-from btc_common.odometry import estimate_to_odometry, s_to_stamp, stamp_to_s
+from btc_common.odometry import estimate_to_odometry, s_to_stamp, stamp_to_ns, stamp_to_s
 from btc_common.rotations import quat_to_rot
+from btc_common.stamp_policy import StampGate
 from btc_common.types import StateEstimate
 from btc_common.vehicle import VehicleParams
 from btc_msgs.msg import Impulse as ImpulseMsg
@@ -99,7 +100,9 @@ class SimNode(Node):
             state0 = PlantState.from_vector(0.0, np.concatenate([state0.to_vector()[:13], np.zeros(4)]))
         self.plant.reset(state0, t_s=0.0)
         self.command = np.array(state0.omega_rad_s, dtype=float)
-        self.last_cmd_stamp_s = -math.inf
+        # The stamp policy of every subscriber: a command stamped ahead of the plant's clock (beyond the
+        # tolerance) or older than the last accepted one is refused, so one bad stamp cannot lock the input.
+        self.cmd_gate = StampGate("motor command")
         self.last_valid_cmd_time_s = 0.0  # sim time of the last accepted command
         self.rejected = 0
         self.answered = False  # lockstep: command for the current state received
@@ -137,15 +140,18 @@ class SimNode(Node):
         stamp_s = stamp_to_s(msg.header.stamp)
         speeds = np.array(msg.rotor_speed_rad_s, dtype=float)
         reason = validate_rotor_command(speeds, self.vehicle.omega_max_rad_s)
-        if reason is None and stamp_s < self.last_cmd_stamp_s - _STAMP_EPS_S:
-            reason = f"out of order: stamp {stamp_s:.3f} s older than last {self.last_cmd_stamp_s:.3f} s"
+        duplicate = False
+        if reason is None:  # only a valid command may move the stamp reference
+            verdict = self.cmd_gate.check(stamp_to_ns(msg.header.stamp), int(round(self.plant.state.t_s * 1e9)))
+            duplicate = verdict.duplicate
+            if not verdict.accepted and not duplicate:
+                reason = verdict.reason
         if reason is not None:
             self.rejected += 1
             self.get_logger().warn(f"motor command rejected ({self.rejected}): {reason}; holding last valid",
                                    throttle_duration_sec=1.0)
-        else:
+        elif not duplicate:
             self.command = speeds
-            self.last_cmd_stamp_s = stamp_s
             self.last_valid_cmd_time_s = self.plant.state.t_s
         if self.p.lockstep and self.started and abs(stamp_s - self.plant.state.t_s) < _STAMP_EPS_S \
                 and not self.answered:

@@ -4,11 +4,26 @@ Eager torch runs the 100-step GRU in ~1.5 ms per window on this CPU (per-op disp
 1); ONNX Runtime runs the same graph in well under 0.1 ms (bench/bench_predictor.py). A window's hidden
 states start from zero at its oldest sample, so a sliding one-step GRU update would compute a different
 model; the full window is evaluated every tick instead. On construction the graph is checked against the
-eager reference on probe windows (|difference| <= 1e-5 in probability, and in logit relative to
-max(1, |logit|)), so a file whose ONNX graph does not match its weights is refused.
+file's weights on probe windows (|difference| <= MATCH_TOLERANCE = 1e-5 in probability, and in logit relative
+to max(1, |logit|)), so a file whose ONNX graph does not match its weights is refused.
+
+The reference of that check is the model evaluated in float64 on one thread, not torch's float32 eager path:
+it then measures the ONNX graph's own float32 error (4.6e-7 on the shipped model), whatever float32 kernels
+torch picks in the process. With the float32 eager reference the check was not reproducible: intermittently
+(about one node start in four where it was first seen; once in about 250 processes on the 2-core test
+machine under CPU load) it measured 2.02e-4 instead of 4.9e-7 on the same file. That figure is what the probe
+gives when the GRU's recurrent (hidden-to-hidden) GEMM has both operands rounded to a 10-bit mantissa
+(TF32-like; 2.024e-4 simulated, against 8.9e-4 for the input projection and 4e-3..1e-2 for bf16): one float32
+GEMM took a reduced-precision kernel. Not the cause, measured: the intra-op thread count (torch 1..16, ONNX
+Runtime 1..8), OMP/MKL thread variables, the import order (rclpy, onnxruntime, torch), flushing denormals,
+the rounding mode (directed rounding gives 3..5e-6), malloc perturbation, torch's fp32-precision switches
+(tf32 is a no-op on this CPU). test_risk_node, which holds the node's ONNX Runtime outputs to 1e-5 of torch's,
+never needed loosening, which points at the eager side; a float64 reference takes it out of the check.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 import onnxruntime as ort
@@ -17,11 +32,7 @@ import torch
 from .features import N_CHANNELS
 from .model_file import LoadedModel, ModelFileError
 
-MATCH_TOLERANCE = 1e-5  # what the tests demand of the fast path on probe windows
-# Start-up self-check of a model file (catches a graph that does not belong to the weights). Looser than
-# MATCH_TOLERANCE: in about one node start in four on this machine the check measured 2.0e-4 instead of
-# 4.9e-7 on the same file, an intermittent kernel-level difference not reproduced outside the node (open).
-STARTUP_TOLERANCE = 1e-3
+MATCH_TOLERANCE = 1e-5  # the fast path against the file's weights on probe windows (start-up check and tests)
 
 
 class FastRiskPredictor:
@@ -43,9 +54,9 @@ class FastRiskPredictor:
         self._input = self.session.get_inputs()[0].name
         if verify:
             err = self.max_difference_to_reference()
-            if not err <= STARTUP_TOLERANCE:
+            if not err <= MATCH_TOLERANCE:
                 raise ModelFileError(f"{loaded.path}: ONNX graph differs from the weights by {err:.2e} > "
-                                     f"{STARTUP_TOLERANCE:.0e}")
+                                     f"{MATCH_TOLERANCE:.0e}")
             self.startup_difference = err
 
     def logit_and_probability(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,16 +76,25 @@ class FastRiskPredictor:
         return float(self.logit_and_probability(window)[1][0])
 
     def max_difference_to_reference(self, n_probe: int = 16, seed: int = 0) -> float:
-        """Largest fast-vs-eager difference over probe windows spread around the model's normalisation."""
+        """Largest fast-vs-exact difference over probe windows spread around the model's normalisation.
+
+        The reference is a float64 copy of the model on one thread (see the module docstring): deterministic,
+        and independent of the float32 kernels torch would choose.
+        """
         m = self.loaded.model
         rng = np.random.default_rng(seed)
         scale = np.linspace(0.5, 4.0, n_probe)[:, None, None]
         z = rng.standard_normal((n_probe, self.window_steps, N_CHANNELS)) * scale
         x = (z * m.feature_std.numpy() + m.feature_mean.numpy()).astype(np.float32)
         logit, prob = self.logit_and_probability(x)
-        with torch.inference_mode():
-            ref_logit = m(torch.from_numpy(x)).numpy()
-        ref_prob = 1.0 / (1.0 + np.exp(-ref_logit.astype(np.float64)))
+        threads = torch.get_num_threads()
+        try:
+            torch.set_num_threads(1)
+            with torch.inference_mode():
+                ref_logit = copy.deepcopy(m).double()(torch.from_numpy(x).double()).numpy()
+        finally:
+            torch.set_num_threads(threads)
+        ref_prob = 1.0 / (1.0 + np.exp(-ref_logit))
         # Logits are compared relative to their size (float32 carries ~7 digits), probabilities absolutely.
         logit_err = np.abs(logit - ref_logit) / np.maximum(1.0, np.abs(ref_logit))
         return float(max(np.max(np.abs(prob - ref_prob)), np.max(logit_err)))

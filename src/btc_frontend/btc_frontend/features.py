@@ -24,6 +24,11 @@ W = 20, s = 5: 1 s at 50 ms). Made invariant to what cannot matter for losing co
 - z stays absolute (height above the ground matters: touching it is loss of control); roll, pitch and the
   disturbances are used as they are.
 Everything is causal: a window uses rows up to and including its newest one and nothing later.
+
+Safe for any input: ``window_features`` clips positions to +-FEATURE_POSITION_LIMIT_M and the
+disturbances to +-FEATURE_DISTURBANCE_LIMIT before any arithmetic (far beyond anything a flight produces,
+so real windows are untouched, bit for bit), so an absurd finite value can neither overflow float32 nor
+warn; NaN stays NaN (the risk node refuses non-finite and out-of-envelope samples before they get here).
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ X, Y, Z, ROLL, PITCH, YAW, DX, DY, DZ = range(N_CHANNELS)
 TICK_PERIOD_S = 0.01  # the closed loop's 100 Hz
 # q_x(pi): rotation by 180 deg about body x, the inverted hover attitude relative to upright.
 Q_X_PI = np.array([0.0, 1.0, 0.0, 0.0])
+FEATURE_POSITION_LIMIT_M = 1.0e6
+FEATURE_DISTURBANCE_LIMIT = 1.0e6
 
 
 def hover_relative_attitude(q_wxyz: np.ndarray, eta: np.ndarray | int) -> np.ndarray:
@@ -68,9 +75,13 @@ def first_full_row(window_steps: int, stride: int) -> int:
     return stride * (window_steps - 1)
 
 
+_ROW_HIGH = np.array([FEATURE_POSITION_LIMIT_M] * 3 + [np.inf] * 3 + [FEATURE_DISTURBANCE_LIMIT] * 3)
+_ROW_LOW = -_ROW_HIGH
+
+
 def window_features(rows: np.ndarray) -> np.ndarray:
     """Model input of windows of tick rows: (..., W, 9) -> (..., W, 9) float32 (see the module docstring)."""
-    rows = np.asarray(rows, dtype=float)
+    rows = np.clip(np.asarray(rows, dtype=float), _ROW_LOW, _ROW_HIGH)  # NaN passes through np.clip
     out = rows.copy()
     yaw = np.unwrap(rows[..., YAW], axis=-1)
     yaw_newest = yaw[..., -1:]

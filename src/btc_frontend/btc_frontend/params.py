@@ -35,10 +35,25 @@ class RiskNodeParams:
 
     model_path: str = param("model file; empty: the shipped model (share/btc_frontend/models/gru_attention.pt)")
     best_effort_input: bool = param("subscribe odometry / controller state best effort (real-time links)")
-    max_sample_gap_s: float = param("a larger gap between consecutive paired stamps restarts the window", "s", gt=0,
-                                    lt=1)
+    max_sample_gap_s: float = param("consecutive paired stamps up to this far apart are appended as they are", "s",
+                                    gt=0, lt=1)
+    max_bridge_gap_s: float = param("a gap up to this is bridged (missing rows interpolated), a longer one restarts "
+                                    "the window", "s", gt=0, lt=1, constraints="must be >= max_sample_gap_s")
+    future_tolerance_s: float = param("stamp policy: inputs stamped further ahead of the node clock are rejected",
+                                      "s", ge=0, le=1)
+    envelope_position_m: float = param("odometry with |x| or |y| above this is refused (window restarts)", "m", gt=0)
+    envelope_altitude_m: tuple[float, float] = param("odometry with z outside [min, max] is refused", "m",
+                                                     ordered=True)
+    envelope_disturbance_rad_s2: float = param("controller state with an ESO |d| above this is refused", "rad/s^2",
+                                               gt=0)
     max_pending: int = param("unpaired messages kept per topic while waiting for the other topic's stamp", ONE, ge=1)
     frame_id: str = param("header.frame_id of the risk estimates")
+
+    def __post_init__(self):
+        require(self.max_bridge_gap_s >= self.max_sample_gap_s, "max_bridge_gap_s", "must be >= max_sample_gap_s")
+        require(self.max_pending * 0.01 >= self.max_bridge_gap_s, "max_pending",
+                "must hold the odometry of a bridged gap: max_pending * 10 ms >= max_bridge_gap_s")
+        require(self.envelope_altitude_m[0] < self.envelope_altitude_m[1], "envelope_altitude_m", "needs min < max")
 
 
 @params_dataclass

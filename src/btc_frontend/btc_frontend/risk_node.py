@@ -3,8 +3,13 @@
 Subscribes odom (nav_msgs/Odometry) and controller_state (btc_msgs/ControllerState, whose
 header.stamp is the odometry stamp it answered; disturbance_x/y/z and eta are read), pairs them by exact
 stamp, keeps the causal window and publishes risk (btc_msgs/RiskEstimate, header.stamp = the
-newest sample's stamp t_k) for every paired tick once the window is full. Invalid or out-of-order input
-is logged with the reason and restarts the window; nothing is published until the window is full again.
+newest sample's stamp t_k) for every paired tick once the window is full.
+Both inputs pass the stamp policy first (btc_common.stamp_policy): a stamp more than
+``future_tolerance_s`` ahead of the node clock, not finite or out of order is dropped with its reason
+(logged, throttled) and the window is kept (a dropped sample is a gap, bridged if short). Invalid values
+(non-finite, outside the envelope ``envelope_*``) are logged and restart the window; nothing is published
+until the window is full again. Short gaps (up to ``max_bridge_gap_s``) are bridged (window.py). The
+node clock jumping back (sim restarted) forgets the stream.
 
 Parameters (config/btc_frontend.yaml, section risk_node): model_path ('' = the shipped model
 <share>/btc_frontend/models/gru_attention.pt). A missing model file, or one that is not a 9-channel
@@ -15,6 +20,7 @@ Names are relative to the node's namespace (``btc`` in the default graph: odom i
 
 from __future__ import annotations
 
+import gc
 import sys
 from pathlib import Path
 
@@ -23,14 +29,15 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos, typed_parameters
-from btc_common.odometry import odometry_to_estimate, stamp_to_ns
+from btc_common.odometry import stamp_to_ns
 from btc_common.params_io import ParameterError
+from btc_common.stamp_policy import NS_PER_S, ClockWatch, StampGate
 from btc_msgs.msg import ControllerState, RiskEstimate
 
 from .fast import FastRiskPredictor
 from .model_file import MODEL_VERSION, ModelFileError, load_model_file
 from .params import PACKAGE, RiskNodeParams
-from .window import CtrlState, Odom, RiskPipeline
+from .window import CtrlState, InputEnvelope, Odom, RiskPipeline
 
 DEFAULT_MODEL = "gru_attention.pt"
 INPUT_QUEUE_DEPTH = 100
@@ -62,8 +69,13 @@ class RiskNode(Node):
             raise ParameterError("model_path", str(exc)) from exc
         self.get_logger().info(f"ONNX fast path vs weights at start-up: {self.predictor.startup_difference:.1e}")
         cfg = self.model.config
+        envelope = InputEnvelope(self.p.envelope_position_m, tuple(self.p.envelope_altitude_m),
+                                 self.p.envelope_disturbance_rad_s2)
         self.pipeline = RiskPipeline(self.predictor, cfg.window_steps, cfg.stride, self.p.max_sample_gap_s,
-                                     self.p.max_pending)
+                                     self.p.max_pending, self.p.max_bridge_gap_s, envelope)
+        self.odom_gate = StampGate("odometry", self.p.future_tolerance_s)
+        self.ctrl_gate = StampGate("controller state", self.p.future_tolerance_s)
+        self.clock_watch = ClockWatch()
         self.model_name = f"{cfg.architecture} v{MODEL_VERSION}"
         self.window_length_s = float(cfg.window_length_s)
         self.window_samples = int(cfg.window_steps)
@@ -82,20 +94,55 @@ class RiskNode(Node):
         self.get_logger().info(
             f"risk model {path} ({cfg.architecture}, {cfg.window_steps} samples x {cfg.stride * 10} ms, "
             f"horizon {cfg.horizon_s:.2f} s); publishing {self.pub.topic_name} once the window is full")
+        # torch, onnxruntime and rclpy leave ~180k tracked objects: a full (gen 2) collection of them took
+        # 65 ms idle and > 100 ms under load, every few seconds, and the risk went stale (DEGRADED). They
+        # live as long as the node: move them out of the collector's way (later garbage is still collected).
+        gc.collect()
+        gc.freeze()
+
+    def admit(self, gate: StampGate, stamp_ns: int) -> bool:
+        """The stamp policy for one input; a backward jump of the node clock forgets the stream first."""
+        now_ns = self.get_clock().now().nanoseconds
+        before = self.clock_watch.now_ns
+        if self.clock_watch.update(now_ns):
+            self.get_logger().warn(f"node clock jumped back from {before / NS_PER_S:.3f} s to "
+                                   f"{now_ns / NS_PER_S:.3f} s (sim restarted?): window and stamps forgotten")
+            self.pipeline.reset_stream()
+            self.odom_gate.reset()
+            self.ctrl_gate.reset()
+        verdict = gate.check(stamp_ns, now_ns)
+        if not verdict and verdict.reason:
+            self.get_logger().warn(f"{verdict.reason} ({gate.rejected} rejected)", throttle_duration_sec=1.0)
+        return verdict.accepted
 
     def on_odom(self, msg: Odometry) -> None:
-        est = odometry_to_estimate(msg)  # stamps pair by exact integer ns, not by the float seconds
-        self.on_result(self.pipeline.add_odom(Odom(stamp_to_ns(msg.header.stamp), np.array(est.p_world_m),
-                                                np.array(est.q_wxyz))))
+        stamp_ns = stamp_to_ns(msg.header.stamp)  # stamps pair by exact integer ns, not by the float seconds
+        if not self.admit(self.odom_gate, stamp_ns):
+            return
+        pos, o = msg.pose.pose.position, msg.pose.pose.orientation  # the window needs the pose only
+        self.on_result(self.pipeline.add_odom(Odom(stamp_ns, np.array([pos.x, pos.y, pos.z]),
+                                                   np.array([o.w, o.x, o.y, o.z]))))
 
     def on_state(self, msg: ControllerState) -> None:
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        if not self.admit(self.ctrl_gate, stamp_ns):
+            return
         d = np.array([msg.disturbance_x, msg.disturbance_y, msg.disturbance_z])
-        self.on_result(self.pipeline.add_ctrl(CtrlState(stamp_to_ns(msg.header.stamp), d, int(msg.eta))))
+        self.on_result(self.pipeline.add_ctrl(CtrlState(stamp_ns, d, int(msg.eta))))
+
+    def destroy_node(self) -> None:
+        for gate in (self.odom_gate, self.ctrl_gate):
+            self.get_logger().info(f"stamp policy: {gate.summary()}")
+        self.get_logger().info(f"window: {self.pipeline.restarts} restarts, {self.pipeline.window.bridged} rows "
+                               f"bridged, {self.published} risks published")
+        super().destroy_node()
 
     def on_result(self, result) -> None:
         if result.reason:
-            # Two call sites, two throttles: a burst of bad input must not hide a gap (and vice versa).
-            if result.restarted and result.reason.startswith("gap"):
+            # Separate call sites, separate throttles: a burst of bad input must not hide a gap (and vice versa).
+            if result.bridged:
+                self.get_logger().info(result.reason, throttle_duration_sec=5.0)
+            elif result.restarted and result.reason.startswith("gap"):
                 self.get_logger().warn(result.reason, throttle_duration_sec=1.0)
             else:
                 self.get_logger().warn(result.reason, throttle_duration_sec=1.0)

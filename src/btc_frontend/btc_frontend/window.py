@@ -7,11 +7,25 @@ with equal stamps is tick k's row (features.tick_rows); the risk of the window e
 published with stamp t_k. Stamps are compared as integer nanoseconds.
 
 Rejected input (logged by the node with the reason returned here), and what happens to the window:
-- non-finite odometry or controller fields, a zero quaternion, eta not +-1: the message is dropped and
-  the window restarts (a window with a hole or garbage would give a made-up risk);
-- a stamp older than the last one of its topic (out of order): dropped, window restarts;
+- non-finite odometry or controller fields, a zero quaternion, eta not +-1, or values outside the
+  plausible envelope (:class:`InputEnvelope`: |x|, |y| and the altitude range of a flying vehicle, the
+  ESO estimates' magnitude): the message is dropped and the window restarts (garbage would give a
+  made-up risk);
+- a stamp older than the last one of its topic (out of order): dropped, window restarts (the risk node
+  judges stamps with btc_common.stamp_policy first: there such a sample is dropped, the window kept);
 - the same stamp again (a re-published message): ignored, window kept;
-- consecutive rows further apart than ``max_gap_s`` (lost samples): the window restarts at the new row.
+- consecutive rows up to ``max_gap_s`` apart: appended as they are (the gap-free stream of the tick
+  contract, as the data generator produced it: bit-identical features);
+- a short gap, up to ``max_bridge_gap_s`` (ticks missed by a loaded computer): *bridged*, not a 1-s
+  restart. One row per missed tick period (round(gap / 10 ms) - 1 rows), so the window keeps its 10 ms
+  grid. What a missing row is made of: when the controller skipped a tick the odometry of that tick
+  usually did arrive (it waits unpaired): the row then has the measured pose and only the ESO estimates
+  are interpolated between the neighbouring rows (eta held from the row before); when the odometry is
+  missing too, the whole row is interpolated (positions, pitch and the ESO estimates linearly, roll and
+  yaw along the shorter arc). Interpolation rather than hold: the rows are bridged only once the newer
+  row has arrived, so both ends are known, and a held row would show the model a frozen vehicle
+  followed by a jump. Gap-free streams never reach this code: their features are unchanged;
+- a longer gap: the window restarts at the new row.
 Nothing is produced until the window is full again (warm-up: W samples at the model's stride).
 """
 
@@ -25,9 +39,24 @@ import numpy as np
 
 from btc_common.types import RiskSample
 
-from .features import TICK_PERIOD_S, tick_rows, window_features
+from .features import PITCH, ROLL, TICK_PERIOD_S, YAW, tick_rows, window_features
 
 NS = 1_000_000_000
+DEFAULT_MAX_GAP_S = 1.5 * TICK_PERIOD_S
+DEFAULT_MAX_BRIDGE_GAP_S = 0.25  # up to 24 missed ticks are bridged
+_WRAPPED = (ROLL, YAW)
+
+
+@dataclass(frozen=True)
+class InputEnvelope:
+    """Plausible inputs of the risk model: beyond them a sample is refused (not clipped: it is garbage)."""
+
+    position_m: float = 1.0e4  # |x|, |y| in map
+    altitude_m: tuple[float, float] = (-10.0, 1.0e3)  # z in map
+    disturbance_rad_s2: float = 1.0e5  # |d_x|, |d_y|, |d_z| (ESO z3)
+
+
+DEFAULT_ENVELOPE = InputEnvelope()
 
 
 def stamp_ns(sec: int, nanosec: int) -> int:
@@ -54,35 +83,70 @@ class StepResult:
 
     probability: float | None = None
     stamp_ns: int | None = None
-    reason: str | None = None  # set when input was rejected or the window restarted
+    reason: str | None = None  # set when input was rejected, the window restarted or a gap was bridged
     restarted: bool = False
+    bridged: int = 0  # rows interpolated into the window by this message (a short gap)
 
 
-def odom_problem(m: Odom) -> str | None:
+def odom_problem(m: Odom, envelope: InputEnvelope = DEFAULT_ENVELOPE) -> str | None:
     if not (np.all(np.isfinite(m.p_world_m)) and np.all(np.isfinite(m.q_wxyz))):
         return "non-finite odometry"
     n = float(np.linalg.norm(m.q_wxyz))
     if not 0.5 < n < 1.5:
         return f"odometry quaternion norm {n:.3f} is not ~1"
+    x, y, z = (float(v) for v in m.p_world_m)
+    if max(abs(x), abs(y)) > envelope.position_m:
+        return f"odometry position ({x:.3g}, {y:.3g}) m outside |x|, |y| <= {envelope.position_m:g} m"
+    lo, hi = envelope.altitude_m
+    if not lo <= z <= hi:
+        return f"odometry altitude {z:.3g} m outside [{lo:g}, {hi:g}] m"
     return None
 
 
-def ctrl_problem(m: CtrlState) -> str | None:
+def ctrl_problem(m: CtrlState, envelope: InputEnvelope = DEFAULT_ENVELOPE) -> str | None:
     if not np.all(np.isfinite(m.d_rad_s2)):
         return "non-finite controller disturbance estimate"
     if m.eta not in (-1, 1):
         return f"controller eta {m.eta} is not +1 or -1"
+    d = float(np.max(np.abs(m.d_rad_s2)))
+    if d > envelope.disturbance_rad_s2:
+        return f"controller disturbance estimate {d:.3g} rad/s^2 above {envelope.disturbance_rad_s2:g}"
     return None
 
 
-class CausalWindow:
-    """The newest (W - 1) stride + 1 rows; the model window is every stride-th row ending at the newest."""
+def bridge_rows(last: np.ndarray, new: np.ndarray, missing: int) -> np.ndarray:
+    """``missing`` rows (missing, 9) between tick rows ``last`` and ``new``, evenly spaced in time.
 
-    def __init__(self, window_steps: int, stride: int, max_gap_s: float = 1.5 * TICK_PERIOD_S):
+    Linear in every channel; roll and yaw (wrapped to (-pi, pi]) along the shorter arc, so a heading near
+    +-pi does not swing through 0. Pitch (ZYX, within [-pi/2, pi/2]) is linear. Rows whose odometry is
+    known replace their pose channels afterwards (:meth:`CausalWindow.push`).
+    """
+    frac = (np.arange(1, missing + 1) / (missing + 1))[:, None]
+    delta = new - last
+    for i in _WRAPPED:
+        delta[i] = (delta[i] + np.pi) % (2 * np.pi) - np.pi
+    rows = last + frac * delta
+    for i in _WRAPPED:
+        rows[:, i] = (rows[:, i] + np.pi) % (2 * np.pi) - np.pi
+    rows[:, PITCH] = np.clip(rows[:, PITCH], -np.pi / 2, np.pi / 2)
+    return rows
+
+
+class CausalWindow:
+    """The newest (W - 1) stride + 1 rows; the model window is every stride-th row ending at the newest.
+
+    Rows up to ``max_gap_s`` apart are appended; a gap up to ``max_bridge_gap_s`` is bridged with
+    interpolated rows (one per missed tick); a longer gap restarts the window.
+    """
+
+    def __init__(self, window_steps: int, stride: int, max_gap_s: float = DEFAULT_MAX_GAP_S,
+                 max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S):
         self.window_steps, self.stride = window_steps, stride
         self.max_gap_ns = int(round(max_gap_s * NS))
+        self.max_bridge_gap_ns = max(self.max_gap_ns, int(round(max_bridge_gap_s * NS)))
         self.rows: deque[np.ndarray] = deque(maxlen=stride * (window_steps - 1) + 1)
         self.last_ns: int | None = None
+        self.bridged = 0  # rows interpolated so far
 
     def clear(self) -> None:
         self.rows.clear()
@@ -92,25 +156,41 @@ class CausalWindow:
     def full(self) -> bool:
         return len(self.rows) == self.rows.maxlen
 
-    def push(self, stamp: int, row: np.ndarray) -> str | None:
-        """Append tick row (9,) of ``stamp``; returns the reason if the window had to restart first."""
-        reason = None
-        if self.last_ns is not None and stamp - self.last_ns > self.max_gap_ns:
-            reason = f"gap of {(stamp - self.last_ns) / 1e6:.1f} ms between samples > {self.max_gap_ns / 1e6:.1f} ms"
+    def push(self, stamp: int, row: np.ndarray,
+             known_pose: Callable[[int], np.ndarray | None] | None = None) -> tuple[str | None, int]:
+        """Append tick row (9,) of ``stamp``; returns (why the window restarted first or None, rows bridged).
+
+        ``known_pose(t_ns)``: the pose channels (x..yaw, 6 values) measured at the missing tick t_ns, or None.
+        """
+        reason, bridged = None, 0
+        gap = None if self.last_ns is None else stamp - self.last_ns
+        if gap is not None and gap > self.max_bridge_gap_ns:
+            reason = (f"gap of {gap / 1e6:.1f} ms between samples > {self.max_bridge_gap_ns / 1e6:.1f} ms "
+                      "(too long to bridge)")
             self.rows.clear()
+        elif gap is not None and gap > self.max_gap_ns and self.rows:
+            bridged = max(1, int(round(gap / (TICK_PERIOD_S * NS))) - 1)
+            rows = bridge_rows(self.rows[-1], row, bridged)
+            if known_pose is not None:
+                for i in range(bridged):
+                    pose = known_pose(self.last_ns + (i + 1) * gap // (bridged + 1))
+                    if pose is not None:
+                        rows[i, :6] = pose
+            self.rows.extend(rows)
+            self.bridged += bridged
         self.rows.append(row)
         self.last_ns = stamp
-        return reason
+        return reason, bridged
 
     def features(self) -> np.ndarray:
         rows = np.asarray(self.rows)[:: -self.stride][::-1]
         return window_features(rows)
 
     def snapshot(self) -> tuple:
-        return tuple(self.rows), self.last_ns  # rows are never written after being pushed
+        return tuple(self.rows), self.last_ns, self.bridged  # rows are never written after being pushed
 
     def restore(self, snap: tuple) -> None:
-        rows, self.last_ns = snap
+        rows, self.last_ns, self.bridged = snap
         self.rows.clear()
         self.rows.extend(rows)
 
@@ -119,14 +199,17 @@ class RiskPipeline:
     """Odometry + controller state in, probabilities out (see the module docstring)."""
 
     def __init__(self, predictor: Callable[[np.ndarray], float], window_steps: int, stride: int,
-                 max_gap_s: float = 1.5 * TICK_PERIOD_S, max_pending: int = 32):
+                 max_gap_s: float = DEFAULT_MAX_GAP_S, max_pending: int = 32,
+                 max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S, envelope: InputEnvelope = DEFAULT_ENVELOPE):
         self.predictor = predictor
-        self.window = CausalWindow(window_steps, stride, max_gap_s)
+        self.window = CausalWindow(window_steps, stride, max_gap_s, max_bridge_gap_s)
         self.max_pending = max_pending
+        self.envelope = envelope
         self.odom: OrderedDict[int, Odom] = OrderedDict()
         self.ctrl: OrderedDict[int, CtrlState] = OrderedDict()
         self.last_odom_ns: int | None = None
         self.last_ctrl_ns: int | None = None
+        self.last_eta = 1  # eta of the newest row (held through a bridged gap)
         self.restarts = 0
         self.rejected = 0
 
@@ -134,13 +217,21 @@ class RiskPipeline:
         self.window.clear()
         self.restarts += 1
 
+    def reset_stream(self) -> None:
+        """Forget the stream (window, unpaired messages, last stamps): a new timeline (the clock went back)."""
+        self.restart()
+        self.odom.clear()
+        self.ctrl.clear()
+        self.last_odom_ns = self.last_ctrl_ns = None
+
     def snapshot(self) -> tuple:
         """Window, unpaired messages, last stamps and counters (the predictor is stateless)."""
         return (self.window.snapshot(), tuple(self.odom.items()), tuple(self.ctrl.items()), self.last_odom_ns,
-                self.last_ctrl_ns, self.restarts, self.rejected)
+                self.last_ctrl_ns, self.restarts, self.rejected, self.last_eta)
 
     def restore(self, snap: tuple) -> None:
-        window, odom, ctrl, self.last_odom_ns, self.last_ctrl_ns, self.restarts, self.rejected = snap
+        (window, odom, ctrl, self.last_odom_ns, self.last_ctrl_ns, self.restarts, self.rejected,
+         self.last_eta) = snap
         self.window.restore(window)
         self.odom = OrderedDict(odom)
         self.ctrl = OrderedDict(ctrl)
@@ -151,7 +242,7 @@ class RiskPipeline:
         return StepResult(reason=reason + "; window restarted", restarted=True)
 
     def add_odom(self, m: Odom) -> StepResult:
-        if (why := odom_problem(m)) is not None:
+        if (why := odom_problem(m, self.envelope)) is not None:
             return self._reject(f"odometry at {m.stamp_ns / NS:.3f} s rejected: {why}")
         if self.last_odom_ns is not None and m.stamp_ns <= self.last_odom_ns:
             if m.stamp_ns == self.last_odom_ns:
@@ -162,7 +253,7 @@ class RiskPipeline:
         return self._pair(m.stamp_ns)
 
     def add_ctrl(self, m: CtrlState) -> StepResult:
-        if (why := ctrl_problem(m)) is not None:
+        if (why := ctrl_problem(m, self.envelope)) is not None:
             return self._reject(f"controller state at {m.stamp_ns / NS:.3f} s rejected: {why}")
         if self.last_ctrl_ns is not None and m.stamp_ns <= self.last_ctrl_ns:
             if m.stamp_ns == self.last_ctrl_ns:
@@ -180,26 +271,43 @@ class RiskPipeline:
         if stamp not in self.odom or stamp not in self.ctrl:
             return StepResult()
         o, c = self.odom.pop(stamp), self.ctrl.pop(stamp)
-        # Anything older than a completed pair can never be paired in order: drop it.
+        # Anything older than a completed pair can never be paired in order: drop it (the odometry of
+        # ticks the controller skipped stays available to bridge the gap, below).
+        unpaired = {s: m for s, m in self.odom.items() if s < stamp}
         for pending in (self.odom, self.ctrl):
             for s in [s for s in pending if s < stamp]:
                 del pending[s]
         if self.window.last_ns is not None and stamp <= self.window.last_ns:
             return self._reject(f"paired sample {stamp / NS:.3f} s not newer than the window's newest")
         row = tick_rows(o.p_world_m, o.q_wxyz, c.d_rad_s2, np.array([c.eta]))[0]
-        reason = self.window.push(stamp, row)
+        eta_before = self.last_eta
+        self.last_eta = c.eta
+
+        def known_pose(t_ns: int) -> np.ndarray | None:
+            """Pose channels of the unpaired odometry nearest t_ns (within half a tick), or None."""
+            best = min(unpaired, key=lambda s: abs(s - t_ns), default=None)
+            if best is None or abs(best - t_ns) > TICK_PERIOD_S * NS // 2:
+                return None
+            m = unpaired[best]
+            return tick_rows(m.p_world_m, m.q_wxyz, np.zeros(3), np.array([eta_before]))[0, :6]
+
+        reason, bridged = self.window.push(stamp, row, known_pose)
         if reason:
             self.restarts += 1
+            reason += "; window restarted"
+        elif bridged:
+            reason = f"gap of {bridged + 1} tick periods bridged: {bridged} missing row(s) interpolated"
         if not self.window.full:
-            return StepResult(reason=reason and reason + "; window restarted", restarted=bool(reason))
-        return StepResult(float(self.predictor(self.window.features())), stamp, reason)
+            return StepResult(reason=reason, restarted=bool(reason) and not bridged, bridged=bridged)
+        return StepResult(float(self.predictor(self.window.features())), stamp, reason, bridged=bridged)
 
 
 def offline_risk_trace(predictor: Callable[[np.ndarray], float], window_steps: int, stride: int,
                        stamps_ns: np.ndarray, p_world_m: np.ndarray, q_wxyz: np.ndarray, d_rad_s2: np.ndarray,
-                       eta: np.ndarray, max_gap_s: float = 1.5 * TICK_PERIOD_S) -> list[tuple[int, float]]:
+                       eta: np.ndarray, max_gap_s: float = DEFAULT_MAX_GAP_S,
+                       max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S) -> list[tuple[int, float]]:
     """(stamp, probability) the pipeline gives for a stream of ticks delivered odometry first, then state."""
-    pipe = RiskPipeline(predictor, window_steps, stride, max_gap_s)
+    pipe = RiskPipeline(predictor, window_steps, stride, max_gap_s, max_bridge_gap_s=max_bridge_gap_s)
     out = []
     for k in range(len(stamps_ns)):
         pipe.add_odom(Odom(int(stamps_ns[k]), np.asarray(p_world_m[k], float), np.asarray(q_wxyz[k], float)))

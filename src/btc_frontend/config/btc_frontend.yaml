@@ -7,8 +7,20 @@ risk_node:
     model_path: ""
     # Subscribe /btc/odom and /btc/controller_state best-effort (for a best-effort real-time link).
     best_effort_input: false
-    # Consecutive paired stamps further apart than this (the loop runs at 10 ms) restart the window.
+    # Consecutive paired stamps up to this far apart (the loop runs at 10 ms) are appended as they are.
     max_sample_gap_s: 0.015
+    # A longer gap up to this (24 missed ticks: a loaded computer skipping controller ticks) is bridged
+    # (window.py): a missing row takes the odometry of its tick when that arrived unpaired (kept in
+    # max_pending) and interpolates the ESO estimates, else it is interpolated whole; a longer gap restarts
+    # the window (1 s without risk). Measured at 2x CPU load: the controller skips up to ~36 ticks in a row.
+    max_bridge_gap_s: 0.25
+    # Stamp policy (btc_common.stamp_policy): odometry / controller state stamped more than this ahead of
+    # the node clock are rejected (measured skew in the graph: <= +50 ms, see stamp_policy.py).
+    future_tolerance_s: 0.1
+    # Plausibility envelope of the model's inputs: beyond it a sample is refused and the window restarts.
+    envelope_position_m: 10000.0
+    envelope_altitude_m: [-10.0, 1000.0]
+    envelope_disturbance_rad_s2: 100000.0
     # Messages of one topic kept while their partner (same stamp) of the other topic has not arrived.
     max_pending: 32
     frame_id: map

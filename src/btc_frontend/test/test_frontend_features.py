@@ -129,7 +129,7 @@ def test_pipeline_publishes_from_the_full_window_on_and_matches_offline_windows(
 
 
 def test_pipeline_rejects_bad_input_and_restarts_the_window():
-    stamps, p, q, d, eta = _stream(400)
+    stamps, p, q, d, eta = _stream(700)
     pipe = RiskPipeline(_mean_window, 20, 5)  # the 50 ms variant: 96 rows to fill
     out = {}
 
@@ -156,11 +156,71 @@ def test_pipeline_rejects_bad_input_and_restarts_the_window():
     assert not pipe.add_odom(Odom(int(stamps[197]), p[197], q[197])).restarted
     _, r2 = feed(198, dk=np.array([math.inf, 0, 0]))
     assert r2.restarted and "non-finite controller" in r2.reason
-    # A lost sample (gap of 20 ms > 15 ms) restarts too.
+    # A long gap (29 missed ticks, 300 ms > the 250 ms bridged) restarts too.
     for k in range(199, 296):
         feed(k)
     assert out[293][1].probability is None and out[294][1].probability is not None
-    _, r2 = feed(297)
-    assert r2.restarted and "gap of 20.0 ms" in r2.reason and r2.probability is None
-    r = pipe.add_ctrl(CtrlState(int(stamps[298]), d[298], 0))
+    _, r2 = feed(325)
+    assert r2.restarted and "gap of 300.0 ms" in r2.reason and r2.probability is None
+    r = pipe.add_ctrl(CtrlState(int(stamps[326]), d[326], 0))
     assert r.restarted and "eta 0 is not" in r.reason
+    # Out of the plausible envelope: refused like garbage (issue 12, case 4: 1e9 m gave a risk of 0.73).
+    r1, _ = feed(327, pk=np.array([1e9, 0.0, 2.0]))
+    assert r1.restarted and "outside |x|, |y|" in r1.reason
+    r1, _ = feed(328, pk=np.array([0.0, 0.0, 5e3]))
+    assert r1.restarted and "altitude" in r1.reason
+    _, r2 = feed(329, dk=np.array([0.0, 1e300, 0.0]))
+    assert r2.restarted and "disturbance estimate" in r2.reason
+
+
+def test_short_gaps_are_bridged_not_restarted():
+    """Issue 12, case 3: one skipped controller tick (a 20 ms gap) no longer restarts the 1-s window."""
+    stamps, p, q, d, eta = _stream(300)
+    got = []
+    pipe = RiskPipeline(lambda w: got.append(w) or _mean_window(w), 100, 1)
+    lost = {150, 200, 201, 202, 203}  # nothing arrives: one tick, then four in a row (a 50 ms gap)
+    skipped = {240, 241, 242}  # the controller skipped these ticks: their odometry arrives unpaired
+    results = {}
+    for k in range(300):
+        if k in lost:
+            continue
+        pipe.add_odom(Odom(int(stamps[k]), p[k], q[k]))
+        if k not in skipped:
+            results[k] = pipe.add_ctrl(CtrlState(int(stamps[k]), d[k], 1))
+    assert pipe.restarts == 0 and pipe.window.bridged == 8
+    assert results[151].bridged == 1 and results[204].bridged == 4 and not results[204].restarted
+    assert "bridged" in results[151].reason and results[151].probability is not None
+    assert all(results[k].probability is not None for k in results if k >= 99)  # never a 1-s outage
+    # The window keeps its 10 ms grid: lost rows are the interpolation of their neighbours; skipped ticks
+    # have their measured pose and interpolated ESO estimates; every row that did arrive is exact.
+    rows = tick_rows(p, q, d, eta)
+    expect = rows[200:300].copy()
+    expect[:4] = rows[199] + (np.arange(1, 5) / 5)[:, None] * (rows[204] - rows[199])
+    expect[40:43, 6:] = rows[239, 6:] + (np.arange(1, 4) / 4)[:, None] * (rows[243, 6:] - rows[239, 6:])
+    np.testing.assert_allclose(got[-1], window_features(expect), atol=1e-6)
+
+
+def test_bridging_takes_the_short_arc_of_yaw_and_roll():
+    from btc_frontend.window import bridge_rows
+
+    last = np.zeros(9)
+    new = np.zeros(9)
+    last[YAW], new[YAW] = math.pi - 0.1, -math.pi + 0.1  # 0.2 rad apart across +-pi
+    last[ROLL], new[ROLL] = -math.pi + 0.05, math.pi - 0.05
+    last[X], new[X] = 0.0, 0.3
+    mid = bridge_rows(last, new, 1)[0]
+    assert abs(abs(mid[YAW]) - math.pi) < 1e-9 and abs(abs(mid[ROLL]) - math.pi) < 1e-9
+    assert mid[X] == pytest.approx(0.15)
+    assert np.allclose(bridge_rows(last, new, 2)[:, X], [0.1, 0.2])
+
+
+def test_window_features_are_safe_for_absurd_finite_input():
+    """Issue 12, case 4: 1e300 overflowed the float32 cast (features.py:84) and warned."""
+    rows = np.zeros((100, 9))
+    rows[:, Z] = 2.0
+    rows[-1, X], rows[3, Y], rows[5, 6] = 1e300, -1e300, 1e300
+    with np.errstate(all="raise"):
+        f = window_features(rows)
+    assert np.all(np.isfinite(f))
+    normal = tick_rows(*(a[:100] for a in _stream(100)[1:]))
+    np.testing.assert_array_equal(window_features(normal), window_features(normal.copy()))

@@ -9,7 +9,6 @@ may be published before the window is full or while it refills after the bad sam
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ import torch
 from nav_msgs.msg import Odometry
 
 from btc_common.node_common import status_qos
+from btc_common.odometry import stamp_to_ns
 from btc_frontend.dataset import load_episodes
 from btc_frontend.model_file import load_model_file
 from btc_frontend.window import NS, offline_risk_trace
@@ -72,12 +72,10 @@ def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node
     assert node.alive(), node.output()
     ros.wait_for_subscriber(pub_state, 30.0)
     ros.spin_until(lambda: ros.node.count_publishers("/btc/risk") > 0, 30.0, "the /btc/risk publisher")
-    ros.spin_for(0.3)
     assert node.alive(), node.output()
 
-    n_expected_so_far = 0
-    for k in range(len(stamps)):
-        sec, nsec = divmod(int(stamps[k]), NS)
+    def send(stamp_ns: int, k: int) -> None:
+        sec, nsec = divmod(int(stamp_ns), NS)
         od = Odometry()
         od.header.stamp.sec, od.header.stamp.nanosec = sec, nsec
         od.header.frame_id, od.child_frame_id = "map", "base_link"
@@ -90,6 +88,25 @@ def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node
         cs.eta = int(eta[k])
         pub_odom.publish(od)
         pub_state.publish(cs)
+
+    # Priming: a throwaway stream 50 s before the real one, until the node answers it. A sample reaching a
+    # reader before that reader has matched our writer is dropped by DDS (the writer side cannot see that),
+    # so the first answer is what shows both inputs and the output are connected. The 50-s gap then
+    # restarts the node's window: the real stream is judged from its first tick, as by a fresh node.
+    prime_ns = int(stamps[0]) - 50 * NS
+    for j in range(2000):
+        send(prime_ns + j * 10_000_000, j % (BAD_TICK - 1))
+        ros.spin_for(0.005)
+        if got:
+            break
+    assert got, f"risk_node never answered the priming stream; node log:\n{node.output()[-3000:]}"
+    ros.spin_until(lambda: stamp_to_ns(got[-1].header.stamp) == prime_ns + j * 10_000_000, 10.0,
+                   "the risk of the last priming tick")
+    n_prime = len(got)
+
+    n_expected_so_far = n_prime
+    for k in range(len(stamps)):
+        send(int(stamps[k]), k)
         if int(stamps[k]) in exp_stamps:
             # Lockstep once the node answers: wait for this stamp's risk before sending the next tick.
             n_expected_so_far += 1
@@ -98,11 +115,12 @@ def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node
             except AssertionError as exc:
                 raise AssertionError(f"{exc}; got {len(got)} risks; node log:\n{node.output()[-3000:]}") from exc
         else:
-            t_end = time.monotonic() + 0.005
-            ros.spin_for(max(0.0, t_end - time.monotonic()))
-    ros.spin_for(0.3)
+            ros.spin_for(0.005)  # pace the 100 Hz stream (its ticks are waited for once the node answers)
+    # The stream's last tick is an expected one and was waited for: the node has handled every tick (in order).
+    assert int(stamps[-1]) in exp_stamps
     assert node.alive(), node.output()
 
+    got = got[n_prime:]
     got_stamps = [m.header.stamp.sec * NS + m.header.stamp.nanosec for m in got]
     assert got_stamps == exp_stamps, "the node published for other stamps than the offline pipeline"
     got_p = np.array([m.probability for m in got], dtype=np.float64)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from btc_common.stamp_policy import StampGate
+
 from .mavlink_commands import command_rejection_reason
 
 
@@ -47,7 +49,8 @@ class BridgeSafety:
         self._last_valid_command_s: float | None = None
         self._last_command_valid = False
         self._any_command = False
-        self._last_stamp_s: float | None = None
+        # btc_common's stamp policy: stamps ahead of the node clock, out of order or repeated are refused.
+        self.stamps = StampGate("motor command")
         self._last_output_s = -math.inf
         self._link_was_up = False
 
@@ -73,18 +76,29 @@ class BridgeSafety:
     def command_age_s(self, now_s: float) -> float:
         return math.inf if self._last_valid_command_s is None else now_s - self._last_valid_command_s
 
-    def on_command(self, now_s: float, stamp_s: float, normalized: Sequence[float]) -> CommandResult:
-        """Validate one command; valid ones refresh the failsafe timer and are forwarded while armed."""
+    def on_command(self, now_s: float, stamp_ns: int, normalized: Sequence[float], clock_ns: int) -> CommandResult:
+        """Validate one command; valid ones refresh the failsafe timer and are forwarded while armed.
+
+        ``now_s``: monotonic time (the failsafe's clock); ``stamp_ns``: the command's header stamp;
+        ``clock_ns``: the node clock at arrival (the stamp policy's reference). The values are checked first,
+        then the stamp (btc_common.stamp_policy): more than its tolerance ahead of the node clock, older than
+        the last accepted command, or a repetition of its stamp -> rejected. Only an accepted command moves the
+        stamp reference, so one future-stamped command cannot lock out the valid ones after it. A repeated stamp
+        (the same command again) is ignored without counting (``reason`` empty).
+        """
         self._any_command = True
         reason = command_rejection_reason(normalized)
-        if reason is None and self._last_stamp_s is not None and stamp_s < self._last_stamp_s:
-            reason = f"stamp {stamp_s:.6f} s is older than the last command's {self._last_stamp_s:.6f} s"
+        if reason is None:
+            verdict = self.stamps.check(stamp_ns, clock_ns, steady_ns=int(now_s * 1e9))
+            if verdict.duplicate:
+                return CommandResult(accepted=False, forward=False, reason="")
+            if not verdict.accepted:
+                reason = verdict.reason
         if reason is not None:
             self._last_command_valid = False
             self.commands_rejected += 1
             return CommandResult(accepted=False, forward=False, reason=reason)
         self._last_command_valid = True
-        self._last_stamp_s = stamp_s
         self._last_valid_command_s = now_s
         self.last_command = np.asarray(normalized, dtype=float).copy()
         transition = None

@@ -3,16 +3,22 @@
 Subscribes a geometry_msgs/PoseStamped stream (default as vrpn_mocap publishes it,
 /vrpn_mocap/<body>/pose; map ENU, body FLU), estimates linear and angular velocity causally with
 :class:`MocapVelocityEstimator` (finite differences + first-order low-pass), and publishes
-nav_msgs/Odometry (pose in map, twist in base_link). Rejected poses (NaN/inf, non-unit quaternion,
-wrong frame, duplicate or out-of-order stamps) are logged and never published; dropped frames
-inflate the published covariance; a stale stream publishes nothing (the controller's own watchdog
-then enters FAILSAFE). Every decision is reported on mocap_status (diagnostic_msgs/DiagnosticStatus).
+nav_msgs/Odometry (pose in map, twist in base_link). Rejected poses are logged (throttled), counted
+per kind and never published: stamps by the shared stamp policy (btc_common.stamp_policy: more than
+``future_stamp_tolerance_s`` ahead of the node clock, non-finite, duplicate, out of order), poses
+(NaN/inf, zero or non-unit quaternion), wrong frame, and outliers of the plausibility gates (implied
+speed, acceleration, angular rate; re-acquired after ``reacquire_frames`` consistent frames at a new pose,
+see mocap_estimator). Dropped frames inflate the published covariance; a stale stream (no accepted pose
+for ``stale_timeout_s`` of the node clock since it arrived) publishes nothing (the controller's own
+watchdog then enters FAILSAFE). Every decision is reported on mocap_status (diagnostic_msgs/DiagnosticStatus,
+with the counters ``rejected``, ``rejected_<kind>``, ``relocations``).
 odom and mocap_status are relative to the node's namespace (``btc`` in the default graph); pose_topic is
 the mocap system's own (absolute) name.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -29,15 +35,26 @@ from btc_common.node_common import (
     status_qos,
     typed_parameters,
 )
-from btc_common.odometry import estimate_to_odometry, stamp_to_s
+from btc_common.odometry import estimate_to_odometry, stamp_to_ns, stamp_to_s
+from btc_common.stamp_policy import StampGate
 from btc_common.types import StateEstimate
 
-from .mocap_estimator import MocapEstimate, MocapVelocityEstimator
+from .mocap_estimator import (
+    REJECT_OUTLIER,
+    REJECT_POSE,
+    REJECT_STAMP,
+    MocapEstimate,
+    MocapVelocityEstimator,
+    pose_error,
+)
 from .params import PACKAGE, MocapNodeParams
 
 POSE_VARIANCE_M2 = 1e-6  # typical mocap: ~1 mm, ~1 mrad
 TWIST_VARIANCE = 1e-4
 DROPPED_FRAME_INFLATION = 10.0  # covariance factor per frame dropped just before this one
+REJECT_FRAME = "frame"  # wrong header.frame_id (the estimator's kinds are REJECT_POSE, _STAMP, _OUTLIER)
+REJECTION_KINDS = (REJECT_STAMP, REJECT_POSE, REJECT_FRAME, REJECT_OUTLIER)
+LOG_THROTTLE_S = 1.0
 
 
 class MocapNode(Node):
@@ -46,7 +63,10 @@ class MocapNode(Node):
         values = load_node_parameters(self, PACKAGE, "mocap_node", schema=MocapNodeParams)
         self.p: MocapNodeParams = typed_parameters(values, MocapNodeParams)
         self.estimator = MocapVelocityEstimator(self.p)
+        self.stamps = StampGate("pose", future_tolerance_s=self.p.future_stamp_tolerance_s)
+        self.accepted_ref_ns: int | None = None  # max(stamp, arrival) of the newest pose the estimator took
         self.rejected = 0
+        self.rejected_by_kind = dict.fromkeys(REJECTION_KINDS, 0)
         self.last_dropped = 0
         self.was_stale = False
         self.pub_odom = self.create_publisher(Odometry, "odom", control_qos())
@@ -59,17 +79,34 @@ class MocapNode(Node):
 
     def on_pose(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self.p.frame_world:
-            self.reject(f"pose frame '{msg.header.frame_id}' is not '{self.p.frame_world}'")
+            self.reject(REJECT_FRAME, f"pose frame '{msg.header.frame_id}' is not '{self.p.frame_world}'")
             return
         p = np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
         o = msg.pose.orientation
         q = np.array([o.w, o.x, o.y, o.z])
+        bad = pose_error(p, q)  # before the stamp policy: garbage must not move its reference
+        if bad:
+            self.reject(REJECT_POSE, f"rejected: {bad}")
+            return
+        stamp_ns, now_ns = stamp_to_ns(msg.header.stamp), self.get_clock().now().nanoseconds
+        verdict = self.stamps.check(stamp_ns, now_ns)
+        if verdict.clock_jumped_back:  # a new timeline (sim restarted, clock set back): start afresh
+            self.get_logger().warn("node clock jumped back: mocap estimator reset")
+            self.estimator.reset()
+            self.last_dropped = 0
+            self.accepted_ref_ns = None
+        if not verdict.accepted:
+            self.reject(REJECT_STAMP, verdict.reason or f"pose rejected: duplicate stamp {stamp_ns * 1e-9:.6f} s")
+            return
         est = self.estimator.update(stamp_to_s(msg.header.stamp), p, q)
-        if not est.valid:
-            if est.reason.startswith("rejected"):
-                self.reject(est.reason)
-            else:
-                self.status(DiagnosticStatus.WARN, est.reason or "warming up", est)
+        if est.rejection:
+            self.reject(est.rejection, est.reason)
+            return
+        self.accepted_ref_ns = max(stamp_ns, now_ns)  # staleness counts from the arrival (stamp policy)
+        if not est.valid:  # first pose, restart after a gap, relocation: accepted, no velocity yet
+            self.status(DiagnosticStatus.WARN, est.reason or "warming up", est)
+            if est.relocated:
+                self.get_logger().warn(f"mocap re-acquired: {est.reason}")
             return
         newly_dropped = est.dropped_frames - self.last_dropped
         self.last_dropped = est.dropped_frames
@@ -80,13 +117,18 @@ class MocapNode(Node):
             self.status(DiagnosticStatus.OK, "stream back", est)
         self.was_stale = False
 
-    def reject(self, reason: str) -> None:
+    def reject(self, kind: str, reason: str) -> None:
         self.rejected += 1
-        self.get_logger().warn(f"pose rejected ({self.rejected}): {reason}", throttle_duration_sec=1.0)
+        self.rejected_by_kind[kind] += 1
+        self.get_logger().warn(f"pose rejected ({self.rejected}, {kind}): {reason}",
+                               throttle_duration_sec=LOG_THROTTLE_S)
         self.status(DiagnosticStatus.ERROR, reason, None)
 
     def on_watchdog(self) -> None:
-        est = self.estimator.estimate(stamp_to_s(self.get_clock().now().to_msg()))
+        # Age on the node clock since the newest accepted pose arrived (stamp policy), not stamp arithmetic.
+        ref = self.accepted_ref_ns
+        age_s = math.inf if ref is None else (self.get_clock().now().nanoseconds - ref) * 1e-9
+        est = self.estimator.estimate_at_age(age_s)
         if est.stale and not self.was_stale:
             self.was_stale = True
             self.get_logger().error(f"mocap stream stale: {est.reason}")
@@ -103,6 +145,8 @@ class MocapNode(Node):
         st = DiagnosticStatus(level=level, name=self.get_fully_qualified_name().lstrip("/"), message=message,
                               hardware_id=self.p.pose_topic)
         st.values = [KeyValue(key="rejected", value=str(self.rejected))]
+        st.values += [KeyValue(key=f"rejected_{kind}", value=str(n)) for kind, n in self.rejected_by_kind.items()]
+        st.values += [KeyValue(key="relocations", value=str(self.estimator.relocations))]
         if est is not None:
             st.values += [KeyValue(key="dropped_frames", value=str(est.dropped_frames)),
                           KeyValue(key="stale", value=str(est.stale)),

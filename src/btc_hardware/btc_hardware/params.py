@@ -10,6 +10,7 @@ from pathlib import Path
 
 from btc_common.params_io import (
     DIMENSIONLESS,
+    ParameterError,
     dataclass_from_dict,
     node_section,
     package_config_path,
@@ -21,6 +22,7 @@ from btc_common.params_io import (
 
 from .bridge_safety import SafetyConfig
 from .mavlink_commands import COMMAND_SOURCES, OUTPUT_MESSAGES
+from .mavlink_signing import parse_address
 
 PACKAGE = "btc_hardware"
 ONE = DIMENSIONLESS
@@ -41,6 +43,18 @@ class MocapNodeParams:
     expected_rate_hz: float = param("nominal pose rate of the motion-capture system", "Hz", gt=0)
     frame_world: str = param("world frame id of the odometry")
     frame_body: str = param("body frame id (odometry child frame)")
+    future_stamp_tolerance_s: float = param("poses stamped further ahead of the node clock are rejected "
+                                            "(btc_common.stamp_policy)", "s", ge=0, le=1)
+    max_speed_m_s: float = param("plausibility gate: a frame implying a faster motion from the last accepted "
+                                 "one is an outlier", "m/s", gt=0)
+    max_acceleration_m_s2: float = param("plausibility gate: a frame implying a larger acceleration (off the "
+                                         "constant-velocity prediction) is an outlier", "m/s^2", gt=0)
+    position_jitter_m: float = param("mocap position noise allowed on top of max_acceleration_m_s2 by the "
+                                     "acceleration gate", "m", ge=0)
+    max_angular_rate_rad_s: float = param("plausibility gate: a frame implying a faster rotation from the last "
+                                          "accepted one is an outlier", "rad/s", gt=0)
+    reacquire_frames: int = param("this many consecutive mutually consistent outliers re-acquire the stream at "
+                                  "the new pose (a real relocation)", ONE, ge=2)
 
 
 def load_mocap_node_params(path: str | Path | None = None) -> MocapNodeParams:
@@ -57,6 +71,10 @@ class SigningParams:
     key_file: str = param("path of the 32-byte secret (raw, or 64 hex characters); the key is never a parameter",
                           constraints="must be set when signing is enabled")
     link_id: int = param("MAVLink 2 signing link id of this link", ONE, ge=0, le=255)
+    state_file: str = param("path of the persisted signing timestamps (local, and the last accepted one of every "
+                            "incoming stream); empty = the key file's path + '.state'")
+    state_save_period_s: float = param("the signing state is written at most this often while it changes, and at "
+                                       "shutdown", "s", gt=0, le=60)
 
     def __post_init__(self):
         require(not self.enabled or bool(self.key_file), "key_file", "signing is enabled but no key file is given")
@@ -93,11 +111,19 @@ class MavlinkBridgeParams:
                                  choices=ODOMETRY_SOURCES)
     frame_world: str = param("world frame id of the odometry output", min_len=1)
     frame_body: str = param("body frame id of the IMU and odometry outputs", min_len=1)
+    udp_peer: str = param("udpin only: HOST:PORT of the vehicle, the only address listened and sent to; empty = the "
+                          "source of the first accepted vehicle heartbeat")
     signing: SigningParams = param("MAVLink 2 signing")
 
     def __post_init__(self):
         require(self.link_timeout_s > 1.0 / self.heartbeat_rate_hz, "link_timeout_s",
                 "must be longer than one heartbeat period")
+        if self.udp_peer:
+            require(self.connection_url.startswith("udpin:"), "udp_peer", "is only used with a udpin: connection")
+            try:
+                parse_address(self.udp_peer)
+            except ValueError as exc:
+                raise ParameterError("udp_peer", str(exc)) from None
 
     @property
     def safety(self) -> SafetyConfig:

@@ -9,6 +9,27 @@ mocap_node:
     expected_rate_hz: 100.0
     frame_world: map
     frame_body: base_link
+    # Stamp policy (btc_common.stamp_policy): a pose stamped more than this ahead of the node clock is
+    # rejected, so one future stamp cannot become the reference every later pose is "out of order" to.
+    # 50 ms: well above the skew of a mocap stamped on this machine or a chrony-synced one.
+    future_stamp_tolerance_s: 0.05
+    # Plausibility gates (outlier rejection), each against the last accepted frame; see mocap_estimator.py.
+    # Speed: 20 m/s. The airframe's largest acceleration is 4 kf omega_max^2 / m + g = 42 m/s^2; accelerating
+    # across half of a 10 m capture volume reaches sqrt(2 * 42 * 5) = 20 m/s. A one-frame 100 m jump at
+    # 100 Hz implies 1e4 m/s.
+    max_speed_m_s: 20.0
+    # Acceleration: 100 m/s^2 (~10 g) = the 42 m/s^2 of full thrust plus the sim's 50 N impact on 1.4 kg
+    # (36 m/s^2), with margin. position_jitter_m is the noise allowance of that gate (its second difference
+    # amplifies a 1 mm mocap noise to 2.4 mm rms): at 100 Hz a frame may miss the constant-velocity
+    # prediction by 1 cm + 100 m/s^2 * (10 ms)^2 = 2 cm; a 5 cm marker glitch is rejected.
+    max_acceleration_m_s2: 100.0
+    position_jitter_m: 0.01
+    # Angular rate: 100 rad/s. Full differential thrust gives ~320 rad/s^2 of roll acceleration and the
+    # risk rule acts at 8 rad/s; 100 rad/s at 100 Hz is a 57 deg attitude jump in one frame.
+    max_angular_rate_rad_s: 100.0
+    # Re-acquisition after a real relocation: 5 consecutive frames consistent with each other (50 ms at
+    # 100 Hz, as long as stale_timeout_s) at the new pose. A glitch of up to 4 frames is rejected.
+    reacquire_frames: 5
 
 mavlink_bridge:
   ros__parameters:
@@ -50,9 +71,16 @@ mavlink_bridge:
     odometry_source: local_position_ned
     frame_world: map
     frame_body: base_link
+    # udpin only: HOST:PORT of the vehicle, the one address listened and sent to. Empty: the source of the first
+    # accepted (with signing: correctly signed) vehicle heartbeat, replaceable only after link_timeout_s of silence.
+    udp_peer: ""
     signing:
-      # MAVLink 2 signing: outgoing messages signed, unsigned / wrongly signed incoming ones rejected.
+      # MAVLink 2 signing: outgoing messages signed, unsigned / wrongly signed / replayed incoming ones rejected.
       enabled: false
       # Path of the 32-byte secret key (raw bytes or 64 hex characters). The key itself is never a parameter.
       key_file: ""
       link_id: 1
+      # Persisted signing timestamps (replays across restarts are rejected); empty = key_file + ".state".
+      # Keep it as private as the key. A corrupt file stops the bridge (exit 2); a missing one starts afresh.
+      state_file: ""
+      state_save_period_s: 1.0

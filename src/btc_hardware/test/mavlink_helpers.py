@@ -26,7 +26,7 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
 from btc_bringup.processes import NodeProcess, resolve_executable
-from btc_common.node_common import control_qos, s_to_stamp, status_qos
+from btc_common.node_common import control_qos, s_to_stamp, stamp_to_s, status_qos
 from btc_msgs.msg import BridgeStatus, MotorCommands
 
 PEER_SCRIPT = Path(__file__).with_name("mavlink_peer.py")
@@ -54,17 +54,27 @@ def wait_until(predicate: Callable[[], object], timeout_s: float, what: str, per
 
 
 class MavlinkPeer:
-    """The pymavlink vehicle process: commands on its stdin, received messages in a JSON-lines log."""
+    """The pymavlink vehicle process: commands on its stdin, received messages in a JSON-lines log.
 
-    def __init__(self, tmp_path: Path, key_file: Path | None = None, wrong_key_file: Path | None = None):
-        self.port = free_udp_port()
-        self.log_path = tmp_path / f"peer-{self.port}.jsonl"
-        argv = [sys.executable, str(PEER_SCRIPT), "--listen", f"127.0.0.1:{self.port}", "--log", str(self.log_path)]
+    By default it listens and the bridge sends to it (``url_for_bridge`` is ``udpout:``); with
+    ``bridge_port`` it sends to a bridge that listens there (the bridge's url is ``udpin:``), so several
+    peers can share one bridge.
+    """
+
+    def __init__(self, tmp_path: Path, key_file: Path | None = None, wrong_key_file: Path | None = None,
+                 bridge_port: int | None = None, label: str = "peer"):
+        self.bridge_port = bridge_port
+        self.port = free_udp_port() if bridge_port is None else bridge_port
+        self.log_path = tmp_path / f"{label}-{self.port}.jsonl"
+        where = ["--listen" if bridge_port is None else "--connect", f"127.0.0.1:{self.port}"]
+        argv = [sys.executable, str(PEER_SCRIPT), *where, "--log", str(self.log_path)]
         if key_file:
             argv += ["--key-file", str(key_file)]
         if wrong_key_file:
             argv += ["--wrong-key-file", str(wrong_key_file)]
-        self.stderr_path = tmp_path / f"peer-{self.port}.err"
+        self._log_offset = 0
+        self._records: list[dict] = []
+        self.stderr_path = tmp_path / f"{label}-{self.port}.err"
         self._stderr = open(self.stderr_path, "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr,
                                      env={**os.environ, "MAVLINK20": "1"}, start_new_session=True)
@@ -75,7 +85,7 @@ class MavlinkPeer:
 
     @property
     def url_for_bridge(self) -> str:
-        return f"udpout:127.0.0.1:{self.port}"
+        return f"udpout:127.0.0.1:{self.port}" if self.bridge_port is None else f"udpin:127.0.0.1:{self.port}"
 
     def send(self, **cmd):
         n_acks = self.count("PEER_ACK")
@@ -84,23 +94,31 @@ class MavlinkPeer:
         wait_until(lambda: self.count("PEER_ACK") > n_acks, 5.0, f"peer to execute {cmd['cmd']}")
 
     def records(self, mtype: str | None = None, since: float = -math.inf) -> list[dict]:
-        out = []
-        if not self.log_path.exists():
-            return out
-        for line in self.log_path.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:  # a line being written
-                continue
-            if (mtype is None or r["type"] == mtype) and r["t"] >= since:
-                out.append(r)
-        return out
+        """Logged records (of type ``mtype``, received at or after ``since``); the log is read incrementally."""
+        if self.log_path.exists():
+            with self.log_path.open("rb") as fh:
+                fh.seek(self._log_offset)
+                chunk = fh.read()
+            complete = chunk[:chunk.rfind(b"\n") + 1]  # a line being written waits for the next call
+            self._log_offset += len(complete)
+            self._records.extend(json.loads(line) for line in complete.splitlines() if line.strip())
+        return [r for r in self._records if (mtype is None or r["type"] == mtype) and r["t"] >= since]
 
     def count(self, mtype: str) -> int:
         return len(self.records(mtype))
 
-    def from_bridge(self, mtype: str, since: float = -math.inf) -> list[dict]:
-        return [r for r in self.records(mtype, since) if r["src"] == [BRIDGE_SYSID, BRIDGE_COMPID]]
+    def sync(self):
+        """Return once the peer has drained its socket after this call: whatever reached it before is logged.
+
+        The peer acknowledges a command before it next drains; a second command is acknowledged only after
+        that drain.
+        """
+        self.send(cmd="ping")
+        self.send(cmd="ping")
+
+    def from_bridge(self, mtype: str | None, since: float = -math.inf) -> list[dict]:
+        """Messages of the bridge's ids (``mtype`` None: of every type)."""
+        return [r for r in self.records(mtype, since) if r.get("src") == [BRIDGE_SYSID, BRIDGE_COMPID]]
 
     def stop(self):
         if self.proc.poll() is None:
@@ -162,9 +180,14 @@ class BridgeProbe:
         while self._spinning and self.context.ok():
             self.executor.spin_once(timeout_sec=0.01)
 
-    def wait_for_bridge(self, timeout_s: float = 30.0):
+    def wait_for_bridge(self, timeout_s: float = 30.0, started_after_s: float | None = None):
+        """Wait for the bridge's subscription, arm service and a status; with ``started_after_s`` (system time,
+        the bridge's stamps) a status stamped after it: the bridge started then, not an earlier one."""
+        def fresh_status():
+            return self.status and (started_after_s is None
+                                    or stamp_to_s(self.status[-1].header.stamp) > started_after_s)
         wait_until(lambda: self.cmd_pub.get_subscription_count() > 0 and self.arm_client.service_is_ready()
-                   and self.status, timeout_s, "the bridge's subscription, arm service and status")
+                   and fresh_status(), timeout_s, "the bridge's subscription, arm service and status")
 
     def call(self, client, timeout_s: float = 5.0) -> Trigger.Response:
         future = client.call_async(Trigger.Request())

@@ -1,7 +1,9 @@
 """A pymavlink peer that plays the vehicle (flight controller) for the mavlink_bridge integration tests.
 
-Run as its own process: ``python mavlink_peer.py --listen 127.0.0.1:PORT --log FILE [--key-file K --wrong-key-file W]``.
-It listens on UDP (the bridge connects with ``udpout:``), logs every received message as one JSON line
+Run as its own process: ``python mavlink_peer.py (--listen | --connect) 127.0.0.1:PORT --log FILE
+[--key-file K --wrong-key-file W]``. With ``--listen`` it listens on UDP (the bridge connects with
+``udpout:``); with ``--connect`` it sends to a bridge listening with ``udpin:`` (so several peers can talk
+to one bridge). It logs every received message as one JSON line
 ``{"t": monotonic s, "type", "src": [sys, comp], "signed", "mav2", "fields"}`` to FILE, prints ``READY``
 once bound, and takes JSON commands one per line on stdin:
 
@@ -9,7 +11,13 @@ once bound, and takes JSON commands one per line on stdin:
 - ``{"cmd": "burst", "via": "unsigned|good|bad", "count": 5}``              HEARTBEATs back to back
 - ``{"cmd": "telemetry", "via": ..., "rate_hz": 20, "attitude": {...}, "imu": {...},
    "local_position": {...}, "odometry": {...}}``                            periodic telemetry (NED/FRD values)
-- ``{"cmd": "telemetry_off"}``, ``{"cmd": "quit"}`` (or end of stdin)
+- ``{"cmd": "telemetry_once", "via": ..., <the same spec>}``                 one set of telemetry, now
+- ``{"cmd": "telemetry_off"}``, ``{"cmd": "ping"}`` (does nothing but acknowledge), ``{"cmd": "quit"}``
+  (or end of stdin)
+- ``{"cmd": "record", "on": true|false}``  keep (or stop keeping) the raw bytes of every datagram the
+  "good" sender sends: a recording of signed traffic, as an eavesdropper would have it
+- ``{"cmd": "replay", "rate_hz": 50}``     send the recording again, byte for byte, at that rate; a
+  ``{"type": "REPLAY_DONE", "count": n}`` line is logged when the last one has been sent
 
 "via": unsigned = no signature; good = signed with --key-file; bad = signed with --wrong-key-file.
 With --key-file the peer also verifies what it receives: unsigned or badly signed messages from the
@@ -40,16 +48,31 @@ def read_key(path: str) -> bytes:
     return data if len(data) == 32 else bytes.fromhex(data.decode().strip())
 
 
+class Recorder:
+    """The file of the "good" sender: passes every datagram on, keeping a copy while recording."""
+
+    def __init__(self, conn):
+        self.conn = conn
+        self.on = False
+        self.datagrams: list[bytes] = []
+
+    def write(self, buf):
+        if self.on:
+            self.datagrams.append(bytes(buf))
+        self.conn.write(buf)
+
+
 class Peer:
-    def __init__(self, listen: str, log_path: str, key_file: str | None, wrong_key_file: str | None):
+    def __init__(self, url: str, log_path: str, key_file: str | None, wrong_key_file: str | None):
         ml = mavutil.mavlink
         self.ml = ml
-        self.conn = mavutil.mavlink_connection(f"udpin:{listen}", source_system=VEHICLE_SYSID,
-                                               source_component=VEHICLE_COMPID)
+        self.conn = mavutil.mavlink_connection(url, source_system=VEHICLE_SYSID, source_component=VEHICLE_COMPID)
+        self.recorder = Recorder(self.conn)
         self.senders = {"unsigned": ml.MAVLink(self.conn, srcSystem=VEHICLE_SYSID, srcComponent=VEHICLE_COMPID)}
         if key_file:
             self.conn.setup_signing(read_key(key_file), sign_outgoing=True,
                                     allow_unsigned_callback=lambda _mav, _msg_id: False, link_id=GOOD_LINK_ID)
+            self.conn.mav.file = self.recorder  # MAVLink.send() writes through its file
             self.senders["good"] = self.conn.mav
         if wrong_key_file:
             bad = ml.MAVLink(self.conn, srcSystem=VEHICLE_SYSID, srcComponent=VEHICLE_COMPID)
@@ -61,6 +84,7 @@ class Peer:
         self.log = open(log_path, "w", buffering=1)  # noqa: SIM115 - closed in run()
         self.heartbeat = None  # (sender, period_s, next_t)
         self.telemetry = None  # (sender, period_s, next_t, spec)
+        self.replay = None  # (datagrams left, period_s, next_t, count)
         self.t0 = time.monotonic()
 
     # --- sending ------------------------------------------------------------------------------------
@@ -98,11 +122,18 @@ class Peer:
         elif kind == "burst":
             for _ in range(cmd.get("count", 1)):
                 self.send_heartbeat(self.senders[cmd["via"]])
-                time.sleep(0.005)
         elif kind == "telemetry":
             self.telemetry = (self.senders[cmd.get("via", "unsigned")], 1.0 / cmd.get("rate_hz", 20.0), now, cmd)
+        elif kind == "telemetry_once":
+            self.send_telemetry(self.senders[cmd.get("via", "unsigned")], cmd)
         elif kind == "telemetry_off":
             self.telemetry = None
+        elif kind == "record":
+            self.recorder.on = bool(cmd["on"])
+        elif kind == "replay":
+            recording = list(self.recorder.datagrams)
+            self.replay = (recording, 1.0 / cmd.get("rate_hz", 50.0), now, len(recording))
+        # Logged after the command ran, before the next drain of the socket (see MavlinkPeer.sync).
         self.log_line({"t": time.monotonic(), "type": "PEER_ACK", "cmd": kind})
         return True
 
@@ -129,7 +160,7 @@ class Peer:
         print("READY", flush=True)
         running = True
         while running:
-            while running and not commands.empty():
+            if not commands.empty():  # one command per pass: each is followed by a drain (MavlinkPeer.sync)
                 running = self.handle(commands.get())
             now = time.monotonic()
             if self.heartbeat is not None and now >= self.heartbeat[2]:
@@ -140,6 +171,14 @@ class Peer:
                 mav, period, t_next, spec = self.telemetry
                 self.send_telemetry(mav, spec)
                 self.telemetry = (mav, period, t_next + period, spec)
+            if self.replay is not None and now >= self.replay[2]:
+                left, period, t_next, count = self.replay
+                if left:
+                    self.conn.write(left.pop(0))
+                    self.replay = (left, period, t_next + period, count)
+                else:
+                    self.replay = None
+                    self.log_line({"t": time.monotonic(), "type": "REPLAY_DONE", "count": count})
             self.drain()
             select.select([self.conn.port], [], [], 0.002)
         self.log.close()
@@ -155,12 +194,15 @@ def stdin_reader(commands: queue.Queue):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--listen", required=True, help="HOST:PORT to listen on (UDP)")
+    where = ap.add_mutually_exclusive_group(required=True)
+    where.add_argument("--listen", help="HOST:PORT to listen on (UDP): the bridge uses udpout")
+    where.add_argument("--connect", help="HOST:PORT of a bridge listening with udpin")
     ap.add_argument("--log", required=True)
     ap.add_argument("--key-file")
     ap.add_argument("--wrong-key-file")
     args = ap.parse_args()
-    peer = Peer(args.listen, args.log, args.key_file, args.wrong_key_file)
+    url = f"udpin:{args.listen}" if args.listen else f"udpout:{args.connect}"
+    peer = Peer(url, args.log, args.key_file, args.wrong_key_file)
     commands: queue.Queue = queue.Queue()
     threading.Thread(target=stdin_reader, args=(commands,), daemon=True).start()
     peer.run(commands)

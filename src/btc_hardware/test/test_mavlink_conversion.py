@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import time
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as mavlink2
 
 from btc_common.params_io import (
     ParameterError,
@@ -35,7 +38,16 @@ from btc_hardware.mavlink_frames import (
     vector_ned_to_enu,
     world_velocity_to_body,
 )
-from btc_hardware.mavlink_signing import load_signing_key
+from btc_hardware.mavlink_signing import (
+    NEW_STREAM_WINDOW,
+    SignatureCheck,
+    SigningState,
+    UdpPeer,
+    load_signing_key,
+    load_signing_state,
+    save_signing_state,
+    timestamp_from_unix,
+)
 from btc_hardware.params import MavlinkBridgeParams
 
 VEHICLE = load_vehicle_params()
@@ -220,12 +232,17 @@ def test_disarmed_values():
 
 CFG = SafetyConfig(command_timeout_s=0.1, link_timeout_s=2.5, failsafe_latch=True, disarmed_output_period_s=0.05)
 U = [0.1, -0.2, 0.3, -0.4]
+CLOCK_S = 1000.0  # the node clock at arrival: ahead of every stamp below
+
+
+def command(s: BridgeSafety, now_s: float, stamp_s: float, u, clock_s: float = CLOCK_S):
+    return s.on_command(now_s, round(stamp_s * 1e9), u, round(clock_s * 1e9))
 
 
 def armed_bridge(cfg=CFG) -> BridgeSafety:
     s = BridgeSafety(cfg)
     s.on_vehicle_heartbeat(0.0)
-    s.on_command(0.0, 1.0, U)
+    command(s, 0.0, 1.0, U)
     assert s.request_arm(0.0)[0]
     return s
 
@@ -237,21 +254,21 @@ def test_arming_preconditions():
     assert s.on_vehicle_heartbeat(0.0) == "vehicle heartbeat received: link up"
     ok, msg = s.request_arm(0.01)
     assert not ok and "no motor command" in msg
-    assert not s.on_command(0.02, 1.0, [0.1, math.nan, 0.0, 0.0]).accepted
+    assert not command(s, 0.02, 1.0, [0.1, math.nan, 0.0, 0.0]).accepted
     ok, msg = s.request_arm(0.03)
     assert not ok and "invalid" in msg
-    result = s.on_command(0.04, 1.01, U)
+    result = command(s, 0.04, 1.01, U)
     assert result.accepted and not result.forward  # valid, but disarmed: not forwarded
     ok, msg = s.request_arm(0.2)
     assert not ok and "stale" in msg
-    s.on_command(0.2, 1.02, U)
+    command(s, 0.2, 1.02, U)
     assert s.request_arm(0.21) == (True, "armed by service")
-    assert s.forwarding and s.on_command(0.22, 1.03, U).forward
+    assert s.forwarding and command(s, 0.22, 1.03, U).forward
     assert s.request_arm(0.23) == (True, "already armed")
     # A heartbeat older than the link timeout is no live link.
     s2 = BridgeSafety(CFG)
     s2.on_vehicle_heartbeat(0.0)
-    s2.on_command(3.0, 1.0, U)
+    command(s2, 3.0, 1.0, U)
     ok, msg = s2.request_arm(3.0)
     assert not ok and "3.00 s ago" in msg
 
@@ -259,24 +276,42 @@ def test_arming_preconditions():
 def test_invalid_and_older_commands_are_rejected_and_counted():
     s = armed_bridge()
     for bad in ([math.nan] * 4, [math.inf, 0, 0, 0], [1.5, 0, 0, 0]):
-        r = s.on_command(0.01, 2.0, bad)
+        r = command(s, 0.01, 2.0, bad)
         assert not r.accepted and not r.forward
-    r = s.on_command(0.02, 0.5, U)  # older stamp than the last valid (1.0)
-    assert not r.accepted and "older" in r.reason
-    assert s.on_command(0.03, 1.0, U).forward  # the same stamp is not older
+    r = command(s, 0.02, 0.5, U)  # older stamp than the last valid (1.0)
+    assert not r.accepted and "out of order" in r.reason
+    r = command(s, 0.03, 1.0, U)  # the same stamp again: ignored, neither forwarded nor counted
+    assert not r.accepted and not r.forward and r.reason == ""
+    assert command(s, 0.04, 1.01, U).forward
     assert s.commands_rejected == 4
+
+
+def test_a_future_stamped_command_is_rejected_and_locks_nothing_out():
+    """Issue 12, case 1 at the bridge: stamped ahead of the node clock (beyond the stamp policy's tolerance)."""
+    s = armed_bridge()
+    r = command(s, 0.01, CLOCK_S + 10.0, U)
+    assert not r.accepted and not r.forward and "ahead of the node clock" in r.reason
+    assert s.commands_rejected == 1
+    assert command(s, 0.02, 1.01, U).forward  # the next valid command: not "older than" the future stamp
+    r = command(s, 0.03, CLOCK_S + 0.01, U, clock_s=CLOCK_S)  # within the tolerance (50 ms): accepted
+    assert r.accepted and r.forward
+    # The failsafe timer runs on arrival (monotonic) time: a future stamp never extends it.
+    s = armed_bridge()
+    command(s, 1.0, 2.0, U)
+    command(s, 1.05, CLOCK_S + 1e6, U)
+    assert s.tick(1.101) is not None and s.failsafe
 
 
 def test_stale_command_failsafe_latches():
     s = armed_bridge(dataclasses.replace(CFG, command_timeout_s=0.125))  # binary-exact times
-    s.on_command(1.0, 2.0, U)
+    command(s, 1.0, 2.0, U)
     assert s.tick(1.125) is None and s.forwarding  # exactly the timeout: not yet "> timeout"
     reason = s.tick(1.1255)
     assert reason.startswith("failsafe: no valid motor command for 125.5 ms")
     assert s.failsafe and not s.armed and not s.forwarding
     assert s.disarmed_output_due(1.1255)  # the disarmed value goes out at once
     # Invalid commands never refresh the timer, valid ones do not resume a latched failsafe.
-    r = s.on_command(1.2, 3.0, U)
+    r = command(s, 1.2, 3.0, U)
     assert r.accepted and not r.forward and s.failsafe
     assert s.request_arm(1.2) == (True, "armed by service")
     assert s.forwarding and not s.failsafe
@@ -284,25 +319,25 @@ def test_stale_command_failsafe_latches():
 
 def test_invalid_stream_trips_the_failsafe():
     s = armed_bridge()
-    s.on_command(1.0, 2.0, U)
+    command(s, 1.0, 2.0, U)
     for k in range(1, 11):
-        s.on_command(1.0 + 0.01 * k, 2.0 + k, [math.nan] * 4)
+        command(s, 1.0 + 0.01 * k, 2.0 + k, [math.nan] * 4)
     assert s.tick(1.101) is not None and s.failsafe
 
 
 def test_non_latched_failsafe_resumes_on_valid_commands():
     s = armed_bridge(dataclasses.replace(CFG, failsafe_latch=False))
-    s.on_command(1.0, 2.0, U)
+    command(s, 1.0, 2.0, U)
     assert s.tick(1.2) is not None
     assert s.failsafe and s.armed and not s.forwarding
-    r = s.on_command(1.3, 3.0, U)
+    r = command(s, 1.3, 3.0, U)
     assert r.forward and r.transition == "valid commands resumed: failsafe cleared"
 
 
 def test_heartbeat_loss_while_armed_trips_the_failsafe():
     s = armed_bridge()
     for k in range(1, 300):  # commands keep coming at 100 Hz, the vehicle heartbeat stopped at t = 0
-        s.on_command(0.01 * k, 1.0 + k, U)
+        command(s, 0.01 * k, 1.0 + k, U)
         reason = s.tick(0.01 * k)
         if reason:
             break
@@ -361,3 +396,148 @@ def test_signing_key_file(tmp_path):
     with pytest.raises(ParameterError) as info:
         load_signing_key(key.hex())
     assert key.hex() not in str(info.value) and "path" in str(info.value)
+
+
+def test_bridge_parameters_udp_peer_and_state(tmp_path):
+    section = bridge_section()
+    assert section["udp_peer"] == "" and section["signing"]["state_file"] == ""
+    p = dataclass_from_dict(MavlinkBridgeParams, {**section, "udp_peer": "127.0.0.1:14580"})
+    assert p.udp_peer == "127.0.0.1:14580"
+    for bad in ("127.0.0.1", "127.0.0.1:0", "host:port"):
+        with pytest.raises(ParameterError, match="udp_peer"):
+            dataclass_from_dict(MavlinkBridgeParams, {**section, "udp_peer": bad})
+    with pytest.raises(ParameterError, match="udp_peer"):  # udpout has its destination as the one peer
+        dataclass_from_dict(MavlinkBridgeParams, {**section, "connection_url": "udpout:127.0.0.1:1",
+                                                  "udp_peer": "127.0.0.1:2"})
+    with pytest.raises(ParameterError, match="signing.state_save_period_s"):
+        dataclass_from_dict(MavlinkBridgeParams, {**section, "signing": {**section["signing"],
+                                                                          "state_save_period_s": 0.0}})
+
+
+# --- MAVLink 2 signing: signature rules, persisted timestamps, UDP peer ------------------------------------------
+
+KEY, WRONG_KEY = bytes(range(1, 33)), bytes(range(101, 133))
+T0 = timestamp_from_unix(time.time())
+
+
+def sender(key=KEY, link_id=1, timestamp=T0, sysid=1, compid=1) -> mavlink2.MAVLink:
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+    mav.signing.link_id, mav.signing.timestamp = link_id, timestamp
+    return mav
+
+
+def heartbeat(mav: mavlink2.MAVLink) -> bytes:
+    return mav.heartbeat_encode(2, 12, 0, 0, 3).pack(mav)  # signed with the sender's next timestamp
+
+
+def receiver(state: SigningState | None = None, stock: bool = False, t_unix: float | None = None):
+    """A receiving parser with the bridge's set-up (``stock``: pymavlink's own check_signature instead)."""
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+    mav.robust_parsing = True
+    state = state or SigningState()
+    mav.signing.secret_key = KEY
+    mav.signing.allow_unsigned_callback = lambda _mav, _msg_id: False
+    mav.signing.timestamp = state.start_timestamp(time.time() if t_unix is None else t_unix)
+    mav.signing.stream_timestamps = dict(state.streams)
+    check = None
+    if not stock:
+        check = SignatureCheck(mav.signing)
+        mav.check_signature = check
+    return mav, check
+
+
+def accepted(mav: mavlink2.MAVLink, buf: bytes) -> bool:
+    msgs = mav.parse_buffer(buf)
+    assert msgs is not None and len(msgs) == 1
+    return msgs[0].get_type() == "HEARTBEAT"
+
+
+def test_signature_rules_genuine_replay_wrong_key_new_stream():
+    rx, check = receiver()
+    vehicle = sender()
+    first = heartbeat(vehicle)
+    assert accepted(rx, first) and check.changed
+    assert not accepted(rx, first) and "replay" in check.last_reason  # the same bytes again
+    assert accepted(rx, heartbeat(vehicle))  # newer: accepted
+    assert not accepted(rx, heartbeat(sender(key=WRONG_KEY, timestamp=T0 + 10**6)))
+    assert check.last_reason == "wrong signature" and check.bad_signatures == 1
+    # A stream never seen: at most one minute behind the local timestamp.
+    assert not accepted(rx, heartbeat(sender(link_id=2, timestamp=T0 - NEW_STREAM_WINDOW - 10)))
+    assert "more than one minute" in check.last_reason
+    assert accepted(rx, heartbeat(sender(link_id=3, timestamp=T0 - NEW_STREAM_WINDOW // 2)))
+    assert set(rx.signing.stream_timestamps) == {(1, 1, 1), (3, 1, 1)}
+
+
+def test_a_forgery_with_a_future_timestamp_does_not_lock_out_the_genuine_stream():
+    forged = heartbeat(sender(key=WRONG_KEY, timestamp=T0 + 100 * 10**5))  # 100 s ahead, same stream
+    for stock in (True, False):
+        rx, _ = receiver(stock=stock)
+        vehicle = sender()
+        assert accepted(rx, heartbeat(vehicle))
+        assert not accepted(rx, forged)
+        # pymavlink 2.4.50's own check stored the forged timestamp before comparing the signature.
+        assert accepted(rx, heartbeat(vehicle)) is (not stock)
+
+
+def test_replays_across_a_restart_are_rejected_with_the_persisted_state(tmp_path):
+    """Issue 12, case 6: signed traffic recorded 13.6 s ago, replayed to a restarted receiver."""
+    t_record = time.time() - 13.6
+    vehicle = sender(timestamp=timestamp_from_unix(t_record))
+    recording = [heartbeat(vehicle) for _ in range(5)]
+    rx, _ = receiver(t_unix=t_record)
+    assert all(accepted(rx, b) for b in recording)
+    path = tmp_path / "link.key.state"
+    save_signing_state(path, SigningState(rx.signing.timestamp, dict(rx.signing.stream_timestamps)))
+    assert path.stat().st_mode & 0o777 == 0o600 and os.listdir(tmp_path) == ["link.key.state"]
+    # Without the state (the old behaviour): a new stream inside the one-minute window, every replay accepted.
+    fresh, _ = receiver()
+    assert all(accepted(fresh, b) for b in recording)
+    # With it: every replayed message rejected; the vehicle's next message accepted.
+    restarted, check = receiver(load_signing_state(path))
+    assert not any(accepted(restarted, b) for b in recording) and check.replays == len(recording)
+    assert accepted(restarted, heartbeat(vehicle))
+
+
+def test_signing_state_file_round_trip_missing_and_corrupt(tmp_path):
+    path = tmp_path / "state"
+    assert load_signing_state(path) is None  # first start
+    state = SigningState(T0 + 5, {(1, 1, 1): T0 + 3, (2, 1, 191): T0 - 7})
+    save_signing_state(path, state)
+    assert load_signing_state(path) == state
+    # Start-up: the larger of the system clock and the stored timestamp, never one already used.
+    assert state.start_timestamp(0.0) == T0 + 6
+    assert state.start_timestamp(time.time() + 100.0) >= T0 + 100 * 10**5
+    good = path.read_text()
+    corrupt = {
+        "truncated": good[: len(good) // 2],
+        "not json": "timestamp=5",
+        "other format": '{"format": "x", "version": 1, "timestamp": 1, "streams": []}',
+        "newer version": good.replace('"version": 1', '"version": 2'),
+        "negative": good.replace(f'"timestamp": {T0 + 5}', '"timestamp": -5'),
+        "over 48 bit": good.replace(f'"timestamp": {T0 + 5}', f'"timestamp": {1 << 48}'),
+        "float": good.replace(f'"timestamp": {T0 + 5}', '"timestamp": 5.5'),
+        "bad id": good.replace('"system": 1,', '"system": 256,', 1),
+    }
+    for what, text in corrupt.items():
+        path.write_text(text)
+        with pytest.raises(ParameterError, match="signing.state_file") as info:
+            load_signing_state(path)
+        assert str(path) in str(info.value), what
+    path.write_bytes(b"\xff\xfe")
+    with pytest.raises(ParameterError, match="signing.state_file"):
+        load_signing_state(path)
+
+
+def test_udp_peer_rules():
+    a, b = ("127.0.0.1", 1000), ("127.0.0.1", 2000)
+    peer = UdpPeer(timeout_s=2.5)
+    assert peer.address is None and peer.admits(a, 0.0) and peer.admits(b, 0.0)  # free: anyone may claim it
+    assert peer.on_vehicle_heartbeat(a, 0.0) and peer.address == a
+    assert not peer.admits(b, 1.0) and not peer.on_vehicle_heartbeat(b, 1.0)  # a is live: b is not heard
+    assert peer.on_vehicle_heartbeat(a, 2.0)
+    assert not peer.admits(b, 4.5) and peer.admits(b, 4.51)  # a silent for longer than the link timeout
+    assert peer.on_vehicle_heartbeat(b, 4.51) and peer.address == b and not peer.admits(a, 5.0)
+    pinned = UdpPeer(timeout_s=2.5, fixed=a)  # udpout destination, or udp_peer set
+    assert pinned.admits(a, 0.0) and not pinned.admits(b, 100.0) and not pinned.on_vehicle_heartbeat(b, 100.0)
+    assert pinned.address == a

@@ -152,3 +152,105 @@ def test_filter_cutoff_comes_from_the_params(params):
         x += DT
         e = est.update(k * DT, [x, 0, 0], [1, 0, 0, 0])
     assert e.v_world_m_s[0] == pytest.approx(1.0 - math.exp(-1.0), rel=1e-9)
+
+
+# ---------------------------------------------------------------- plausibility gates (issue 12, case 4)
+
+
+def _line(k: int, v=(0.5, -0.2, 0.1)) -> np.ndarray:
+    return np.array([1.0, 2.0, 1.5]) + np.asarray(v) * k * DT
+
+
+def test_a_one_frame_100_m_jump_is_rejected_and_leaves_the_filter_untouched(params):
+    """The fuzzer's case: one frame 100 m off published |v| = 2400 m/s; now it is an outlier."""
+    est, ref = MocapVelocityEstimator(params), MocapVelocityEstimator(params)
+    level = [1.0, 0.0, 0.0, 0.0]
+    for k in range(30):
+        e_ref = ref.update(k * DT, _line(k), level)
+        if k == 15:
+            e = est.update(k * DT - 0.5 * DT, _line(k) + [100.0, 0, 0], level)
+            assert not e.valid and e.rejection == "outlier" and "position jump" in e.reason, e.reason
+            assert "max_speed_m_s" in e.reason
+        e = est.update(k * DT, _line(k), level)
+        assert np.linalg.norm(e.v_world_m_s) < 1.0
+        np.testing.assert_allclose(e.v_world_m_s, e_ref.v_world_m_s, atol=1e-15)
+    assert est.rejected_frames == 1 and est.relocations == 0
+
+
+def test_a_real_relocation_is_reacquired_after_reacquire_frames_consistent_frames(params):
+    est = MocapVelocityEstimator(params)
+    level = [1.0, 0.0, 0.0, 0.0]
+    n = params.reacquire_frames
+    out = [est.update(k * DT, _line(k), level) for k in range(10)]
+    moved = [est.update(k * DT, _line(k) + [100.0, 0, 0], level) for k in range(10, 30)]
+    assert all(e.rejection == "outlier" for e in moved[:n - 1])
+    assert f"{n - 1}/{n}" in moved[n - 2].reason
+    assert moved[n - 1].relocated and not moved[n - 1].valid and "relocated" in moved[n - 1].reason
+    assert est.relocations == 1 and est.rejected_frames == n - 1
+    for e in moved[n:]:  # the new track, with its velocity from the second frame on
+        assert e.valid
+        np.testing.assert_allclose(e.v_world_m_s, [0.5, -0.2, 0.1], atol=1e-9)
+    assert all(e.valid for e in out[1:])
+
+
+def test_an_intermittent_outlier_never_relocates_the_stream(params):
+    """Outliers interleaved with the real track: each real frame ends the candidate track."""
+    est = MocapVelocityEstimator(params)
+    level = [1.0, 0.0, 0.0, 0.0]
+    for k in range(60):
+        if k % 2:
+            e = est.update(k * DT, _line(k) + [3.0, 0, 0], level)
+            assert e.rejection == "outlier"
+        else:
+            e = est.update(k * DT, _line(k), level)
+            assert e.valid or k == 0
+    assert est.relocations == 0
+
+
+def test_acceleration_gate_rejects_a_marker_glitch_and_passes_hard_manoeuvres(params):
+    est = MocapVelocityEstimator(params)
+    level = [1.0, 0.0, 0.0, 0.0]
+    for k in range(10):
+        est.update(k * DT, _line(k), level)
+    e = est.update(10 * DT, _line(10) + [0.0, 0.05, 0.0], level)  # 5 cm glitch: 5 m/s, under max_speed
+    assert e.rejection == "outlier" and "acceleration jump" in e.reason, e.reason
+    # The airframe's own extremes: 42 m/s^2 of thrust + gravity plus a 36 m/s^2 impact (80 m/s^2 for 50 ms),
+    # then as hard the other way, at 15 m/s; the acceleration switches mid-frame.
+    est = MocapVelocityEstimator(params)
+    h = 1e-4
+    p, v, n = np.zeros(3), np.array([15.0, 0.0, 0.0]), 0
+    for k in range(40):
+        e = est.update(k * DT, p, level)
+        assert not e.rejection, (k, e.reason)
+        for _ in range(round(DT / h)):  # exact for piecewise-constant acceleration
+            t = n * h
+            a = np.array([0.0, 80.0, 0.0]) * (1.0 if 0.105 <= t < 0.155 else -1.0 if 0.155 <= t < 0.205 else 0.0)
+            p, v, n = p + v * h + 0.5 * a * h * h, v + a * h, n + 1
+
+
+def test_attitude_jump_is_rejected(params):
+    est = MocapVelocityEstimator(params)
+    for k in range(5):
+        est.update(k * DT, _line(k), quat_from_euler_zyx(0.0, 0.0, 0.1 * k * DT))
+    e = est.update(5 * DT, _line(5), quat_from_euler_zyx(0.0, 0.0, 1.5))  # 86 deg in 10 ms
+    assert e.rejection == "outlier" and "attitude jump" in e.reason, e.reason
+
+
+def test_zero_quaternion_is_named_as_such(params):
+    est = MocapVelocityEstimator(params)
+    est.update(0.0, _line(0), [1.0, 0, 0, 0])
+    e = est.update(DT, _line(1), [0.0, 0.0, 0.0, 0.0])
+    assert e.rejection == "pose" and "zero quaternion" in e.reason, e.reason
+    assert all(np.all(np.isfinite(a)) for a in (e.p_world_m, e.q_wxyz, e.v_world_m_s, e.w_body_rad_s))
+
+
+def test_after_a_stale_gap_the_speed_gate_still_applies(params):
+    est = MocapVelocityEstimator(params)
+    level = [1.0, 0.0, 0.0, 0.0]
+    for k in range(5):
+        est.update(k * DT, _line(k), level)
+    gap = 0.2  # > stale_timeout_s: the velocity is forgotten, but nothing moves 100 m in 0.2 s
+    e = est.update(4 * DT + gap, _line(4) + [100.0, 0, 0], level)
+    assert e.rejection == "outlier" and "position jump" in e.reason
+    e = est.update(4 * DT + gap + DT, _line(4) + [1.0, 0, 0], level)  # 1 m in 0.21 s: plausible
+    assert not e.rejection and "restart" in e.reason
