@@ -117,8 +117,9 @@ controller_node:
       # No odometry for > odom_timeout_s: FAILSAFE. Measured from the arrival of the last accepted sample
       # on the node clock (btc_common.stamp_policy), not from its stamp: 50 ms is five periods, so four
       # consecutive missed samples (or a 40 ms scheduling stall) are ridden through and the fifth is the
-      # fault; a sample already older than this on arrival is rejected. See node.steady_odom_timeout_s
-      # for the watchdog that works when /clock stops.
+      # fault (confirmed after the odometry already queued in the node has been taken: a starved node may
+      # see /clock first); a sample already older than this on arrival is rejected. See
+      # node.steady_odom_timeout_s for the watchdog that works when /clock stops.
       odom_timeout_s: 0.05
       # No fresh risk for > risk_timeout_s: DEGRADED (rule-based trigger); back to NOMINAL only after fresh
       # risk has been back for risk_restore_hold_s (while holding, the trigger is max(learned, rule)).

@@ -12,7 +12,8 @@ risk_node:
     # A longer gap up to this (24 missed ticks: a loaded computer skipping controller ticks) is bridged
     # (window.py): a missing row takes the odometry of its tick when that arrived unpaired (kept in
     # max_pending) and interpolates the ESO estimates, else it is interpolated whole; a longer gap restarts
-    # the window (1 s without risk). Measured at 2x CPU load: the controller skips up to ~36 ticks in a row.
+    # the window (1 s without risk). Measured (bench_soak.py): the controller skipped at most 12 ticks in a
+    # row in 3 min at 2x CPU load, 53 in 10 min with the machine at a load of 6-10.
     max_bridge_gap_s: 0.25
     # Stamp policy (btc_common.stamp_policy): odometry / controller state stamped more than this ahead of
     # the node clock are rejected (measured skew in the graph: <= +50 ms, see stamp_policy.py).

@@ -417,7 +417,10 @@ def test_bridge_parameters_udp_peer_and_state(tmp_path):
 # --- MAVLink 2 signing: signature rules, persisted timestamps, UDP peer ------------------------------------------
 
 KEY, WRONG_KEY = bytes(range(1, 33)), bytes(range(101, 133))
-T0 = timestamp_from_unix(time.time())
+# The tests' local clock is pinned at import (T0_UNIX): the rules are relative to it, and a full suite runs
+# minutes after collection (a receiver on the live clock would see T0 streams as over a minute old).
+T0_UNIX = time.time()
+T0 = timestamp_from_unix(T0_UNIX)
 
 
 def sender(key=KEY, link_id=1, timestamp=T0, sysid=1, compid=1) -> mavlink2.MAVLink:
@@ -454,7 +457,7 @@ def accepted(mav: mavlink2.MAVLink, buf: bytes) -> bool:
 
 
 def test_signature_rules_genuine_replay_wrong_key_new_stream():
-    rx, check = receiver()
+    rx, check = receiver(t_unix=T0_UNIX)
     vehicle = sender()
     first = heartbeat(vehicle)
     assert accepted(rx, first) and check.changed
@@ -472,7 +475,7 @@ def test_signature_rules_genuine_replay_wrong_key_new_stream():
 def test_a_forgery_with_a_future_timestamp_does_not_lock_out_the_genuine_stream():
     forged = heartbeat(sender(key=WRONG_KEY, timestamp=T0 + 100 * 10**5))  # 100 s ahead, same stream
     for stock in (True, False):
-        rx, _ = receiver(stock=stock)
+        rx, _ = receiver(stock=stock, t_unix=T0_UNIX)
         vehicle = sender()
         assert accepted(rx, heartbeat(vehicle))
         assert not accepted(rx, forged)
