@@ -52,6 +52,15 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a process (/proc/<pid>/stat fields 14 and 15)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def start_load(n: int) -> list[subprocess.Popen]:
     """n busy-loop processes (our own children; stopped by pid at the end)."""
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"], stdout=subprocess.DEVNULL,
@@ -128,6 +137,7 @@ def soak(minutes: float, log_dir: Path) -> dict:
                 launcher.check_alive()
             t0 = time.monotonic()
             n_warm = len(rec["state"])
+            cpu0 = {name: cpu_s(pid) for name, pid in pids.items()}
             rss = {name: [] for name in NODES}
             next_rss = t0
             end = t0 + 60.0 * minutes
@@ -140,6 +150,7 @@ def soak(minutes: float, log_dir: Path) -> dict:
                     next_rss = now + 5.0
                     launcher.check_alive()
             t1 = time.monotonic()
+            cpu1 = {name: cpu_s(pid) for name, pid in pids.items()}
         finally:
             node.destroy_node()
     logs = {name: launcher.procs[name].output() for name in NODES}  # after the stop: with the shutdown summary
@@ -188,6 +199,9 @@ def soak(minutes: float, log_dir: Path) -> dict:
                              "growth_mb": float(ms[-1] - ms[0]), "slope_mb_per_min": slope,
                              "samples": [[float(t), float(m)] for t, m in v]}
     risk_log = logs["risk_node"]
+    # CPU per node over the soak window, per controller period (10 ms): what each node needs of a core.
+    cpu_ms_per_tick = {name: (cpu1[name] - cpu0[name]) * 1e3 / max((t1 - t0) / 0.01, 1.0)
+                       for name in NODES if cpu0[name] is not None and cpu1[name] is not None}
     return {
         "minutes": (t1 - t0) / 60.0,
         "warm_up_s": t0 - t_start,
@@ -214,6 +228,7 @@ def soak(minutes: float, log_dir: Path) -> dict:
         "shutdown_summaries": [ln.split("]: ", 1)[-1] for name in ("controller_node", "risk_node")
                                for ln in logs[name].splitlines() if "stamp policy:" in ln or "window:" in ln],
         "rss": rss_out,
+        "cpu_ms_per_tick": cpu_ms_per_tick,
         "series": {  # for the figure (decimated)
             "mode": [[s[0] - t0, s[2]] for s in states[::5]],
             "cmd_interarrival_ms": [[float(a - t0), float(b * 1e3)] for a, b in
@@ -318,6 +333,7 @@ def main(argv=None) -> int:
     print(f"  risk: {res['risk_messages']} messages, inter-arrival {fmt(res['risk_interarrival'])}; window restarts "
           f"logged {res['risk_window_restarts_logged']}, bridged gaps logged (throttled 5 s) "
           f"{res['risk_gaps_bridged_logged']}")
+    print("  CPU per 10 ms period: " + ", ".join(f"{k} {v:.2f} ms" for k, v in res["cpu_ms_per_tick"].items()))
     for line in res["shutdown_summaries"]:
         print(f"  {line}")
     for name, r in res["rss"].items():

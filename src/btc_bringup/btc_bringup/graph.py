@@ -34,6 +34,10 @@ class NodeSpec:
     ready_topics: tuple[str, ...] = ()  # topics the node publishes; it is up once they are discovered
     required: bool = True  # a required node that exits ends the whole graph
     namespace: str = "/" + DEFAULT_NAMESPACE  # the graph's namespace, absolute
+    # Scheduling niceness (-20..19) the process starts with, through coreutils `nice` (the launch file uses
+    # the same as the Node's prefix). Negative values need CAP_SYS_NICE; without it `nice` says so in the
+    # node's log and the node runs at 0. Flight-critical nodes sit above background work on a busy computer.
+    nice: int = 0
 
     def resolved_params_files(self) -> list[Path]:
         return [resolve_share_path(f) for f in self.params_files]
@@ -50,7 +54,8 @@ class NodeSpec:
 
     def argv(self, overrides_dir: str | Path) -> list[str]:
         exe = resolve_executable(self.package, self.executable)
-        return [str(exe), *ros_args(self.name, self.resolved_params_files(), self.parameters, self.remaps,
+        prefix = ["nice", "-n", str(self.nice)] if self.nice else []
+        return [*prefix, str(exe), *ros_args(self.name, self.resolved_params_files(), self.parameters, self.remaps,
                                     overrides_dir, namespace=self.namespace)]
 
 
@@ -101,7 +106,8 @@ class GraphSpec:
         return replace(self, nodes=(node, *self.nodes) if first else (*self.nodes, node))
 
 
-_NODE_KEYS = {"name", "package", "executable", "params_files", "parameters", "remaps", "ready_topics", "required"}
+_NODE_KEYS = {"name", "package", "executable", "params_files", "parameters", "remaps", "ready_topics", "required",
+              "nice"}
 
 
 def resolve_share_path(spec: str) -> Path:
@@ -140,6 +146,9 @@ def load_graph(path: str | Path) -> GraphSpec:
         for key in ("name", "package", "executable"):
             if not isinstance(raw.get(key), str) or not raw[key]:
                 raise ParameterError(f"{where}.{key}", "missing or not a string")
+        nice = raw.get("nice", 0)
+        if isinstance(nice, bool) or not isinstance(nice, int) or not -20 <= nice <= 19:
+            raise ParameterError(f"{where}.nice", f"must be an integer in [-20, 19], got {nice!r}")
         params = dict(raw.get("parameters") or {})
         if use_sim_time and raw["name"] != "sim_node":
             params.setdefault("use_sim_time", True)
@@ -147,7 +156,7 @@ def load_graph(path: str | Path) -> GraphSpec:
             name=raw["name"], package=raw["package"], executable=raw["executable"],
             params_files=tuple(raw.get("params_files") or ()), parameters=params,
             remaps=dict(raw.get("remaps") or {}), ready_topics=tuple(raw.get("ready_topics") or ()),
-            required=bool(raw.get("required", True))))
+            required=bool(raw.get("required", True)), nice=nice))
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):
         raise ParameterError(str(path), f"duplicate node names in {names}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from btc_common.params_io import DIMENSIONLESS, param, params_dataclass
+from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass
 
 PACKAGE = "btc_bringup"
 REPLAY_MODES = ("timed", "lockstep")

@@ -10,21 +10,28 @@ use_sim_time: true
 # After each node is up, let DDS match its subscriptions before the next one starts (the lockstep sim
 # starts moving as soon as the controller answers; the risk node must already hear both of its inputs).
 settle_s: 0.2
+# nice: the flight-critical nodes run above background work (nice 0) on a busy onboard computer: at equal
+# priority two busy processes on 2 cores starve the risk node for > 100 ms now and then (DEGRADED; see
+# bench/bench_soak.py). Negative values need CAP_SYS_NICE (root, or `setcap cap_sys_nice`); without it the
+# nodes run at 0 and say so in their log. `ros2 run` users: `nice -n -10 ros2 run ...`, or chrt / systemd.
 nodes:
   - name: sim_node
     package: btc_dynamics_sim
     executable: sim_node
+    nice: -10
     params_files: ["btc_dynamics_sim:config/btc_dynamics_sim.yaml"]
     parameters: {lockstep: true}
     ready_topics: [/clock, odom]
   - name: risk_node
     package: btc_frontend
     executable: risk_node
+    nice: -10
     params_files: ["btc_frontend:config/btc_frontend.yaml"]
     ready_topics: [risk]
   - name: controller_node
     package: btc_controller
     executable: controller_node
+    nice: -10
     params_files: ["btc_controller:config/btc_controller.yaml"]
     parameters: {node.sync_risk: true}
     ready_topics: [motor_cmd, controller_state]

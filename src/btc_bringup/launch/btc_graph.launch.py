@@ -40,9 +40,10 @@ def _nodes(context):
             overrides.setdefault("use_sim_time", True)
         if overrides:
             params.append(overrides)
+        nice = int(n.get("nice", 0))  # the same scheduling priority as launch_graph gives the node
         actions.append(Node(package=n["package"], executable=n["executable"], name=n["name"], namespace=namespace,
                             parameters=params, remappings=list((n.get("remaps") or {}).items()),
-                            output="screen", emulate_tty=True))
+                            prefix=f"nice -n {nice}" if nice else None, output="screen", emulate_tty=True))
     return actions
 
 

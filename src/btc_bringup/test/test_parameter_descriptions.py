@@ -19,7 +19,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
 
 from btc_bringup.params import RecorderParams, ReplayParams
-from btc_common.params_io import ParamSpec, parameter_specs
+from btc_common.param_spec import ParamSpec, parameter_specs
 from btc_common.vehicle import VehicleParams
 from btc_controller.geometric_se3 import Se3Params
 from btc_controller.params import ControllerNodeParams, ControllerParams

@@ -34,17 +34,16 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .odometry import s_to_stamp, stamp_to_s  # noqa: F401 - re-exported (defined in odometry)
+from .param_spec import parameter_specs
 from .parameter_descriptors import describe
+from .params_file_check import check_ros_parameter_override, check_ros_params_file
 from .params_io import (
     ParameterError,
-    check_ros_parameter_override,
-    check_ros_params_file,
     dataclass_from_dict,
     dataclass_to_dict,
     flatten,
     node_section,
     package_config_path,
-    parameter_specs,
     read_params_file,
     unflatten,
 )

@@ -23,7 +23,7 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-from .params_io import ParamSpec
+from .param_spec import ParamSpec
 
 READ_ONLY = True
 

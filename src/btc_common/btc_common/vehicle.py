@@ -16,16 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .param_spec import DIMENSIONLESS, param, params_dataclass, require
 from .params_io import (
-    DIMENSIONLESS,
     ParameterError,
     dataclass_from_dict,
     node_section,
     package_config_path,
-    param,
-    params_dataclass,
     read_params_file,
-    require,
 )
 
 PACKAGE = "btc_common"

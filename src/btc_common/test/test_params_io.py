@@ -8,18 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from btc_common.params_io import (
-    ParameterError,
-    ParameterFileError,
-    check_ros_parameter_override,
-    check_ros_params_file,
-    dataclass_from_dict,
-    meta,
-    param,
-    parameter_specs,
-    params_dataclass,
-    require,
-)
+from btc_common.param_spec import meta, param, parameter_specs, params_dataclass, require
+from btc_common.params_file_check import check_ros_parameter_override, check_ros_params_file
+from btc_common.params_io import ParameterError, ParameterFileError, dataclass_from_dict
 from btc_common.vehicle import load_vehicle_params, vehicle_from_section
 
 

@@ -23,14 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from btc_common.params_io import (
-    DIMENSIONLESS,
-    dataclass_from_dict,
-    node_section,
-    param,
-    params_dataclass,
-    read_params_file,
-)
+from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass
+from btc_common.params_io import dataclass_from_dict, node_section, read_params_file
 from btc_common.rotations import E3, euler_zyx_from_quat, quat_to_rot
 from btc_common.types import RiskSample, Setpoint, StateEstimate
 from btc_common.vehicle import VehicleParams

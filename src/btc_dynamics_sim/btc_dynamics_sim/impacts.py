@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from btc_common.params_io import param, params_dataclass
+from btc_common.param_spec import param, params_dataclass
 from btc_common.rotations import quat_from_axis_angle, quat_multiply
 from btc_common.types import StateEstimate
 

@@ -9,17 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
+from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
 from btc_common.params_io import (
-    DIMENSIONLESS,
     ParameterError,
     dataclass_from_dict,
     dataclass_to_dict,
     node_section,
     package_config_path,
-    param,
-    params_dataclass,
     read_params_file,
-    require,
 )
 from btc_dynamics_sim.impacts import DIRECTIONS, ImpactsParams  # noqa: F401 (DIRECTIONS re-exported)
 

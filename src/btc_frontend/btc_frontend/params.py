@@ -10,16 +10,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
 from btc_common.params_io import (
-    DIMENSIONLESS,
     ParameterError,
     dataclass_from_dict,
     node_section,
     package_config_path,
-    param,
-    params_dataclass,
     read_params_file,
-    require,
 )
 
 from .models import ARCHITECTURES

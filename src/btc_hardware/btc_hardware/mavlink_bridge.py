@@ -2,7 +2,8 @@
 
 Thin ROS shell around btc_hardware's cores: ``mavlink_commands`` (conversion, validation),
 ``mavlink_frames`` (NED/FRD <-> ENU/FLU), ``bridge_safety`` (the arming / failsafe state machine),
-``mavlink_signing`` and ``params``. One pymavlink connection (UDP, TCP or serial), polled
+``mavlink_link`` (the connection and the vehicle's messages out of it), ``bridge_signing`` (on
+``mavlink_signing``) and ``params``. One pymavlink connection (UDP, TCP or serial), polled
 non-blocking from a timer on the executor thread, so sending and receiving never race on pymavlink's
 state (sequence numbers, signing timestamps) and nothing blocks the executor.
 
@@ -16,10 +17,10 @@ state (sequence numbers, signing timestamps) and nothing blocks the executor.
   command_topic parameter included (default motor_cmd).
 - MAVLink 2 signing with a key read from signing.key_file; the signing timestamps (local, and the last accepted
   one of every incoming stream) persisted in signing.state_file, so a recording replayed after a restart is
-  still a replay.
+  still a replay (bridge_signing).
 - UDP: the bridge reads the socket itself, one datagram at a time, so every message is known with its sender
   address; it sends to one address only (udpout: the destination; udpin: the source of the accepted vehicle
-  heartbeats, see mavlink_signing.UdpPeer), never to every sender as pymavlink's udpin does.
+  heartbeats, see mavlink_signing.UdpPeer), never to every sender as pymavlink's udpin does (mavlink_link).
 
 Safety timing uses the monotonic wall clock (a paused or replayed sim clock must never hold motors on);
 message stamps use the node clock (use_sim_time honoured).
@@ -27,10 +28,7 @@ message stamps use the node clock (use_sim_time honoured).
 
 from __future__ import annotations
 
-import errno
 import math
-import os
-import socket
 import time
 
 import numpy as np
@@ -48,8 +46,8 @@ from btc_common.node_common import (
     vehicle_parameters,
 )
 from btc_common.odometry import stamp_to_ns
-from btc_common.params_io import ParameterError
 from btc_hardware.bridge_safety import BridgeSafety
+from btc_hardware.bridge_signing import BridgeSigning
 from btc_hardware.mavlink_commands import OUTPUT_SET_ACTUATOR_CONTROL_TARGET, convert_command, disarmed_output
 from btc_hardware.mavlink_frames import (
     all_finite,
@@ -59,29 +57,12 @@ from btc_hardware.mavlink_frames import (
     vector_ned_to_enu,
     world_velocity_to_body,
 )
-from btc_hardware.mavlink_signing import (
-    SignatureCheck,
-    SigningState,
-    UdpPeer,
-    default_state_file,
-    load_signing_key,
-    load_signing_state,
-    parse_address,
-    save_signing_state,
-)
+from btc_hardware.mavlink_link import LOG_THROTTLE_S, MavlinkLink, mavlink
 from btc_hardware.params import MavlinkBridgeParams
 from btc_msgs.msg import BridgeStatus, MotorCommands
 
-# pymavlink picks the wire protocol when mavutil is imported: MAVLink 2 is needed for signing.
-os.environ["MAVLINK20"] = "1"
-os.environ.setdefault("MAVLINK_DIALECT", "common")
-from pymavlink import mavutil  # noqa: E402
-
 PACKAGE = "btc_hardware"
 NODE_KEY = "mavlink_bridge"
-MAX_MESSAGES_PER_POLL = 200  # bounded work per timer tick; the rest waits for the next tick
-UDP_MAX_DATAGRAM = 65535
-LOG_THROTTLE_S = 1.0
 
 
 class MavlinkBridge(Node):
@@ -90,28 +71,16 @@ class MavlinkBridge(Node):
         values = load_node_parameters(self, PACKAGE, NODE_KEY, with_vehicle=True, schema=MavlinkBridgeParams)
         self.p: MavlinkBridgeParams = typed_parameters(values, MavlinkBridgeParams)
         self.vehicle = vehicle_parameters(values)
-        if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-            raise RuntimeError("pymavlink was imported before MAVLINK20=1 was set: MAVLink 2 unavailable")
-        self.ml = mavutil.mavlink
-        self.not_vehicle_types = {self.ml.MAV_TYPE_GCS, self.ml.MAV_TYPE_ONBOARD_CONTROLLER, self.ml.MAV_TYPE_GIMBAL,
-                                  self.ml.MAV_TYPE_ADSB, self.ml.MAV_TYPE_CAMERA}
         self.safety = BridgeSafety(self.p.safety)
         self.disarmed_value = disarmed_output(self.p.output_message)
         self.commands_sent = 0
-        self.signing_rejected = 0
-        self.bad_data = 0
         self.last_output = self.disarmed_value.copy()
         self.q_map_base: np.ndarray | None = None  # latest attitude, ENU/FLU
         self.w_body_rad_s = np.zeros(3)  # latest body rates of ATTITUDE_QUATERNION, FLU
 
-        self.foreign_dropped = 0
-        self.conn = self._open_connection()
-        self.mav = self.conn.mav
-        self.udp_peer = self._setup_udp()
-        self.signature_check: SignatureCheck | None = None
-        self.state_file = ""
-        if self.p.signing.enabled:
-            self._setup_signing()
+        self.link = MavlinkLink(self.p, self.get_logger())
+        self.mav = self.link.mav
+        self.signing = BridgeSigning(self.link, self.p.signing) if self.p.signing.enabled else None
 
         self.status_pub = self.create_publisher(BridgeStatus, "bridge_status", status_qos())
         self.imu_pub = self.create_publisher(Imu, "imu", status_qos())
@@ -124,102 +93,13 @@ class MavlinkBridge(Node):
         self.create_timer(1.0 / self.p.poll_rate_hz, self._on_poll)
         self.create_timer(1.0 / self.p.heartbeat_rate_hz, self._send_heartbeat)
         self.create_timer(1.0 / self.p.status_rate_hz, self._publish_status)
-        if self.signature_check is not None:
-            self.create_timer(self.p.signing.state_save_period_s, self._save_signing_state_if_changed)
+        if self.signing is not None:
+            self.create_timer(self.p.signing.state_save_period_s, self.signing.save_if_changed)
         self._send_heartbeat()
         self.get_logger().info(
             f"MAVLink 2 bridge on {self.p.connection_url} as {self.p.system_id}/{self.p.component_id} -> "
             f"{self.p.target_system}/{self.p.target_component}, output {self.p.output_message}, "
             f"signing {'on' if self.p.signing.enabled else 'off'}; disarmed")
-
-    # --- setup ------------------------------------------------------------------------------------
-    def _open_connection(self):
-        try:
-            return mavutil.mavlink_connection(self.p.connection_url, baud=self.p.baud_rate,
-                                              source_system=self.p.system_id,
-                                              source_component=self.p.component_id)
-        except ImportError as exc:  # serial without pyserial
-            raise ParameterError("connection_url", f"cannot open: {exc} (serial links need pyserial)") from exc
-        except (OSError, ValueError) as exc:
-            raise ParameterError("connection_url", f"cannot open: {exc}") from exc
-
-    def _setup_udp(self) -> UdpPeer | None:
-        """UDP links: the bridge reads the socket itself and talks to one address (see UdpPeer)."""
-        if not isinstance(self.conn, mavutil.mavudp):
-            return None
-        if not self.conn.udp_server:  # udpout: the destination, and only it
-            host, port = self.conn.destination_addr
-            try:
-                fixed = (socket.gethostbyname(host), port)
-            except OSError as exc:
-                raise ParameterError("connection_url", f"cannot resolve {host}: {exc}") from exc
-            return UdpPeer(self.p.link_timeout_s, fixed)
-        fixed = None
-        if self.p.udp_peer:
-            host, port = parse_address(self.p.udp_peer)
-            try:
-                fixed = (socket.gethostbyname(host), port)
-            except OSError as exc:
-                raise ParameterError("udp_peer", f"cannot resolve {host}: {exc}") from exc
-        self.conn.write = self._write_to_udp_peer  # pymavlink's would send to every sender ever heard
-        return UdpPeer(self.p.link_timeout_s, fixed)
-
-    def _write_to_udp_peer(self, buf):
-        if self.udp_peer.address is None:
-            return  # no vehicle yet: nobody to send to
-        try:
-            self.conn.port.sendto(buf, self.udp_peer.address)
-        except OSError as exc:
-            self.get_logger().warning(f"MAVLink send error: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
-
-    def _setup_signing(self):
-        sp = self.p.signing
-        key = load_signing_key(sp.key_file)
-        if os.stat(sp.key_file).st_mode & 0o077:
-            self.get_logger().warning("signing key file is readable by group/others: chmod 600 it")
-        self.state_file = sp.state_file or default_state_file(sp.key_file)
-        state = load_signing_state(self.state_file)
-        if state is None:
-            self.get_logger().warning(
-                f"no signing state at {self.state_file}: first start (or the file was removed); replay "
-                "protection across restarts begins now")
-            state = SigningState()
-        t_unix = time.time()
-        # Unsigned and badly signed messages both reach this callback; returning False rejects them.
-        self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._reject_unsigned,
-                                link_id=sp.link_id, initial_timestamp=state.start_timestamp(t_unix))
-        self.mav.signing.stream_timestamps = dict(state.streams)
-        self.signature_check = SignatureCheck(self.mav.signing)
-        self.mav.check_signature = self.signature_check  # the spec's rules, signature first (mavlink_signing)
-        try:
-            self._save_signing_state()  # at once: an unwritable path is an error now, not after a flight
-        except OSError as exc:
-            raise ParameterError("signing.state_file", f"cannot write the signing state {self.state_file}: "
-                                                       f"{exc}") from exc
-        self.get_logger().info(f"signing state {self.state_file}: {len(state.streams)} known stream(s)")
-
-    def _reject_unsigned(self, _mav, msg_id: int) -> bool:
-        self.signing_rejected += 1
-        check = self.signature_check  # set before any message can arrive
-        why = check.last_reason or "unsigned"  # pymavlink calls the check for signed messages only
-        check.last_reason = ""
-        self.get_logger().warning(f"rejected MAVLink message id {msg_id}: {why} ({self.signing_rejected} "
-                                  f"rejected: {check.bad_signatures} wrong signature, {check.replays} replayed, "
-                                  f"{check.too_old} too old)", throttle_duration_sec=LOG_THROTTLE_S)
-        return False
-
-    def _save_signing_state(self):
-        s = self.mav.signing
-        save_signing_state(self.state_file, SigningState(int(s.timestamp), dict(s.stream_timestamps)))
-        self.signature_check.changed = False
-
-    def _save_signing_state_if_changed(self):
-        if self.signature_check.changed:
-            try:
-                self._save_signing_state()
-            except OSError as exc:
-                self.get_logger().error(f"cannot write the signing state {self.state_file}: {exc}",
-                                        throttle_duration_sec=10.0)
 
     # --- commands -----------------------------------------------------------------------------------
     def _on_command(self, msg: MotorCommands):
@@ -250,7 +130,7 @@ class MavlinkBridge(Node):
                                                       self.p.target_component, v + [math.nan] * 4)
         else:
             self.mav.command_long_send(self.p.target_system, self.p.target_component,
-                                       self.ml.MAV_CMD_DO_SET_ACTUATOR, 0, *v, math.nan, math.nan,
+                                       mavlink.MAV_CMD_DO_SET_ACTUATOR, 0, *v, math.nan, math.nan,
                                        float(self.p.actuator_set_index))
         self.last_output = np.asarray(values, dtype=float)
         self.safety.note_output_sent(now)
@@ -274,94 +154,22 @@ class MavlinkBridge(Node):
     # --- periodic ------------------------------------------------------------------------------------
     def _on_poll(self):
         now = time.monotonic()
-        if self.udp_peer is not None:
-            self._receive_udp(now)
-        else:
-            self._receive_stream(now)
+        for msg in self.link.receive(now):
+            self._on_mavlink(msg, now)
         transition = self.safety.tick(now)
         if self.safety.disarmed_output_due(now):
             self._send_outputs(self.disarmed_value, now)
         if transition:
             self._on_transition(transition)
 
-    def _receive_stream(self, now: float):
-        """TCP / serial: one peer by construction; pymavlink's non-blocking receive."""
-        for _ in range(MAX_MESSAGES_PER_POLL):
-            try:
-                msg = self.conn.recv_msg()
-            except (OSError, mavutil.mavlink.MAVError) as exc:
-                self.get_logger().warning(f"MAVLink receive error: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
-                break
-            if msg is None:
-                break
-            self._on_mavlink(msg, now)
-
-    def _receive_udp(self, now: float):
-        """One datagram at a time, so that every message is judged with the address it came from."""
-        for _ in range(MAX_MESSAGES_PER_POLL):  # datagrams
-            try:
-                data, addr = self.conn.port.recvfrom(UDP_MAX_DATAGRAM)
-            except BlockingIOError:
-                return
-            except OSError as exc:
-                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
-                    return
-                if exc.errno != errno.ECONNREFUSED:  # an ICMP echo of an earlier send: nothing to read
-                    self.get_logger().warning(f"MAVLink receive error: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
-                    return
-                continue
-            addr = addr[:2]
-            if not self.udp_peer.admits(addr, now):
-                self._drop_foreign(addr)
-                continue
-            try:
-                msgs = self.mav.parse_buffer(data) or []
-            except mavutil.mavlink.MAVError as exc:
-                msgs = []
-                self.get_logger().warning(f"MAVLink receive error: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
-            if self.mav.buf_len():  # a datagram ending inside a message: never glue it to the next sender's
-                self.bad_data += 1
-                self.mav.buf, self.mav.buf_index = bytearray(), 0
-                self.mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
-            for msg in msgs:
-                if self.udp_peer.is_peer(addr) or self._claims_udp_peer(msg, addr, now):
-                    if self._is_vehicle_heartbeat(msg):
-                        self.udp_peer.on_vehicle_heartbeat(addr, now)  # the peer's: keeps its place
-                    self._on_mavlink(msg, now)
-                elif msg.get_type() != "BAD_DATA":
-                    self._drop_foreign(addr)
-
-    def _claims_udp_peer(self, msg, addr, now: float) -> bool:
-        """A message from an address that is not the peer: only an accepted vehicle heartbeat may take the place."""
-        if not self._is_vehicle_heartbeat(msg):
-            return False
-        old = self.udp_peer.address
-        if not self.udp_peer.on_vehicle_heartbeat(addr, now):
-            return False
-        how = "signed " if self.p.signing.enabled else ""
-        if old is None:
-            self.get_logger().info(f"UDP peer {addr[0]}:{addr[1]}: the source of the {how}vehicle heartbeat")
-        else:
-            self.get_logger().warning(f"UDP peer changed from {old[0]}:{old[1]} (silent for more than "
-                                      f"{self.p.link_timeout_s} s) to {addr[0]}:{addr[1]}")
-        return True
-
-    def _drop_foreign(self, addr):
-        self.foreign_dropped += 1
-        peer = self.udp_peer.address
-        self.get_logger().warning(
-            f"dropped MAVLink from {addr[0]}:{addr[1]}: not the vehicle peer "
-            f"{'(none yet)' if peer is None else f'{peer[0]}:{peer[1]}'} ({self.foreign_dropped} dropped)",
-            throttle_duration_sec=LOG_THROTTLE_S)
-
     def _send_heartbeat(self):
         if self.safety.forwarding:
-            state = self.ml.MAV_STATE_ACTIVE
+            state = mavlink.MAV_STATE_ACTIVE
         elif self.safety.failsafe:
-            state = self.ml.MAV_STATE_CRITICAL
+            state = mavlink.MAV_STATE_CRITICAL
         else:
-            state = self.ml.MAV_STATE_STANDBY
-        self.mav.heartbeat_send(self.ml.MAV_TYPE_ONBOARD_CONTROLLER, self.ml.MAV_AUTOPILOT_INVALID, 0, 0, state)
+            state = mavlink.MAV_STATE_STANDBY
+        self.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, state)
 
     def _on_transition(self, reason: str):
         if self.safety.failsafe or "lost" in reason:  # rclpy: one severity per call site
@@ -380,29 +188,13 @@ class MavlinkBridge(Node):
         s.heartbeat_age_s = float(self.safety.heartbeat_age_s(now))
         s.commands_sent = self.commands_sent
         s.commands_rejected = self.safety.commands_rejected
-        s.signing_rejected = self.signing_rejected
+        s.signing_rejected = 0 if self.signing is None else self.signing.rejected
         s.last_output = [float(x) for x in self.last_output]
         s.reason = self.safety.reason
         self.status_pub.publish(s)
 
     # --- telemetry -----------------------------------------------------------------------------------
-    def _is_vehicle_heartbeat(self, msg) -> bool:
-        return msg.get_type() == "HEARTBEAT" and self._from_vehicle(msg) and msg.type not in self.not_vehicle_types
-
-    def _from_vehicle(self, msg) -> bool:
-        return msg.get_srcSystem() == self.p.target_system and (
-            self.p.target_component == 0 or msg.get_srcComponent() == self.p.target_component)
-
     def _on_mavlink(self, msg, now: float):
-        mtype = msg.get_type()
-        if mtype == "BAD_DATA":
-            if "signature" not in str(getattr(msg, "reason", "")):  # signature rejects are counted already
-                self.bad_data += 1
-                self.get_logger().warning(f"corrupt MAVLink data: {msg.reason} ({self.bad_data} so far)",
-                                          throttle_duration_sec=LOG_THROTTLE_S)
-            return
-        if not self._from_vehicle(msg):
-            return
         handler = {
             "HEARTBEAT": self._on_heartbeat,
             "ATTITUDE_QUATERNION": self._on_attitude,
@@ -410,14 +202,12 @@ class MavlinkBridge(Node):
             "SCALED_IMU": self._on_scaled_imu,
             "LOCAL_POSITION_NED": self._on_local_position,
             "ODOMETRY": self._on_odometry,
-        }.get(mtype)
+        }.get(msg.get_type())
         if handler is not None:
             handler(msg, now)
 
     def _on_heartbeat(self, msg, now: float):
-        # Any type but GCS / companion / peripherals; not pymavlink's probably_vehicle_heartbeat, which
-        # also rejects MAV_AUTOPILOT_INVALID, i.e. an ESC board that is no autopilot.
-        if msg.type not in self.not_vehicle_types:
+        if self.link.is_vehicle_heartbeat(msg):
             transition = self.safety.on_vehicle_heartbeat(now)
             if transition:
                 self._on_transition(transition)
@@ -474,12 +264,12 @@ class MavlinkBridge(Node):
             return
         pos, q = [msg.x, msg.y, msg.z], list(msg.q)
         vel, rates = [msg.vx, msg.vy, msg.vz], [msg.rollspeed, msg.pitchspeed, msg.yawspeed]
-        if (msg.frame_id != self.ml.MAV_FRAME_LOCAL_NED
-                or msg.child_frame_id not in (self.ml.MAV_FRAME_BODY_FRD, self.ml.MAV_FRAME_LOCAL_NED)
+        if (msg.frame_id != mavlink.MAV_FRAME_LOCAL_NED
+                or msg.child_frame_id not in (mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_LOCAL_NED)
                 or not all_finite(pos + q + vel + rates) or np.linalg.norm(q) < 0.5):
             return self._bad_telemetry(msg)
         q_map_base = quaternion_ned_frd_to_enu_flu(q)
-        if msg.child_frame_id == self.ml.MAV_FRAME_BODY_FRD:
+        if msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:
             v_body = vector_frd_to_flu(vel)
         else:  # velocity given in the local NED frame
             v_body = world_velocity_to_body(q_map_base, vector_ned_to_enu(vel))
@@ -501,14 +291,11 @@ class MavlinkBridge(Node):
     def destroy_node(self):
         try:  # last word to the vehicle: motors off
             self._send_outputs(self.disarmed_value, time.monotonic())
-            self.conn.close()
+            self.link.close()
         except Exception as exc:  # shutting down anyway: report, never raise
             self.get_logger().warning(f"closing the MAVLink connection: {exc}")
-        if self.signature_check is not None:
-            try:  # after the last signed message: the state covers everything sent and accepted
-                self._save_signing_state()
-            except OSError as exc:
-                self.get_logger().error(f"cannot write the signing state {self.state_file}: {exc}")
+        if self.signing is not None:
+            self.signing.close()  # after the last signed message
         return super().destroy_node()
 
 

@@ -7,8 +7,16 @@ zero -> ConstantRisk(0) (the supervisor stays NOMINAL), oracle -> RiskSchedule(o
 learned -> btc_frontend.window.LearnedRiskSource, none / ignored -> NoRisk.
 
 Timing as the node graph runs it: the learned frontend gets tick k's row after the tick and its
-probability is read at tick k+1; the oracle's risk is 1 from the later of the impulse start and (LOC time
-of the no-flip rollout of the same episode - horizon).
+probability is read at tick k+1.
+
+The oracle is the counterfactual oracle (btc_evaluation.counterfactual): its risk is 0 until the
+earliest scanned tick after the impulse onset at which flipping survives and not flipping (the BTC
+flight held NOMINAL) does not, and 1 from that tick on, so the threshold supervisor starts the flip
+exactly there and, never re-armed, stays inverted; with no such tick it is 0 throughout (never flip).
+It replaced (issue 13) a forward-only oracle whose risk was 1 from (LOC time of the forward-only
+no-flip rollout - oracle_horizon_s): that one fired wherever the forward-only flight was lost, not where
+flipping beats not flipping. The sweep does not fly btc_oracle again: its row is the counterfactual's
+own flight at the oracle tick (sweep/chunk.py), which this source reproduces bit for bit.
 """
 
 from __future__ import annotations
@@ -16,16 +24,17 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def oracle_risk(t_s: float, reference_loc_s: float | None, onset_s: float, horizon_s: float) -> float:
-    """1 once the no-flip rollout's loss of control is within the horizon (never before the hit)."""
-    if reference_loc_s is None:
+def oracle_risk(t_s: float, flip_s: float | None) -> float:
+    """1 from the counterfactual oracle's flip time ``flip_s`` on (None: never flip)."""
+    if flip_s is None:
         return 0.0
-    return 1.0 if t_s >= max(onset_s, reference_loc_s - horizon_s) - 1e-9 else 0.0
+    return 1.0 if t_s >= flip_s - 1e-9 else 0.0
 
 
-def risk_source(name: str, sp, ep, learned, reference_loc_s: float | None):
+def risk_source(name: str, sp, ep, learned, flip_s: float | None = None):
     """The risk source (btc_dynamics_sim.closed_loop.RiskSource) of controller variant ``name`` on ``ep``;
-    ``learned`` is the episode's btc_frontend.window.LearnedRiskSource (btc_learned only)."""
+    ``learned`` is the episode's btc_frontend.window.LearnedRiskSource (btc_learned only), ``flip_s`` the
+    counterfactual oracle's flip time (btc_oracle only; None: never flip)."""
     from btc_controller.baselines import RISK_LEARNED, RISK_ORACLE, RISK_ZERO, VARIANTS
     from btc_dynamics_sim.closed_loop import ConstantRisk, NoRisk, RiskSchedule
 
@@ -33,7 +42,7 @@ def risk_source(name: str, sp, ep, learned, reference_loc_s: float | None):
     if source == RISK_ZERO:
         return ConstantRisk(0.0)
     if source == RISK_ORACLE:
-        return RiskSchedule(lambda t: oracle_risk(t, reference_loc_s, ep.onset_s, sp.oracle_horizon_s))
+        return RiskSchedule(lambda t: oracle_risk(t, flip_s))
     if source == RISK_LEARNED:
         if learned is None:
             raise ValueError(f"controller {name} needs the learned frontend")

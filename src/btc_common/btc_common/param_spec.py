@@ -1,0 +1,214 @@
+"""Field metadata of BTC's parameter dataclasses: what each parameter means and which values it accepts.
+
+Each field of a parameter dataclass carries its metadata (the generate_parameter_library schema,
+without the library)::
+
+    @params_dataclass
+    class MpcParams:
+        tilt_max_rad: float = param("tilt limit of the position loop", "rad", gt=0, lt=math.pi / 2)
+
+``param(...)`` is ``field(metadata=meta(...))``. :meth:`ParamSpec.check` validates a value from that
+metadata (bounds ``gt/ge/lt/le``, per element for tuples; ``choices``; ``prefixes``; ``min_len``;
+``ordered``; ``topic``) and raises :class:`ParameterError`, the error of every invalid parameter.
+``@params_dataclass`` applies it on every construction (also ``dataclasses.replace``) before the class's
+own ``__post_init__``, which keeps only the cross-field checks (:func:`require`). The loader
+(btc_common.params_io.dataclass_from_dict) applies the same metadata with the dotted key in every error;
+the nodes turn it into ROS ParameterDescriptors (btc_common.parameter_descriptors).
+
+No rclpy import here: this is core code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from typing import Any
+
+
+class ParameterError(ValueError):
+    """A parameter file or value is invalid; ``key`` is the dotted name of the culprit."""
+
+    def __init__(self, key: str, message: str):
+        self.key = key
+        super().__init__(f"parameter '{key}': {message}")
+
+
+SPEC_KEY = "btc_param"
+DIMENSIONLESS = "1"  # unit of ratios, fractions, gains without a unit and counts
+TOPIC_RULE = "a topic name (relative to the node's namespace, or absolute)"
+
+
+def is_topic_name(name: str) -> bool:
+    """Non-empty, no trailing '/', no blanks (the node resolves relative names in its namespace)."""
+    return bool(name) and not name.endswith("/") and not any(c.isspace() for c in name)
+
+
+def _num(v: float) -> str:
+    return f"{v:.6g}"
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """What one parameter means and which values it accepts (see :func:`meta`)."""
+
+    description: str
+    unit: str = ""
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    choices: tuple[str, ...] = ()
+    prefixes: tuple[str, ...] = ()
+    min_len: int | None = None
+    ordered: bool = False
+    topic: bool = False
+    constraints: str = ""
+
+    @property
+    def lower(self) -> tuple[float, bool]:
+        """(bound, inclusive); -inf when unbounded."""
+        return (self.gt, False) if self.gt is not None else (-math.inf if self.ge is None else self.ge, True)
+
+    @property
+    def upper(self) -> tuple[float, bool]:
+        return (self.lt, False) if self.lt is not None else (math.inf if self.le is None else self.le, True)
+
+    @property
+    def has_bounds(self) -> bool:
+        return math.isfinite(self.lower[0]) or math.isfinite(self.upper[0])
+
+    def bounds_text(self) -> str:
+        """``in (0, 1.5708]``, ``> 0``, ``<= 10`` or "" (the wording of the errors)."""
+        (lo, lo_in), (hi, hi_in) = self.lower, self.upper
+        if math.isfinite(lo) and math.isfinite(hi):
+            return f"in {'[' if lo_in else '('}{_num(lo)}, {_num(hi)}{']' if hi_in else ')'}"
+        if math.isfinite(lo):
+            return f"{'>=' if lo_in else '>'} {_num(lo)}"
+        if math.isfinite(hi):
+            return f"{'<=' if hi_in else '<'} {_num(hi)}"
+        return ""
+
+    def rules(self, sequence: bool = False) -> list[str]:
+        """Every rule in words (for errors and ROS ``additional_constraints``)."""
+        each = "each value must be" if sequence else "must be"
+        out = []
+        if self.bounds_text():
+            out.append(f"{each} {self.bounds_text()}")
+        if self.choices:
+            out.append(f"{each} one of {', '.join(self.choices)}")
+        if self.prefixes:
+            what = "each value must" if sequence else "must"
+            out.append(f"{what} start with {' or '.join(repr(p) for p in self.prefixes)}")
+        if self.topic:
+            out.append(f"{each} {TOPIC_RULE}")
+        if self.min_len:
+            out.append(f"at least {self.min_len} value(s)" if sequence else "must not be empty")
+        if self.ordered:
+            out.append("values must be non-decreasing ([min, max] with min <= max)")
+        if self.constraints:
+            out.append(self.constraints)
+        return out
+
+    def check(self, value: Any, key: str) -> None:
+        """Raise :class:`ParameterError` for ``key`` unless ``value`` (scalar or tuple) obeys this spec."""
+        sequence = isinstance(value, (tuple, list))
+        items = list(value) if sequence else [value]
+        if self.min_len is not None and len(value) < self.min_len:
+            raise ParameterError(key, f"must have at least {self.min_len} value(s)" if sequence
+                                 else "must not be empty")
+        for i, v in enumerate(items):
+            where = f" at index {i}" if sequence else ""
+            self._check_item(v, key, "each value must be" if sequence else "must be", f" (got {v!r}{where})")
+        if self.ordered and any(b < a for a, b in zip(items, items[1:], strict=False)):
+            raise ParameterError(key, f"must be [min, max] with min <= max (got {list(items)})")
+
+    def _check_item(self, v: Any, key: str, must: str, got: str) -> None:
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            if not math.isfinite(v):
+                raise ParameterError(key, f"{must} finite{got}")
+            (lo, lo_in), (hi, hi_in) = self.lower, self.upper
+            if not ((v >= lo if lo_in else v > lo) and (v <= hi if hi_in else v < hi)):
+                raise ParameterError(key, f"{must} {self.bounds_text()}{got}")
+        if isinstance(v, str):
+            if self.choices and v not in self.choices:
+                raise ParameterError(key, f"{must} one of {', '.join(self.choices)}{got}")
+            if self.prefixes and not v.startswith(self.prefixes):
+                raise ParameterError(key, f"must start with {' or '.join(repr(p) for p in self.prefixes)}{got}")
+            if self.topic and not is_topic_name(v):
+                raise ParameterError(key, f"{must} {TOPIC_RULE}{got}")
+
+
+def meta(description: str, unit: str = "", *, gt: float | None = None, ge: float | None = None,
+         lt: float | None = None, le: float | None = None, choices: tuple[str, ...] = (),
+         prefixes: tuple[str, ...] | str = (), min_len: int | None = None, ordered: bool = False,
+         topic: bool = False, constraints: str = "") -> dict[str, ParamSpec]:
+    """Field metadata of a parameter: ``field(metadata=meta("tilt limit", "rad", gt=0, lt=pi / 2))``.
+
+    ``description``: one line; ``unit``: SI symbol (``DIMENSIONLESS`` = "1" for ratios and counts, "" for
+    strings and switches). Bounds: ``gt``/``ge`` (exclusive/inclusive lower), ``lt``/``le`` (upper); on a
+    tuple they hold for each element. ``choices``: allowed strings (each element of a tuple of strings);
+    ``prefixes``: a string (each element) must start with one of them; ``min_len``: shortest tuple (or
+    1 for a non-empty string); ``ordered``: elements non-decreasing (a [min, max] range); ``topic``: a
+    topic name (:data:`TOPIC_RULE`, each element of a tuple);
+    ``constraints``: the cross-field rules checked in ``__post_init__``, in words.
+    """
+    if not description or "\n" in description:
+        raise ValueError("a parameter needs a one-line description")
+    if (gt is not None and ge is not None) or (lt is not None and le is not None):
+        raise ValueError("give one lower bound (gt or ge) and one upper bound (lt or le)")
+    prefixes = (prefixes,) if isinstance(prefixes, str) else tuple(prefixes)
+    return {SPEC_KEY: ParamSpec(description, unit, gt, ge, lt, le, tuple(choices), prefixes, min_len, ordered,
+                                topic, constraints)}
+
+
+def param(description: str, unit: str = "", **rules: Any) -> Any:
+    """A dataclass field with :func:`meta` metadata (no default: every parameter comes from the YAML)."""
+    return dataclasses.field(metadata=meta(description, unit, **rules))
+
+
+def spec_of(f: dataclasses.Field) -> ParamSpec | None:
+    return f.metadata.get(SPEC_KEY)
+
+
+def check_fields(obj: Any) -> None:
+    """Apply every field's :class:`ParamSpec` to the values of dataclass instance ``obj``."""
+    for f in dataclasses.fields(obj):
+        spec = spec_of(f)
+        if spec is not None:
+            spec.check(getattr(obj, f.name), f.name)
+
+
+@typing.dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, param))
+def params_dataclass(cls: type) -> type:
+    """``@dataclass(frozen=True)`` whose construction first checks the field metadata, then ``__post_init__``."""
+    own_post_init = cls.__dict__.get("__post_init__")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if own_post_init is not None:
+            own_post_init(self)
+
+    cls.__post_init__ = __post_init__
+    return dataclasses.dataclass(frozen=True)(cls)
+
+
+def parameter_specs(cls: type, prefix: str = "") -> dict[str, tuple[Any, ParamSpec | None]]:
+    """``{dotted name: (field type, spec)}`` of every leaf parameter of dataclass ``cls`` (nested flattened)."""
+    hints = typing.get_type_hints(cls)
+    out: dict[str, tuple[Any, ParamSpec | None]] = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            out.update(parameter_specs(tp, f"{prefix}{f.name}."))
+        else:
+            out[prefix + f.name] = (tp, spec_of(f))
+    return out
+
+
+def require(cond: bool, key: str, message: str) -> None:
+    """Raise :class:`ParameterError` for ``key`` unless ``cond``; used in ``__post_init__``."""
+    if not cond:
+        raise ParameterError(key, message)
