@@ -140,3 +140,26 @@ def test_launch_graph_help_and_bad_file(tmp_path):
     bad.write_text("nodes:\n  - name: x\n    package: btc_dynamics_sim\n    executable: sim_node\n    colour: red\n")
     out = subprocess.run([str(exe), str(bad)], capture_output=True, text=True)
     assert out.returncode == 2 and "nodes[0].colour" in out.stderr
+
+
+def test_node_starts_with_the_graph_niceness(tmp_path):
+    """`nice:` of a node is the niceness its process (all of its threads) runs with; a positive value needs
+    no privilege, so this holds on any machine."""
+    path = tmp_path / "nice_graph.yaml"
+    path.write_text(GRAPH.replace("    executable: mocap_node\n", "    executable: mocap_node\n    nice: 7\n"))
+    graph = load_graph(path)
+    assert graph.node("mocap_node").nice == 7 and graph.node("sim_node").nice == 0
+    with Launcher(graph, tmp_path / "logs", verbose=False) as launcher:
+        pid = launcher.procs["mocap_node"].pid
+        niceness = {int(Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+                    for tid in os.listdir(f"/proc/{pid}/task")}
+        assert niceness == {7}  # the executable itself, not a wrapper, and every thread it started
+        assert os.getpriority(os.PRIO_PROCESS, launcher.procs["sim_node"].pid) == os.getpriority(os.PRIO_PROCESS, 0)
+
+
+@pytest.mark.parametrize("value", ["-21", "20", "1.5", "true", "'x'"])
+def test_bad_niceness_is_rejected_naming_the_key(tmp_path, value):
+    path = tmp_path / "bad_nice.yaml"
+    path.write_text(GRAPH.replace("    executable: mocap_node\n", f"    executable: mocap_node\n    nice: {value}\n"))
+    with pytest.raises(Exception, match=r"nodes\[1\]\.nice"):
+        load_graph(path)
