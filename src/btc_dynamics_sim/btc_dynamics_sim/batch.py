@@ -3,7 +3,9 @@
 Same equations, timing rules, ground contact and crash rule as :class:`btc_dynamics_sim.plant.Plant`
 (see its module docstring); the state of episode i is row i of an (N, 17) array laid out as in
 dynamics.py. ``batch_state_derivative`` is the reference derivative hand-expanded over columns; a unit
-test checks a BatchPlant against N single-episode Plants to 1e-9.
+test checks a BatchPlant against N single-episode Plants to 1e-9. The model-honesty knobs
+(params.PlantModelParams: 3D ESC reversal hold and spin-through band, angular drag form) are supported,
+one model for all N episodes (``model=``), with the same rules as Plant.
 
     bp = BatchPlant(vp, n_episodes=64)
     bp.reset([plant.hover_state()] * 64)
@@ -33,8 +35,16 @@ from .outcome import (
     altitude_loss_reason,
     touchdown_crash_reason,
 )
+from .params import IDEAL_PLANT_MODEL, PlantModelParams, validate_plant_model
 from .plant import Impulse, PlantState
-from .rotors import effective_rotor_command
+from .rotors import (
+    effective_rotor_command,
+    esc_tracked_command,
+    reversal_dead_time_steps,
+    reversal_hold_update,
+    rotor_reversal_crossed,
+    spin_through_time_constant_s,
+)
 
 _LOC_NONE, _LOC_TILT, _LOC_ALT, _LOC_GROUND = 0, 1, 2, 3
 _CRASH_NONE, _CRASH_TOUCHDOWN, _CRASH_INVERTED = 0, 1, 2
@@ -53,7 +63,10 @@ def batch_state_derivative(
     qw, qx, qy, qz = xt[6], xt[7], xt[8], xt[9]
     wx, wy, wz = xt[10], xt[11], xt[12]
     omega = xt[13:17]  # (4, N)
-    omega_dot = (omega_cmd_eff_rad_s.T - omega) / vc.tau_m_s
+    tau = vc.tau_m_s
+    if vc.spin_through_band_rad_s > 0.0:  # 3D ESC: a slower lag near zero speed
+        tau = spin_through_time_constant_s(omega, tau, vc.spin_through_band_rad_s, vc.spin_through_lag_factor)
+    omega_dot = (omega_cmd_eff_rad_s.T - omega) / tau
     sq = omega * np.abs(omega)
     fwd = omega >= 0.0
     thrusts = np.where(fwd, vc.kf_fwd, vc.kf_rev) * sq  # F_i = kf(sign) O|O|
@@ -115,13 +128,15 @@ class BatchPlant:
         physics_rate_hz: float = 1000.0,
         crash_speed_m_s: float = CRASH_SPEED_M_S,
         loc_altitude_loss_m: float = LOC_ALTITUDE_LOSS_M,
+        model: PlantModelParams | None = None,
     ):
         if n_episodes < 1:
             raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
         if not (math.isfinite(physics_rate_hz) and physics_rate_hz > 0):
             raise ValueError(f"physics_rate_hz must be > 0, got {physics_rate_hz}")
         self.vp = vp
-        self.vc = VehicleConstants.from_params(vp)
+        self.model = validate_plant_model(IDEAL_PLANT_MODEL if model is None else model, vp)
+        self.vc = VehicleConstants.from_params(vp, self.model)
         if np.count_nonzero(self.vc.inertia_kg_m2 - np.diag(np.diag(self.vc.inertia_kg_m2))):
             raise ValueError("BatchPlant needs a diagonal inertia")
         self.n = int(n_episodes)
@@ -130,6 +145,8 @@ class BatchPlant:
         self.crash_speed_m_s = float(crash_speed_m_s)
         self.loc_altitude_loss_m = float(loc_altitude_loss_m)
         self._rotor_decay = math.exp(-self.h_s / vp.motor_time_constant_s)
+        self._dead_steps = reversal_dead_time_steps(self.model.reversal_dead_time_s, self.physics_rate_hz)
+        self._esc = self.model.esc_reversal
         self._x = np.zeros((self.n, STATE_SIZE))
         self._x[:, 6] = 1.0
         self._t0 = 0.0
@@ -183,6 +200,7 @@ class BatchPlant:
         self._max_alt_loss = np.maximum(0.0, ref_alt - x[:, 2])
         self._ground_contact = np.zeros(self.n, dtype=bool)
         self._touchdown_speed = np.full(self.n, np.nan)
+        self._hold = np.zeros((self.n, 4), dtype=int)  # 3D ESC: substeps each rotor is still held at zero
 
     def schedule_impulse(self, episode: int, impulse: Impulse) -> None:
         self._impulses[episode].append(impulse)
@@ -220,18 +238,21 @@ class BatchPlant:
         h = self.h_s
         vc = self.vc
         has_impulses = self._imp_f.shape[1] > 0
+        cmd_eff = cmd
         for _ in range(n_sub):
             x = self._x
+            if self._esc:
+                cmd = esc_tracked_command(cmd_eff, self._hold)
             if has_impulses:
                 t_mid = self._t0 + self._k * h + 0.5 * h  # same rounding rule as Impulse.acts_on_substep
                 act = (self._imp_start <= t_mid) & (t_mid < self._imp_start + self._imp_dur)
                 f_ext = self._imp_f * act[..., None]
 
-                def deriv(xx, f_ext=f_ext):
+                def deriv(xx, f_ext=f_ext, cmd=cmd):
                     return batch_state_derivative(xx, cmd, vc, f_ext, self._imp_r)
             else:
 
-                def deriv(xx):
+                def deriv(xx, cmd=cmd):
                     return batch_state_derivative(xx, cmd, vc)
 
             x_new = rk4_step(deriv, x, h)
@@ -241,6 +262,11 @@ class BatchPlant:
                 x_new[frozen, :13] = x[frozen, :13]
                 x_new[frozen, 13:] = cmd[frozen] + (x[frozen, 13:] - cmd[frozen]) * self._rotor_decay
             self._k += 1
+            if self._esc:  # a rotor through zero stops and is held (Plant._substeps_with_esc_reversal)
+                crossed = (self._hold == 0) & rotor_reversal_crossed(x[:, 13:], x_new[:, 13:]) \
+                    if self._dead_steps > 0 else np.zeros((self.n, 4), dtype=bool)
+                x_new[:, 13:][crossed] = 0.0
+                self._hold = reversal_hold_update(self._hold, crossed, self._dead_steps)
             self._after_substep(x_new, ~frozen)
             self._x = x_new
         return self._x.copy()
@@ -296,6 +322,11 @@ class BatchPlant:
     def x(self) -> np.ndarray:
         """(N, 17) copy of all states."""
         return self._x.copy()
+
+    @property
+    def reversal_hold_steps(self) -> np.ndarray:
+        """(N, 4) 3D ESC: substeps each rotor will still be held at zero speed."""
+        return self._hold.copy()
 
     @property
     def crashed(self) -> np.ndarray:

@@ -34,6 +34,7 @@ from btc_common.types import Controller, ControllerOutputLike, Mode, RiskSample,
 
 from .impacts import noisy_estimate
 from .outcome import EpisodeOutcome
+from .params import PlantModelParams
 from .plant import Impulse, Plant, PlantSnapshot, PlantState
 
 TICK_S = 0.01  # the 100 Hz control period
@@ -42,7 +43,7 @@ _SETPOINT_EPS_S = 1e-9  # a setpoint "from t" is in force at the tick stamped t 
 
 @dataclass(frozen=True, eq=False)
 class FlightSpec:
-    """What one flight is: start, length, setpoint schedule, impulses and sensor noise."""
+    """What one flight is: start, length, setpoint schedule, impulses, sensor noise and the plant's model knobs."""
 
     initial_state: PlantState
     duration_s: float
@@ -51,6 +52,7 @@ class FlightSpec:
     reference_altitude_m: float | None = None  # altitude-loss reference; None: the initial altitude
     sensor_noise: np.ndarray | None = None  # (rows, 12) [p, v, attitude rotation vector, w] per tick
     tick_s: float = TICK_S
+    plant_model: PlantModelParams | None = None  # model-honesty knobs of this flight; None: the plant's default
 
     def __post_init__(self):
         if not self.setpoints:
@@ -273,7 +275,8 @@ class ClosedLoop:
             raise ValueError(f"sensor_noise must be ({n_rows}, 12) or longer, got {noise.shape}")
         self._rows = {k: np.zeros((n_rows,) + shape, dtype) for k, (shape, dtype) in _COLUMNS.items()}
         self._outputs: list = []
-        plant.reset(spec.initial_state, t_s=spec.initial_state.t_s, reference_altitude_m=spec.reference_altitude_m)
+        plant.reset(spec.initial_state, t_s=spec.initial_state.t_s, reference_altitude_m=spec.reference_altitude_m,
+                    model=spec.plant_model)
         for imp in spec.impulses:
             plant.schedule_impulse(imp)
         controller.reset()

@@ -26,7 +26,8 @@ import numpy as np
 from btc_common.rotations import E3, quat_derivative, quat_to_rot
 from btc_common.vehicle import VehicleParams
 
-from .rotors import motor_lag_derivative, rotor_reaction_torque_nm, rotor_thrust_n
+from .params import IDEAL_PLANT_MODEL, PlantModelParams
+from .rotors import motor_lag_derivative, rotor_reaction_torque_nm, rotor_thrust_n, spin_through_time_constant_s
 
 STATE_SIZE = 17
 P, V, Q, W, OMEGA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
@@ -54,10 +55,14 @@ class VehicleConstants:
     omega_max_rad_s: float
     dead_band_rad_s: float
     k_lin_n_s_m: np.ndarray  # (3,) world-frame linear drag
-    k_ang_nm_s_rad: np.ndarray  # (3,) body-frame angular drag
+    k_ang_nm_s_rad: np.ndarray  # (3,) body-frame angular damping, in the model's angular_drag_form
+    spin_through_band_rad_s: float = 0.0  # 3D ESC: slowed lag for |Omega| below this (0: none)
+    spin_through_lag_factor: float = 1.0
 
     @classmethod
-    def from_params(cls, vp: VehicleParams) -> VehicleConstants:
+    def from_params(cls, vp: VehicleParams, model: PlantModelParams | None = None) -> VehicleConstants:
+        """The airframe's numbers, with the model-honesty knobs of ``model`` (default: all off)."""
+        model = IDEAL_PLANT_MODEL if model is None else model
         inertia = vp.inertia_kg_m2
         return cls(
             mass_kg=vp.mass_kg,
@@ -75,8 +80,21 @@ class VehicleConstants:
             omega_max_rad_s=vp.omega_max_rad_s,
             dead_band_rad_s=vp.esc_dead_band_rad_s,
             k_lin_n_s_m=np.asarray(vp.drag_linear_n_s_m, dtype=float),
-            k_ang_nm_s_rad=np.asarray(vp.drag_angular_nm_s_rad, dtype=float),
+            k_ang_nm_s_rad=angular_drag_coefficients(vp.drag_angular_nm_s_rad, vp.arm_length_m,
+                                                     model.angular_drag_form),
+            spin_through_band_rad_s=model.spin_through_band_rad_s,
+            spin_through_lag_factor=model.spin_through_lag_factor,
         )
+
+
+def angular_drag_coefficients(k4_k6: Sequence[float], arm_length_m: float, form: str) -> np.ndarray:
+    """Damping of K_ang w in the Euler equation: ``direct`` (K4, K5, K6) or the paper's eq. 2 (l K4, l K5, K6)."""
+    k = np.array(k4_k6, dtype=float)
+    if form == "paper_eq2":
+        k[0:2] *= arm_length_m
+    elif form != "direct":
+        raise ValueError(f"angular_drag_form must be direct or paper_eq2, got {form!r}")
+    return k
 
 
 # ---- reference transcription: one function per equation ---------------------------------------------
@@ -117,7 +135,10 @@ def translational_acceleration_world(
 def angular_acceleration_body(
     w_body_rad_s: np.ndarray, m_body_nm: np.ndarray, h_rotor_body: np.ndarray, vc: VehicleConstants
 ) -> np.ndarray:
-    """Euler: I dw/dt = M - w x (I w) - w x (Jr sum(s_i Omega_i) e3) - K_ang w (body frame)."""
+    """Euler: I dw/dt = M - w x (I w) - w x (Jr sum(s_i Omega_i) e3) - K_ang w (body frame).
+
+    K_ang is VehicleConstants.k_ang_nm_s_rad: (K4, K5, K6) or the paper's eq. 2 (l K4, l K5, K6).
+    """
     i_w = vc.inertia_kg_m2 @ w_body_rad_s
     rhs = m_body_nm - np.cross(w_body_rad_s, i_w) - np.cross(w_body_rad_s, h_rotor_body)
     rhs = rhs - vc.k_ang_nm_s_rad * w_body_rad_s
@@ -130,7 +151,8 @@ def state_derivative(
     """dx/dt of the 17-state (reference). ``omega_cmd_eff_rad_s`` is already dead-banded and saturated."""
     v, q, w, omega = x[V], x[Q], x[W], x[OMEGA]
     rot = quat_to_rot(q)
-    omega_dot = motor_lag_derivative(omega, omega_cmd_eff_rad_s, vc.tau_m_s)
+    tau = spin_through_time_constant_s(omega, vc.tau_m_s, vc.spin_through_band_rad_s, vc.spin_through_lag_factor)
+    omega_dot = motor_lag_derivative(omega, omega_cmd_eff_rad_s, tau)
     thrusts = rotor_thrust_n(omega, vc.kf_fwd, vc.kf_rev)
     reaction = rotor_reaction_torque_nm(omega, omega_dot, vc.spin, vc.km_fwd, vc.km_rev, vc.jr_kg_m2)
     f_ext, m_ext = external_wrench(rot, forces)
@@ -177,6 +199,8 @@ class ScalarModel:
         self.kfp, self.kfn, self.kmp, self.kmn = vc.kf_fwd, vc.kf_rev, vc.km_fwd, vc.km_rev
         self.jr = vc.jr_kg_m2
         self.inv_tau = 1.0 / vc.tau_m_s
+        self.band = vc.spin_through_band_rad_s if vc.spin_through_lag_factor != 1.0 else 0.0
+        self.inv_tau_band = 1.0 / (vc.tau_m_s * vc.spin_through_lag_factor)
         self.k1, self.k2, self.k3 = (float(k) for k in vc.k_lin_n_s_m)
         self.k4, self.k5, self.k6 = (float(k) for k in vc.k_ang_nm_s_rad)
 
@@ -184,10 +208,17 @@ class ScalarModel:
         _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, o1, o2, o3, o4 = x
         inv_tau, jr = self.inv_tau, self.jr
         s1, s2, s3, s4 = self.s
-        d1 = (cmd[0] - o1) * inv_tau
-        d2 = (cmd[1] - o2) * inv_tau
-        d3 = (cmd[2] - o3) * inv_tau
-        d4 = (cmd[3] - o4) * inv_tau
+        if self.band > 0.0:  # 3D ESC spin-through band: a slower lag near zero speed
+            b, ib = self.band, self.inv_tau_band
+            d1 = (cmd[0] - o1) * (ib if abs(o1) < b else inv_tau)
+            d2 = (cmd[1] - o2) * (ib if abs(o2) < b else inv_tau)
+            d3 = (cmd[2] - o3) * (ib if abs(o3) < b else inv_tau)
+            d4 = (cmd[3] - o4) * (ib if abs(o4) < b else inv_tau)
+        else:
+            d1 = (cmd[0] - o1) * inv_tau
+            d2 = (cmd[1] - o2) * inv_tau
+            d3 = (cmd[2] - o3) * inv_tau
+            d4 = (cmd[3] - o4) * inv_tau
         # F_i = kf(sign) O|O| and km(sign) O|O| share O|O|
         a1, a2, a3, a4 = o1 * abs(o1), o2 * abs(o2), o3 * abs(o3), o4 * abs(o4)
         kfp, kfn, kmp, kmn = self.kfp, self.kfn, self.kmp, self.kmn

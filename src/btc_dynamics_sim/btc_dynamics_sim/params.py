@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
@@ -14,6 +15,59 @@ from btc_common.params_io import (
 from btc_common.vehicle import Vec3, VehicleParams, load_vehicle_params  # noqa: F401 (re-exported)
 
 PACKAGE = "btc_dynamics_sim"
+ANGULAR_DRAG_FORMS = ("direct", "paper_eq2")
+
+
+@params_dataclass
+class PlantModelParams:
+    """Model-honesty knobs of the plant (DESIGN.md section 4; issue 13). All off: the plant as it always was.
+
+    - 3D ESC thrust reversal: a rotor whose speed passes through zero is held at zero for
+      ``reversal_dead_time_s`` (the ESC stops, re-syncs and restarts the motor the other way) before its
+      lag resumes; optionally |Omega| < ``spin_through_band_rad_s`` is a band of slowed response (sensorless
+      commutation is poor near zero speed), the lag's time constant there times ``spin_through_lag_factor``.
+    - ``angular_drag_form``: ``direct`` damps roll/pitch/yaw with K4, K5, K6 (N m s/rad, the units the
+      vehicle file states); ``paper_eq2`` is the paper's eq. 2 literally, l K4, l K5, K6 (about 4.4x less
+      roll/pitch damping). ``direct`` is the default: with K4..K6 in one unit, eq. 2's l K4 and K6 cannot
+      both be torques, so the form that keeps the three dimensionally alike is taken as meant.
+    """
+
+    reversal_dead_time_s: float = param(
+        "3D ESC: a rotor whose speed passes through zero is held at zero this long before spinning up the other "
+        "way (0: no reversal model)", "s", ge=0, le=1.0, constraints="rounded to whole physics steps")
+    spin_through_band_rad_s: float = param(
+        "3D ESC: |Omega| below this is the slow spin-through band (0: none)", "rad/s", ge=0,
+        constraints="must be < vehicle.omega_max_rad_s")
+    spin_through_lag_factor: float = param(
+        "3D ESC: motor time constant multiplier inside the spin-through band", DIMENSIONLESS, ge=1, le=100)
+    angular_drag_form: str = param(
+        "roll/pitch angular drag: direct (K4, K5) or paper_eq2 (l K4, l K5, the paper's eq. 2); yaw K6 in both",
+        choices=ANGULAR_DRAG_FORMS)
+
+    @property
+    def esc_reversal(self) -> bool:
+        """Whether the ESC reversal model acts at all (a dead time or a spin-through band)."""
+        return self.reversal_dead_time_s > 0.0 or (self.spin_through_band_rad_s > 0.0
+                                                    and self.spin_through_lag_factor != 1.0)
+
+
+# Every knob off: the plant of DESIGN.md section 4 as it was before the knobs (Plant's default model).
+IDEAL_PLANT_MODEL = PlantModelParams(reversal_dead_time_s=0.0, spin_through_band_rad_s=0.0,
+                                     spin_through_lag_factor=1.0, angular_drag_form="direct")
+
+
+def validate_plant_model(model: PlantModelParams, vp: VehicleParams) -> PlantModelParams:
+    """``model`` if it fits the airframe ``vp`` (ParameterError naming the ``plant_model.`` key otherwise)."""
+    if not isinstance(model, PlantModelParams):
+        raise TypeError(f"model must be a PlantModelParams, got {type(model).__name__}")
+    require(model.spin_through_band_rad_s < vp.omega_max_rad_s, "plant_model.spin_through_band_rad_s",
+            f"must be < vehicle.omega_max_rad_s ({vp.omega_max_rad_s:g})")
+    return model
+
+
+def plant_model(**knobs) -> PlantModelParams:
+    """The ideal model with ``knobs`` changed, validated (e.g. ``plant_model(reversal_dead_time_s=0.05)``)."""
+    return dataclasses.replace(IDEAL_PLANT_MODEL, **knobs)
 
 
 @params_dataclass
@@ -40,6 +94,7 @@ class SimNodeParams:
     frame_world: str = param("world frame id of odometry and markers", min_len=1)
     frame_body: str = param("body frame id (odometry child frame)", min_len=1)
     publish_markers: bool = param("publish visualisation markers")
+    plant_model: PlantModelParams = param("model-honesty knobs of the plant (3D ESC reversal, angular drag form)")
 
     def __post_init__(self):
         require(self.odom_rate_hz <= self.physics_rate_hz, "odom_rate_hz", "must be in (0, physics_rate_hz]")

@@ -18,6 +18,12 @@ exactly:
   contact is a crash too. After a crash the airframe is frozen where it hit (time and rotor speeds go on).
 - loss of control (LOC, the frontend's label) is the first of: tilt > 90 deg, touchdown, or altitude more
   than ``loc_altitude_loss_m`` (1 m) below the reference altitude (the altitude at reset by default).
+- model-honesty knobs (params.PlantModelParams, all off by default; ``model=`` here is the default of every
+  episode, ``reset(..., model=)`` sets one episode's): the angular drag form, and the 3D ESC reversal. With
+  the latter a rotor whose speed reaches or passes zero at the end of a substep is clamped to 0 and held
+  there (it tracks 0) for round(reversal_dead_time_s / h) substeps, whatever it is commanded meanwhile, then
+  follows its lag again; a rotor that starts at rest spins up at once. Hold counters are plant state (in
+  snapshots; ``reversal_hold_steps``); reset clears them.
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ import numpy as np
 from btc_common.rotations import quat_from_axis_angle, quat_from_yaw, quat_multiply, quat_to_rot, tilt_angle_scalar
 from btc_common.vehicle import VehicleParams
 
-from .dynamics import STATE_SIZE, ScalarModel, VehicleConstants, external_wrench
+from .dynamics import ScalarModel, VehicleConstants, external_wrench
 from .outcome import (
     CRASH_INVERTED,
     CRASH_SPEED_M_S,
@@ -43,105 +49,27 @@ from .outcome import (
     altitude_loss_reason,
     touchdown_crash_reason,
 )
-from .rotors import effective_rotor_command, motor_lag_derivative, rotor_reaction_torque_nm, rotor_thrust_n
-
-
-def _vec(value, n: int, name: str) -> np.ndarray:
-    arr = np.array(value, dtype=float).reshape(-1)
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must have {n} elements, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr}")
-    arr.setflags(write=False)
-    return arr
-
-
-@dataclass(frozen=True, eq=False)
-class PlantState:
-    """Plant state at time ``t_s``; arrays are read-only copies (shapes 3, 3, 4, 3, 4)."""
-
-    t_s: float
-    p_world_m: np.ndarray
-    v_world_m_s: np.ndarray
-    q_wxyz: np.ndarray  # body -> world, unit
-    w_body_rad_s: np.ndarray
-    omega_rad_s: np.ndarray  # signed actual rotor speeds, rotors 1..4
-
-    def __post_init__(self):
-        if not math.isfinite(self.t_s):
-            raise ValueError("t_s must be finite")
-        object.__setattr__(self, "t_s", float(self.t_s))
-        object.__setattr__(self, "p_world_m", _vec(self.p_world_m, 3, "p_world_m"))
-        object.__setattr__(self, "v_world_m_s", _vec(self.v_world_m_s, 3, "v_world_m_s"))
-        q = _vec(self.q_wxyz, 4, "q_wxyz")
-        norm = float(np.linalg.norm(q))
-        if abs(norm - 1.0) > 1e-6:
-            raise ValueError(f"q_wxyz must be a unit quaternion, norm is {norm}")
-        object.__setattr__(self, "q_wxyz", q)
-        object.__setattr__(self, "w_body_rad_s", _vec(self.w_body_rad_s, 3, "w_body_rad_s"))
-        object.__setattr__(self, "omega_rad_s", _vec(self.omega_rad_s, 4, "omega_rad_s"))
-
-    def to_vector(self) -> np.ndarray:
-        """The 17-state of dynamics.py: [p, v, q, w, omega]."""
-        return np.concatenate([self.p_world_m, self.v_world_m_s, self.q_wxyz, self.w_body_rad_s, self.omega_rad_s])
-
-    @classmethod
-    def from_vector(cls, t_s: float, x: Sequence[float]) -> PlantState:
-        x = np.asarray(x, dtype=float)
-        if x.shape != (STATE_SIZE,):
-            raise ValueError(f"state vector must have {STATE_SIZE} elements, got shape {x.shape}")
-        return cls(t_s, x[0:3], x[3:6], x[6:10], x[10:13], x[13:17])
-
-    @property
-    def rot_body_to_world(self) -> np.ndarray:
-        return quat_to_rot(self.q_wxyz)
-
-
-@dataclass(frozen=True)
-class Impulse:
-    """Force ``force_world_n`` (map frame) applied at ``point_body_m`` (base_link) for ``duration_s``."""
-
-    force_world_n: tuple[float, float, float]
-    point_body_m: tuple[float, float, float]
-    start_s: float
-    duration_s: float
-
-    def __post_init__(self):
-        object.__setattr__(self, "force_world_n", tuple(float(v) for v in _vec(self.force_world_n, 3, "force_world_n")))
-        object.__setattr__(self, "point_body_m", tuple(float(v) for v in _vec(self.point_body_m, 3, "point_body_m")))
-        if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s)):
-            raise ValueError("impulse start_s and duration_s must be finite")
-        if self.duration_s <= 0:
-            raise ValueError(f"impulse duration_s must be > 0, got {self.duration_s}")
-        object.__setattr__(self, "start_s", float(self.start_s))
-        object.__setattr__(self, "duration_s", float(self.duration_s))
-
-    @property
-    def end_s(self) -> float:
-        return self.start_s + self.duration_s
-
-    def acts_on_substep(self, t_start_s: float, h_s: float) -> bool:
-        """The substep [t, t + h) feels this impulse iff its midpoint lies in [start, start + duration)."""
-        t_mid = t_start_s + 0.5 * h_s
-        return self.start_s <= t_mid < self.start_s + self.duration_s
-
-
-def arm_centre_point_body_m(vp: VehicleParams, arm: int = 1) -> tuple[float, float, float]:
-    """Centre of arm ``arm`` (1-based): halfway to the rotor hub, the paper's default impact point."""
-    if arm not in (1, 2, 3, 4):
-        raise ValueError(f"arm must be 1..4, got {arm}")
-    x, y, z = 0.5 * vp.rotor_positions_body_m[arm - 1]
-    return float(x), float(y), float(z)
-
+from .params import IDEAL_PLANT_MODEL, PlantModelParams, validate_plant_model
+from .plant_state import Impulse, PlantState, arm_centre_point_body_m  # noqa: F401 (re-exported)
+from .rotors import (
+    effective_rotor_command,
+    esc_tracked_command,
+    motor_lag_derivative,
+    reversal_dead_time_steps,
+    rotor_reaction_torque_nm,
+    rotor_thrust_n,
+    spin_through_time_constant_s,
+)
 
 # Plant attributes besides the state vector that a snapshot carries (all immutable values).
 _SNAPSHOT_FIELDS = ("_t0", "_k", "_ref_alt", "_airborne", "_crashed", "_crash_time", "_crash_reason", "_loc_time",
-                    "_loc_reason", "_peak_tilt", "_max_alt_loss", "_ground_contact", "_touchdown_speed", "_cmd_eff")
+                    "_loc_reason", "_peak_tilt", "_max_alt_loss", "_ground_contact", "_touchdown_speed", "_cmd_eff",
+                    "_hold", "_plant_model", "vc", "_fast", "_dead_steps", "_esc")
 
 
 @dataclass(frozen=True)
 class PlantSnapshot:
-    """Opaque copy of a Plant's state, substep counter, scheduled impulses, outcome and held command."""
+    """Opaque copy of a Plant's state, substep counter, impulses, outcome, held command, ESC holds and model."""
 
     x: tuple[float, ...]
     impulses: tuple[Impulse, ...]
@@ -157,16 +85,18 @@ class Plant:
         physics_rate_hz: float = 1000.0,
         crash_speed_m_s: float = CRASH_SPEED_M_S,
         loc_altitude_loss_m: float = LOC_ALTITUDE_LOSS_M,
+        model: PlantModelParams | None = None,
     ):
         if not (math.isfinite(physics_rate_hz) and physics_rate_hz > 0):
             raise ValueError(f"physics_rate_hz must be > 0, got {physics_rate_hz}")
         self.vp = vp
-        self.vc = VehicleConstants.from_params(vp)
         self.physics_rate_hz = float(physics_rate_hz)
         self.h_s = 1.0 / self.physics_rate_hz
         self.crash_speed_m_s = float(crash_speed_m_s)
         self.loc_altitude_loss_m = float(loc_altitude_loss_m)
-        self._model = ScalarModel(self.vc)
+        self.default_model = validate_plant_model(IDEAL_PLANT_MODEL if model is None else model, vp)
+        self._plant_model = None
+        self._use_model(self.default_model)
         self._rotor_decay = math.exp(-self.h_s / vp.motor_time_constant_s)  # exact lag step when frozen
         self._impulses: list[Impulse] = []
         self.reset(self.hover_state())
@@ -189,8 +119,28 @@ class Plant:
         omega = np.full(4, self.hover_rotor_speed_rad_s(inverted))
         return PlantState(0.0, position_m, np.zeros(3), q, np.zeros(3), omega)
 
-    def reset(self, state: PlantState, t_s: float | None = None, reference_altitude_m: float | None = None) -> None:
-        """Start a new episode from ``state`` at ``t_s`` (default state.t_s). Clears scheduled impulses."""
+    def _use_model(self, model: PlantModelParams) -> None:
+        """Put ``model`` in force: the constants derived from it (immutable, shared with snapshots)."""
+        if model == self._plant_model:
+            return
+        self._plant_model = model
+        self.vc = VehicleConstants.from_params(self.vp, model)
+        self._fast = ScalarModel(self.vc)
+        self._dead_steps = reversal_dead_time_steps(model.reversal_dead_time_s, self.physics_rate_hz)
+        self._esc = model.esc_reversal
+
+    @property
+    def model(self) -> PlantModelParams:
+        """The model-honesty knobs in force this episode."""
+        return self._plant_model
+
+    def reset(self, state: PlantState, t_s: float | None = None, reference_altitude_m: float | None = None,
+              model: PlantModelParams | None = None) -> None:
+        """Start a new episode from ``state`` at ``t_s`` (default state.t_s). Clears impulses and ESC holds.
+
+        ``model``: this episode's model-honesty knobs (None: the plant's ``default_model``).
+        """
+        self._use_model(self.default_model if model is None else validate_plant_model(model, self.vp))
         if np.any(np.abs(state.omega_rad_s) > self.vp.omega_max_rad_s):
             raise ValueError(f"rotor speeds {state.omega_rad_s} exceed omega_max {self.vp.omega_max_rad_s}")
         x = state.to_vector()
@@ -214,6 +164,7 @@ class Plant:
         self._touchdown_speed = None
         self._state_cache: PlantState | None = None
         self._cmd_eff = tuple(float(o) for o in x[13:17])  # until the first step: hold the current speeds
+        self._hold = (0, 0, 0, 0)  # 3D ESC: substeps each rotor is still held at zero speed
 
     def schedule_impulse(self, impulse: Impulse) -> None:
         self._impulses.append(impulse)
@@ -247,8 +198,12 @@ class Plant:
         cmd = tuple(float(c) for c in self.effective_command(omega_cmd_rad_s))
         n = self.substeps_for(duration_s)
         self._cmd_eff = cmd
+        if self._esc:
+            self._x = self._substeps_with_esc_reversal(self._x, cmd, n)
+            self._state_cache = None
+            return self.state
         h = self.h_s
-        rk4 = self._model.rk4_step
+        rk4 = self._fast.rk4_step
         x = self._x
         for _ in range(n):
             if self._crashed:
@@ -264,6 +219,33 @@ class Plant:
         self._x = x
         self._state_cache = None
         return self.state
+
+    def _substeps_with_esc_reversal(self, x: list, cmd: tuple, n: int) -> list:
+        """``n`` substeps of step's loop with the 3D ESC (rotors.py: esc_tracked_command, rotor_reversal_crossed
+        and reversal_hold_update, hand-expanded like ScalarModel)."""
+        h, rk4, dead, decay = self.h_s, self._fast.rk4_step, self._dead_steps, self._rotor_decay
+        hold = list(self._hold)
+        for _ in range(n):
+            tracked = [0.0 if hold[i] > 0 else cmd[i] for i in range(4)]
+            before = x[13:17]
+            crashed = self._crashed
+            if crashed:
+                for i in range(4):
+                    x[13 + i] = tracked[i] + (x[13 + i] - tracked[i]) * decay
+            else:
+                forces = self._forces_on_substep(self._t0 + self._k * h) if self._impulses else ()
+                x = rk4(x, tracked, forces, h)
+            self._k += 1
+            for i in range(4):
+                if hold[i] > 0:
+                    hold[i] -= 1
+                elif dead > 0 and before[i] != 0.0 and before[i] * x[13 + i] <= 0.0:  # through zero: stop, hold
+                    x[13 + i] = 0.0
+                    hold[i] = dead
+            if not crashed:
+                self._after_substep(x)
+        self._hold = tuple(hold)
+        return x
 
     def _forces_on_substep(self, t_s: float) -> list:
         return [imp.force_world_n + imp.point_body_m for imp in self._impulses if imp.acts_on_substep(t_s, self.h_s)]
@@ -331,6 +313,11 @@ class Plant:
     # ---- read-out ----------------------------------------------------------------------------------
 
     @property
+    def reversal_hold_steps(self) -> tuple[int, int, int, int]:
+        """3D ESC: substeps each rotor will still be held at zero speed (all 0 without a reversal in progress)."""
+        return self._hold
+
+    @property
     def crashed(self) -> bool:
         return self._crashed
 
@@ -378,12 +365,15 @@ class Plant:
     ) -> np.ndarray:
         """Per-rotor torque on the body about z_body, -s km(sign) O|O| - s Jr dO/dt (DESIGN.md section 4).
 
-        dO/dt is the motor lag towards ``omega_cmd_rad_s`` (default: the command held by the last step).
+        dO/dt is the motor lag towards ``omega_cmd_rad_s`` (default: the command held by the last step), or
+        towards 0 for a rotor the ESC holds.
         """
+        vc = self.vc
         omega = np.asarray(self._x[13:17] if omega_rad_s is None else omega_rad_s, dtype=float)
         cmd = self._cmd_eff if omega_cmd_rad_s is None else self.effective_command(omega_cmd_rad_s)
-        omega_dot = motor_lag_derivative(omega, np.asarray(cmd, dtype=float), self.vc.tau_m_s)
-        vc = self.vc
+        tracked = esc_tracked_command(np.asarray(cmd, dtype=float), np.asarray(self._hold))
+        tau = spin_through_time_constant_s(omega, vc.tau_m_s, vc.spin_through_band_rad_s, vc.spin_through_lag_factor)
+        omega_dot = motor_lag_derivative(omega, tracked, tau)
         return rotor_reaction_torque_nm(omega, omega_dot, vc.spin, vc.km_fwd, vc.km_rev, vc.jr_kg_m2)
 
     def rotor_thrusts_n(self, omega_rad_s: Sequence[float] | None = None) -> np.ndarray:

@@ -47,5 +47,45 @@ def effective_rotor_command(omega_cmd_rad_s: np.ndarray, omega_max_rad_s: float,
 
 
 def motor_lag_derivative(omega_rad_s: np.ndarray, omega_cmd_eff_rad_s: np.ndarray, tau_m_s: float) -> np.ndarray:
-    """First-order motor lag: dOmega/dt = (Omega_cmd - Omega) / tau_m (the command already saturated)."""
+    """First-order motor lag: dOmega/dt = (Omega_cmd - Omega) / tau_m (the command already saturated).
+
+    ``tau_m_s`` may be per rotor (spin_through_time_constant_s).
+    """
     return (np.asarray(omega_cmd_eff_rad_s, dtype=float) - np.asarray(omega_rad_s, dtype=float)) / tau_m_s
+
+
+# ---- 3D ESC thrust reversal (PlantModelParams; off unless a dead time or spin-through band is set) --------
+# A bidirectional ESC cannot drive a rotor through zero: it brakes it to a stop, holds it there while it
+# re-syncs to the other direction, then spins it up. The hybrid part lives at the physics-step level: a
+# rotor on hold tracks 0 (so the lag keeps it at exactly 0 inside RK4), and a zero crossing at the end of a
+# step clamps the speed to 0 and starts the hold.
+
+
+def reversal_dead_time_steps(dead_time_s: float, physics_rate_hz: float) -> int:
+    """Physics steps a reversing rotor is held at zero: the dead time rounded to whole steps."""
+    return int(round(dead_time_s * physics_rate_hz))
+
+
+def rotor_reversal_crossed(omega_before_rad_s: np.ndarray, omega_after_rad_s: np.ndarray) -> np.ndarray:
+    """A spinning rotor reached or passed zero over a step: Omega_before != 0 and Omega_before Omega_after <= 0."""
+    before = np.asarray(omega_before_rad_s, dtype=float)
+    after = np.asarray(omega_after_rad_s, dtype=float)
+    return (before != 0.0) & (before * after <= 0.0)
+
+
+def esc_tracked_command(omega_cmd_eff_rad_s: np.ndarray, hold_steps: np.ndarray) -> np.ndarray:
+    """What the motor tracks over a step: 0 while the ESC holds the rotor for a reversal, else the command."""
+    return np.where(np.asarray(hold_steps) > 0, 0.0, np.asarray(omega_cmd_eff_rad_s, dtype=float))
+
+
+def reversal_hold_update(hold_steps: np.ndarray, crossed: np.ndarray, dead_time_steps: int) -> np.ndarray:
+    """Hold counter after a step: a running hold counts down; a fresh crossing starts one of dead_time_steps."""
+    hold = np.asarray(hold_steps)
+    return np.where(hold > 0, hold - 1, np.where(crossed, dead_time_steps, 0))
+
+
+def spin_through_time_constant_s(omega_rad_s: np.ndarray, tau_m_s: float, band_rad_s: float,
+                                 lag_factor: float) -> np.ndarray:
+    """Motor lag time constant: tau_m, times ``lag_factor`` inside the spin-through band |Omega| < band."""
+    omega = np.asarray(omega_rad_s, dtype=float)
+    return np.where(np.abs(omega) < band_rad_s, tau_m_s * lag_factor, tau_m_s)

@@ -93,7 +93,7 @@ class SimNode(Node):
         if self.get_parameter("use_sim_time").value:
             self.get_logger().warn("use_sim_time is ignored: sim_node is the source of /clock")
 
-        self.plant = Plant(self.vehicle, physics_rate_hz=self.p.physics_rate_hz)
+        self.plant = Plant(self.vehicle, physics_rate_hz=self.p.physics_rate_hz, model=self.p.plant_model)
         self.dt_s = 1.0 / self.p.odom_rate_hz
         state0 = self.plant.hover_state(position_m=self.p.initial_position_m, yaw_rad=self.p.initial_yaw_rad)
         if not self.p.start_at_hover:
@@ -133,7 +133,7 @@ class SimNode(Node):
         self.get_logger().info(
             f"plant ready: {'lockstep' if self.p.lockstep else f'real time x{self.p.real_time_factor:.2f}'}, "
             f"physics {self.p.physics_rate_hz:.0f} Hz, odom {self.p.odom_rate_hz:.0f} Hz, "
-            f"hover {self.vehicle.hover_rotor_speed_rad_s:.1f} rad/s")
+            f"hover {self.vehicle.hover_rotor_speed_rad_s:.1f} rad/s, {self.p.plant_model}")
 
     # ---------------------------------------------------------------- input
     def on_motor_cmd(self, msg: MotorCommands) -> None:

@@ -16,3 +16,15 @@ sim_node:
     frame_world: map
     frame_body: base_link
     publish_markers: true
+    # Model-honesty knobs (issue 13), all off by default: the plant of DESIGN.md section 4 unchanged.
+    plant_model:
+      # 3D ESC thrust reversal: a rotor passing through zero speed stays at zero this long (rounded to the
+      # physics step) before spinning up the other way; 0 = the plain first-order lag through zero.
+      reversal_dead_time_s: 0.0
+      # Optional slowed spin-through: inside |Omega| < band the motor lag's time constant is multiplied by
+      # the factor (band 0 or factor 1 = none).
+      spin_through_band_rad_s: 0.0
+      spin_through_lag_factor: 1.0
+      # direct: roll/pitch/yaw damping K4, K5, K6 (vehicle.drag_angular_nm_s_rad) as torques per rate;
+      # paper_eq2: the paper's eq. 2 as printed, l K4, l K5, K6.
+      angular_drag_form: direct

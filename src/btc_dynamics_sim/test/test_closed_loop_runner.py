@@ -104,6 +104,32 @@ def test_branch_and_continue_equals_the_straight_flight_bit_for_bit(name, learne
         assert straight.outcome.loc_time_s is not None
 
 
+def test_branching_in_the_middle_of_an_esc_reversal_dead_time_equals_the_straight_flight():
+    # The flight's own plant model (FlightSpec.plant_model): a 50 ms 3D ESC dead time on the flip's reversal.
+    from btc_dynamics_sim.params import plant_model
+
+    plant = Plant(VP)
+    ctl, risk = variant("btc_oracle", None)
+    spec = hit_flight(plant, plant_model=plant_model(reversal_dead_time_s=0.05))
+    straight = fly(plant, ctl, spec, risk)
+    assert plant.model == spec.plant_model
+    loop = ClosedLoop(plant, ctl, spec, risk)
+    held = []
+    while not loop.finished and len(held) < 2:  # the first tick with a rotor on hold, and 3 ticks later
+        loop.run(until_tick=loop.k + 1)
+        if any(plant.reversal_hold_steps) and (not held or loop.k == held[0][0] + 3):
+            held.append((loop.k, loop.snapshot()))
+    assert len(held) == 2 and all(min(s.plant.x[13:17], key=abs) == 0.0 for _, s in held)  # a rotor at zero
+    branches = [loop.run().log]
+    for _, snap in held[::-1] + held[:1]:
+        loop.restore(snap)
+        branches.append(loop.run().log)
+    for log in branches:
+        assert_same_flight(log, straight)
+    plain = fly(plant, ctl, hit_flight(plant), risk)  # the plant's default model again: no hold, another flight
+    assert plant.model.reversal_dead_time_s == 0.0 and not np.array_equal(plain.omega_rad_s, straight.omega_rad_s)
+
+
 def test_a_branch_that_flies_differently_leaves_the_snapshot_intact():
     # Counterfactual use (issue 13): from one snapshot, "don't flip" and "flip now" are both flown; then
     # the snapshot still gives the straight "don't flip" flight.

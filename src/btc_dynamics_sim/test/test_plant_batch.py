@@ -1,7 +1,8 @@
 """The vectorised plant (batch.py) against the single-episode plant and the reference derivative.
 
 As crazyswarm2 checks its fast paths: same scenarios stepped both ways must agree to 1e-9, including
-impulses, saturation, reversed rotors, tumbling, crashes and gentle landings.
+impulses, saturation, reversed rotors, tumbling, crashes and gentle landings; with the model-honesty knobs
+off and on (3D ESC reversal hold and spin-through band, the paper's eq. 2 angular drag).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from btc_common.rotations import quat_from_euler_zyx
 from btc_common.vehicle import load_vehicle_params
 from btc_dynamics_sim.batch import BatchPlant, batch_state_derivative
 from btc_dynamics_sim.dynamics import VehicleConstants, state_derivative
+from btc_dynamics_sim.params import plant_model
 from btc_dynamics_sim.plant import Impulse, Plant, PlantState, arm_centre_point_body_m
 
 
@@ -24,14 +26,21 @@ def vp():
     return load_vehicle_params()
 
 
-def test_batch_derivative_matches_the_reference(vp):
-    vc = VehicleConstants.from_params(vp)
+KNOBS_ON = plant_model(reversal_dead_time_s=0.02, spin_through_band_rad_s=150.0, spin_through_lag_factor=3.0,
+                       angular_drag_form="paper_eq2")
+MODELS = {"ideal": None, "knobs_on": KNOBS_ON}
+
+
+@pytest.mark.parametrize("model", MODELS.values(), ids=MODELS.keys())
+def test_batch_derivative_matches_the_reference(vp, model):
+    vc = VehicleConstants.from_params(vp, model)
     rng = np.random.default_rng(3)
     n, k = 32, 3
     x = rng.normal(size=(n, 17))
     x[:, 6:10] /= np.linalg.norm(x[:, 6:10], axis=1, keepdims=True)
     x[:, 10:13] *= 5.0
     x[:, 13:] *= 600.0
+    x[:8, 13:] *= 0.1  # some rotors inside the spin-through band
     cmd = rng.uniform(-1000.0, 1000.0, size=(n, 4))
     f = rng.normal(size=(n, k, 3)) * 20.0
     f[:, 2] = 0.0  # third impulse inactive everywhere (padding)
@@ -70,24 +79,26 @@ def scenarios(vp):
     ]
 
 
+@pytest.mark.parametrize("model", MODELS.values(), ids=MODELS.keys())
 @pytest.mark.parametrize("dead_band", [0.0, 120.0])
-def test_batch_plant_matches_single_plants_to_1e_9(vp, dead_band):
+def test_batch_plant_matches_single_plants_to_1e_9(vp, dead_band, model):
     vpb = dataclasses.replace(vp, esc_dead_band_rad_s=dead_band)
     cases = scenarios(vpb)
     n = len(cases)
     singles = []
     for s0, imps, _ in cases:
-        pl = Plant(vpb)
+        pl = Plant(vpb, model=model)
         pl.reset(s0)
         for imp in imps:
             pl.schedule_impulse(imp)
         singles.append(pl)
-    bp = BatchPlant(vpb, n)
+    bp = BatchPlant(vpb, n, model=model)
     bp.reset([c[0] for c in cases])
     for i, (_, imps, _) in enumerate(cases):
         for imp in imps:
             bp.schedule_impulse(i, imp)
     worst = 0.0
+    held_any = False
     for _ in range(150):  # 1.5 s at 100 Hz commands, 1 kHz physics
         t = bp.t_s
         cmds = np.array([c[2](t, pl.state) for c, pl in zip(cases, singles, strict=True)])
@@ -98,6 +109,8 @@ def test_batch_plant_matches_single_plants_to_1e_9(vp, dead_band):
             worst = max(worst, err)
             assert err < 1e-9, f"episode {i} at t = {t:.2f} s: relative error {err:.2e}"
         assert bp.t_s == pytest.approx(singles[0].state.t_s, abs=1e-12)
+        np.testing.assert_array_equal(bp.reversal_hold_steps, [pl.reversal_hold_steps for pl in singles])
+        held_any = held_any or bool(bp.reversal_hold_steps.any())
     outcomes = [pl.outcome for pl in singles]
     assert outcomes[3].crashed and not outcomes[6].crashed and outcomes[6].ground_contact  # regimes as intended
     for i, (a, b) in enumerate(zip(outcomes, bp.outcomes(), strict=True)):
@@ -111,6 +124,7 @@ def test_batch_plant_matches_single_plants_to_1e_9(vp, dead_band):
         assert b.peak_tilt_rad == pytest.approx(a.peak_tilt_rad, abs=1e-9)
         assert b.max_altitude_loss_m == pytest.approx(a.max_altitude_loss_m, abs=1e-9)
     assert worst < 1e-9
+    assert held_any == (model is not None)  # the scenarios do reverse rotors through zero
 
 
 def test_batch_broadcast_command_and_reference_altitude(vp):
