@@ -85,7 +85,11 @@ def test_bad_odometry_and_risk_drive_the_modes_never_invalid_commands(ros, launc
 
     def wait_mode(mode: int, t0: float, what: str) -> None:
         """Until a state of ``mode`` stamped >= t0 arrived (the node answers in its own time, under load too)."""
-        ros.spin_until(lambda: mode in modes_since(t0) or not ctrl.alive(), 10.0, what)
+        try:
+            ros.spin_until(lambda: mode in modes_since(t0) or not ctrl.alive(), 10.0, what)
+        except AssertionError as exc:  # say what the node did instead (mode, cause and stamp of the last states)
+            seen = [(round(stamp_to_s(s.header.stamp), 3), s.mode, s.mode_cause) for s in states[-8:]]
+            raise AssertionError(f"{exc}; last states {seen}; node output:\n{ctrl.output()[-3000:]}") from None
 
     def wait_answered(t: float) -> None:
         ros.spin_until(lambda: any(stamp_to_s(c.header.stamp) >= t - 1e-9 for c in cmds[-5:]), 10.0,
