@@ -142,7 +142,9 @@ class SweepParams:
     gusts: bool = param("gusts of the impacts model in every episode")
     sensor_noise: bool = param("sensor noise of the impacts model on what the controllers and the frontend see")
     impacts: ImpactsParams = param("the impacts section: directions, point height, gusts, sensor noise")
-    oracle_horizon_s: float = param("oracle risk: 1 from (LOC time of the no-flip rollout - this)", "s", ge=0)
+    oracle_stride_ticks: int = param("counterfactual scan: flip ticks tried every this many ticks from the onset", ONE,
+                                     ge=1)
+    oracle_scan_s: float = param("counterfactual scan: flip ticks tried up to this long after the onset", "s", ge=0)
     control_tilt_rad: float = param("under control: within this tilt of upright or inverted", "rad", gt=0,
                                     lt=math.pi / 2)
     control_rate_rad_s: float = param("under control: tilt rate |(w_x, w_y)| below this", "rad/s", gt=0)

@@ -87,8 +87,12 @@ safety_sweep:
     # Gusts (on with --gusts) and sensor noise (on with --sensor-noise), as the impacts section models them.
     gusts: false
     sensor_noise: false
-    # Oracle risk: 1 from the later of the impulse start and (LOC time of the no-flip rollout - horizon).
-    oracle_horizon_s: 0.5
+    # Counterfactual truth (btc_evaluation.counterfactual): each episode's BTC flight held NOMINAL is the
+    # no-flip reference; where it does not survive, flips are tried at the impulse start and every
+    # oracle_stride_ticks ticks (10 ms each) after it, up to oracle_scan_s later, stopping at the first
+    # that survives: the oracle's flip tick (btc_oracle flips there) and the best-choice bound.
+    oracle_stride_ticks: 1
+    oracle_scan_s: 1.0
     # Survived = no crash, no ground contact, and under control for the last control_hold_s: within
     # control_tilt_rad of upright or inverted (above the controllers' 0.6 rad tilt limit: flying back is
     # fine), tilt rate |(w_x, w_y)| below control_rate_rad_s (a tumble turns at 10-50 rad/s; a wobble or

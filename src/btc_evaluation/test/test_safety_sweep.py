@@ -96,7 +96,48 @@ def test_btc_survives_every_hard_hit_from_below_that_crashes_a_unidirectional_ba
         assert all(outcome[e]["crashed"] == "0" for e in fixed_set)
         flipped = sum(int(outcome[e]["flips"]) > 0 for e in fixed_set)
         print(f"{c}: survived all {len(fixed_set)}, flipped in {flipped}")
-        assert c == "btc_learned" or flipped == len(fixed_set)
+        if c == "btc_rule":
+            assert flipped == len(fixed_set)
+        if c == "btc_oracle":  # it flips exactly where not flipping fails (and a flip survives)
+            assert all((int(outcome[e]["flips"]) > 0) == (outcome[e]["reference_survived"] == "0")
+                       for e in fixed_set)
+
+
+def test_the_best_choice_bound_and_the_counterfactual_columns(small_sweep):
+    res = rows(small_sweep / "results.csv")
+    by_ep: dict[str, list[dict]] = {}
+    for r in res:
+        by_ep.setdefault(r["episode_id"], []).append(r)
+    shared = ("reference_survived", "reference_loc", "bound_survived", "oracle_flip_s")
+    for e, rs in by_ep.items():  # one counterfactual per episode, shared by every controller's row
+        assert len({tuple(r[k] for k in shared) for r in rs}) == 1, e
+    bound = sum(int(rs[0]["bound_survived"]) for rs in by_ep.values())
+    for c in CONTROLLER_NAMES:
+        mine = [r for r in res if r["controller"] == c]
+        assert bound >= sum(int(r["survived"]) for r in mine), c
+        for r in mine:  # false flips: flips where not flipping survives
+            assert int(r["false_flips"]) == (int(r["flips"]) if r["reference_survived"] == "1" else 0)
+    for r in (r for r in res if r["controller"] == "btc_oracle"):  # the oracle realises the bound
+        assert r["survived"] == r["bound_survived"]
+        assert r["false_flips"] == "0"
+        assert (r["oracle_flip_s"] != "nan") == (int(r["flips"]) > 0)
+        if int(r["flips"]):
+            assert float(r["first_flip_s"]) == pytest.approx(float(r["oracle_flip_s"]))
+            assert r["reference_survived"] == "0"
+    summary = json.loads((small_sweep / "sweep.json").read_text())["summary"]
+    assert summary["bound"]["survived"] == bound
+    assert set(summary["controllers"]) == set(CONTROLLER_NAMES)
+    assert "best choice per episode (bound)" in (small_sweep / "summary.md").read_text()
+
+
+def test_rows_are_deterministic():
+    sp = dataclasses.replace(sweep.load_sweep_params(), magnitudes_n=(0.0, 90.0, 130.0), point_fractions=(1.0,),
+                             directions=("below",), durations_s=(0.05,), start_times_s=(1.5,),
+                             hover_altitudes_m=(1.0,), controllers=("mpc_adrc_signed", "btc_oracle", "btc_rule"))
+    first = sweep.run_chunk(sp.to_json(), [0, 1, 2])
+    again = sweep.run_chunk(sp.to_json(), [0, 1, 2])
+    drop = lambda rs: [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rs]  # noqa: E731
+    assert len(first) == 9 and repr(drop(first)) == repr(drop(again))  # repr: nan == nan, floats bit for bit
 
 
 def test_a_rerun_resumes_and_runs_nothing_twice(small_sweep, capsys):
@@ -171,8 +212,10 @@ def test_episodes_keep_their_draws_and_the_design_hash_across_the_shared_impacts
     sp = sweep.load_sweep_params()
     assert _digest(sweep.make_episode(dataclasses.replace(sp, sensor_noise=True), vp, i)
                    for i in range(20)) == "cf487c08b30197ad"
-    assert sp.design_hash() == "9250223e91387a5d"
-    assert dataclasses.replace(sp, sensor_noise=True).design_hash() == "05e8f9eb4278be2a"
+    # The hashes moved when the forward-only oracle's oracle_horizon_s gave way to the counterfactual scan's
+    # oracle_stride_ticks / oracle_scan_s (issue 13): the episodes are the same, the rows are not.
+    assert sp.design_hash() == "d44e976d21cdd68e"
+    assert dataclasses.replace(sp, sensor_noise=True).design_hash() == "a6b65bd7cf69f56e"
     assert dataclasses.replace(sp, gusts=True).design_hash() != "190e303daed31599"  # the old gusts
     plant = Plant(vp)
     assert _digest(sample_episode(load_generator_params(), vp, 1000, i, plant) for i in range(20)) == \

@@ -7,12 +7,13 @@ names below are the programmatic API (benches, tests, notebooks).
 from ..params import SweepParams, load_sweep_params
 from .chunk import REFERENCE, run_chunk
 from .design import TICK_S, Episode, design_index, episode_noise, make_episode
-from .episode import COLUMNS, flight_spec, run_episode
+from .episode import COLUMNS, episode_row, flight_spec, run_episode
 from .report import report
 from .risk import load_learned, oracle_risk, resolve_model_path
 from .run import run_sweep
 from .store import CONFIG, RESULTS, read_results
 
 __all__ = ["COLUMNS", "CONFIG", "REFERENCE", "RESULTS", "TICK_S", "Episode", "SweepParams",
-           "design_index", "episode_noise", "flight_spec", "load_learned", "load_sweep_params", "make_episode",
-           "oracle_risk", "read_results", "report", "resolve_model_path", "run_chunk", "run_episode", "run_sweep"]
+           "design_index", "episode_noise", "episode_row", "flight_spec", "load_learned", "load_sweep_params",
+           "make_episode", "oracle_risk", "read_results", "report", "resolve_model_path", "run_chunk", "run_episode",
+           "run_sweep"]

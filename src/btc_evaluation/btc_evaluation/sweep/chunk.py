@@ -1,25 +1,29 @@
 """A chunk of episodes, the unit of work of every executor (no rclpy).
 
-Each episode is flown first by the no-flip reference (``REFERENCE``): its loss-of-control time drives the
-oracle's risk and its outcome labels the other controllers' flips as false (flips in an episode whose
-no-flip rollout never lost control). Then every other configured controller flies the same episode.
+Each episode is first branched by the counterfactual (btc_evaluation.counterfactual) with the BTC
+controller of ``REFERENCE``: its flight held NOMINAL is the no-flip reference of the episode (its survival
+labels the other controllers' flips as false: flips in an episode where not flipping survives), the scan
+of flip ticks gives the oracle's flip tick and the per-episode best-choice bound, and these columns are
+shared by every row of the episode. btc_oracle's row is the counterfactual's own best flight (the flip at
+the oracle tick, else the no-flip flight): it is not flown again. Then every other configured controller
+flies the same episode.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import time
 from collections.abc import Sequence
 
 from btc_common.params_io import dataclass_from_dict
 
 from ..params import SweepParams
-from .design import make_episode
-from .episode import run_episode
+from .design import TICK_S, make_episode
+from .episode import episode_row, reference_columns, run_episode
 from .risk import load_learned, resolve_model_path
 
-REFERENCE = "mpc_adrc_uni"  # the no-flip rollout: oracle risk and false-flip labels come from it
-NEEDS_REFERENCE = ("btc_oracle", "btc_learned", "btc_rule")
+REFERENCE = "btc_oracle"  # the BTC controller the counterfactual branches; btc_oracle's row is its oracle flight
 
 _CACHE: dict = {}
 
@@ -41,11 +45,18 @@ def process_state(config_json: str) -> dict:
     return _CACHE
 
 
-def flight_order(controllers: Sequence[str]) -> list[str]:
-    """The reference first when any controller needs it (or is it), then the others in their order."""
-    names = list(controllers)
-    need_reference = any(n in NEEDS_REFERENCE for n in names) or REFERENCE in names
-    return ([REFERENCE] if need_reference else []) + [n for n in names if n != REFERENCE]
+def episode_counterfactual(sp: SweepParams, ep, controller, plant) -> tuple[dict, dict, float]:
+    """(the episode's shared columns (episode.reference_columns), its best flight {log, flags}, wall time s).
+
+    The scan (oracle_stride_ticks, oracle_scan_s) of a BTC ``controller`` held NOMINAL on ``ep``."""
+    from ..counterfactual import Counterfactual
+
+    t0 = time.perf_counter()
+    cf = Counterfactual(sp, ep, controller, plant)
+    scan = cf.scan(sp.oracle_stride_ticks, sp.oracle_scan_s)
+    flip_s = None if scan.oracle_tick is None else scan.oracle_tick * TICK_S
+    ref = reference_columns(scan.no_flip.log, scan.no_flip_survived, scan.bound_survived, flip_s)
+    return ref, {"log": scan.best.log, "flags": scan.best.flags.copy()}, time.perf_counter() - t0
 
 
 def run_chunk(config_json: str, episode_ids: Sequence[int]) -> list[dict]:
@@ -63,22 +74,18 @@ def run_chunk(config_json: str, episode_ids: Sequence[int]) -> list[dict]:
     sp, vp = st["sp"], st["vp"]
     plant = Plant(vp, physics_rate_hz=sp.physics_rate_hz)
     names = list(sp.controllers)
-    order = flight_order(names)
-    controllers = {n: build_controller(n, st["cp"], vp, st["se3"]) for n in order}
+    controllers = {n: build_controller(n, st["cp"], vp, st["se3"]) for n in dict.fromkeys([*names, REFERENCE])}
     learned = LearnedRiskSource(*st["predictor"]) if st["predictor"] is not None else None
     rows = []
     for eid in episode_ids:
         ep = make_episode(sp, vp, int(eid))
-        ref_loc, ref_lost = None, None
-        for n in order:
-            row = run_episode(sp, ep, n, controllers[n], plant, learned if n == "btc_learned" else None,
-                              ref_loc, ref_lost)
+        ref, best, wall = episode_counterfactual(sp, ep, controllers[REFERENCE], plant)
+        for n in names:
             if n == REFERENCE:
-                ref_lost = bool(row["loc"])
-                ref_loc = None if not ref_lost else row["loc_time_s"]
-                row["reference_loc"] = int(ref_lost)
-            if n in names:
-                rows.append(row)
+                rows.append(episode_row(sp, ep, n, best["log"], best["flags"], wall, ref))
+            else:
+                rows.append(run_episode(sp, ep, n, controllers[n], plant, learned if n == "btc_learned" else None,
+                                        reference=ref))
     return rows
 
 

@@ -16,19 +16,24 @@ at 100 Hz exactly as the node graph does (controller tick at t_k on the estimate
 
 Controllers (btc_controller.baselines): mpc_adrc_uni, se3_uni, mpc_adrc_signed, btc_learned, btc_oracle,
 btc_rule. Risk input: the learned frontend (btc_frontend RiskPipeline + ONNX fast path) gets tick k's
-row after the tick and its probability is read at tick k+1; the oracle's risk is 1 from the later of the
-impulse start and (LOC time of the no-flip rollout of the same episode - oracle_horizon_s); btc_rule gets
-no risk stream (DEGRADED: the supervisor's rule on tilt and tilt rate).
+row after the tick and its probability is read at tick k+1; btc_oracle flips at the counterfactual
+oracle's tick (below); btc_rule gets no risk stream (DEGRADED: the supervisor's rule on tilt and tilt rate).
+
+Counterfactual truth (btc_evaluation.counterfactual), once per episode and shared by every row: the BTC
+flight held NOMINAL is the no-flip reference; where it fails, flips are tried at the impulse start and
+every oracle_stride_ticks after it (up to oracle_scan_s) until one survives: the oracle's flip tick
+(btc_oracle's row is that flight) and the per-episode best-choice bound (bound_survived).
 
 Outcomes per (episode, controller) in results.csv (one row each): crashed (the plant's crash rule),
 ground_contact, loc (tilt past 90 deg - a deliberate flip counts -, ground contact or 1 m altitude loss),
 peak tilt, altitude loss, in_control (for the last control_hold_s: near upright or inverted, low tilt rate,
 not flung or falling), recovered (also back at the setpoint), recovery time (impulse start -> the start of
-that final hover at the setpoint), flips, false flips (flips in an episode whose no-flip rollout never lost
-control). survived = not crashed, no ground contact, and in control at the end.
+that final hover at the setpoint), flips, first flip time, false flips (flips in an episode where the
+no-flip BTC flight survives), and the episode's reference_survived, bound_survived and oracle_flip_s.
+survived = not crashed, no ground contact, and in control at the end.
 Resumable: episodes are run in fixed chunks of ids and appended chunk by chunk; a rerun with
 the same configuration skips the episodes already in results.csv. Outputs next to it: sweep.json (the
-configuration), summary.md, and figures/*.png.
+configuration, and the summary's numbers under "summary"), summary.md, and figures/*.png.
 
 Modules (btc_evaluation.sweep): design (grid, ids, episodes), risk (what each variant's supervisor is
 fed), outcomes (per-tick flags -> in control / recovered / survived), episode (the tick loop and the row),
@@ -121,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         stats = run_sweep(sp, out, args.episodes, args.workers, args.executor, args.ray_address, args.chunk_size,
                           args.quiet)
         print(f"{stats['runs']} controller-episodes ({stats['episodes']} episodes) in {stats['seconds']:.1f} s = "
-              f"{stats['runs_per_s']:.2f} controller-episodes/s ({stats['skipped']} episodes already done)")
+              f"{stats['runs_per_s']:.2f} controller-episodes/s, {stats['episodes_per_s']:.3f} episodes/s, "
+              f"{stats['cpu_seconds']:.0f} CPU s ({stats['skipped']} episodes already done)")
     elif not (out / RESULTS).exists():
         print(f"safety_sweep: no {out / RESULTS} to report on", file=sys.stderr)
         return 2

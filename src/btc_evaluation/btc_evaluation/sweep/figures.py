@@ -1,6 +1,6 @@
 """Survival figures of a sweep (matplotlib, Agg): heat maps over magnitude x application point, survival
-against magnitude per direction class and against hover altitude, and BTC's advantage over the signed
-no-flip controller."""
+against magnitude per direction class (with the per-episode best-choice bound) and against hover
+altitude, and BTC's advantage over the signed no-flip controller."""
 
 from __future__ import annotations
 
@@ -81,6 +81,13 @@ def make_figures(res: dict[str, np.ndarray], controllers: Sequence[str], out_dir
             ys = [res["survived"][m & np.isclose(res["magnitude_n"], x)].mean()
                   if (m & np.isclose(res["magnitude_n"], x)).any() else np.nan for x in mags]
             ax.plot(mags, ys, **_style(ctrls, c), label=_label(c))
+        m = (res["controller"] == ctrls[0]) & (res["bound_survived"] >= 0)  # one row per episode
+        if d != "all":
+            m = m & (res["direction"] == d)
+        if m.any():
+            ys = [res["bound_survived"][m & np.isclose(res["magnitude_n"], x)].mean()
+                  if (m & np.isclose(res["magnitude_n"], x)).any() else np.nan for x in mags]
+            ax.plot(mags, ys, color="k", lw=2.2, alpha=0.35, label="best choice (bound)")
         ax.set_title(f"direction: {d}", fontsize=9)
         ax.set_xlabel("impulse magnitude (N)", fontsize=8)
         ax.grid(alpha=0.3)

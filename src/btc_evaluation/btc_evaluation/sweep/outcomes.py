@@ -8,10 +8,16 @@ recovery_position_m of it and slower than recovery_speed_m_s.
 Per flight: in_control = complete (no crash, all ticks flown) and under control for the last
 control_hold_s; recovered = also at the setpoint for that time; recovery time = impulse start -> the
 start of that final hover; survived = in control and no ground contact.
+
+:class:`FlagsObserver` records the flags as a closed-loop observer that branches with the flight
+(snapshot / restore) and says when a flight can no longer survive (:meth:`FlagsObserver.doomed`): a
+crash, a ground contact, or a tick of the final hold window not under control. Each of these makes
+``survived`` false whatever happens later, so a branch may stop there without changing its outcome.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -41,6 +47,41 @@ class TickFlags:
                               and math.hypot(st.w_body_rad_s[0], st.w_body_rad_s[1]) <= self.rate_max)
         self.at_setpoint[k] = (self.controlled[k] and speed <= self.rec_speed
                                and float(np.linalg.norm(st.p_world_m - self.hover)) <= self.rec_pos)
+
+
+class FlagsObserver(TickFlags):
+    """:class:`TickFlags` as an observer of btc_dynamics_sim.closed_loop (``on_tick``, ``snapshot``, ``restore``)."""
+
+    def __init__(self, sp, n_ticks: int, hover_m):
+        super().__init__(sp, n_ticks, hover_m)
+        self.hold_start = n_ticks - int(round(sp.control_hold_s / TICK_S)) + 1
+        self.hold_failed = False  # a tick of the final hold window was not under control
+
+    def record(self, k: int, st) -> None:
+        super().record(k, st)
+        if k >= self.hold_start and not self.controlled[k]:
+            self.hold_failed = True
+
+    def on_tick(self, tick) -> None:
+        self.record(tick.k, tick.state)
+
+    def snapshot(self) -> tuple:
+        return self.controlled.copy(), self.at_setpoint.copy(), self.hold_failed
+
+    def restore(self, snap: tuple) -> None:
+        self.controlled[:], self.at_setpoint[:], self.hold_failed = snap[0], snap[1], snap[2]
+
+    def copy(self) -> FlagsObserver:
+        """An independent copy (the flags of one finished branch)."""
+        other = copy.copy(self)
+        other.controlled, other.at_setpoint = self.controlled.copy(), self.at_setpoint.copy()
+        return other
+
+    def doomed(self, plant) -> bool:
+        """True once the flight cannot survive: crashed, touched the ground, or lost control in the final hold."""
+        if self.hold_failed or plant.crashed:
+            return True
+        return plant.loc_time_s is not None and plant.outcome.ground_contact  # contact sets the LOC time
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,8 @@
-"""The sweep's summary (summary.md): survival with 95 % intervals per controller, crashes, recoveries,
-flips and false flips, and survival by direction, hover altitude and magnitude; :func:`report` also
-draws the figures (figures.py)."""
+"""The sweep's summary (summary.md, and its numbers under "summary" in sweep.json): survival with 95 %
+intervals per controller, crashes and recoveries; flips, false flips (flips where not flipping would
+have survived) and onset -> flip latency against the counterfactual truth, with the per-episode
+best-choice bound; survival by direction, hover altitude and magnitude. :func:`report` also draws the
+figures (figures.py)."""
 
 from __future__ import annotations
 
@@ -36,11 +38,84 @@ def label(name: str) -> str:
     return VARIANTS[name].label if name in VARIANTS else name
 
 
+def _pct(k: int, n: int) -> float:
+    return 100.0 * k / n if n else math.nan
+
+
+def _episodes(res: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """One value per episode (the first row of each) of the columns every row of an episode shares."""
+    ids, first = np.unique(res["episode_id"], return_index=True)
+    return {c: res[c][first] for c in ("episode_id", "reference_survived", "bound_survived", "oracle_flip_s",
+                                       "impulse_start_s")}
+
+
+def summary_numbers(res: dict[str, np.ndarray], controllers: Sequence[str]) -> dict:
+    """Per controller: survived, crashed, flips, false flips, onset -> flip latency; and the bound.
+
+    False flips: flips in episodes whose no-flip BTC flight (the counterfactual reference) survives.
+    Latency: first FLIP entry - impulse start, over the episodes where the bound says flip (the no-flip
+    flight fails and a flip survives); ``flipped`` counts those in which the controller flipped at all.
+    """
+    ep = _episodes(res)
+    n_ep = len(ep["episode_id"])
+    known = ep["reference_survived"] >= 0
+    nf_ok = set(ep["episode_id"][ep["reference_survived"] == 1].tolist())
+    says_flip = set(ep["episode_id"][(ep["reference_survived"] == 0) & (ep["bound_survived"] == 1)].tolist())
+    bound_k = int((ep["bound_survived"] == 1).sum())
+    out = {"episodes": n_ep, "counterfactual_known": int(known.sum()),
+           "no_flip_survived": len(nf_ok), "bound_says_flip": len(says_flip),
+           "bound": {"survived": bound_k, "survived_pct": _pct(bound_k, int(known.sum()))}, "controllers": {}}
+    for c in controllers:
+        m = res["controller"] == c
+        n = int(m.sum())
+        if n == 0:
+            continue
+        k = int(res["survived"][m].sum())
+        ids = res["episode_id"][m]
+        in_ok = np.isin(ids, list(nf_ok))
+        ff_eps = int(((res["false_flips"][m] > 0) & in_ok).sum())
+        in_flip = m & np.isin(res["episode_id"], list(says_flip))
+        lat = (res["first_flip_s"] - res["impulse_start_s"])[in_flip]
+        lat = lat[np.isfinite(lat)]
+        out["controllers"][c] = {
+            "episodes": n, "survived": k, "survived_pct": _pct(k, n), "crashed": int(res["crashed"][m].sum()),
+            "crashed_pct": _pct(int(res["crashed"][m].sum()), n), "flips": int(res["flips"][m].sum()),
+            "episodes_with_flips": int((res["flips"][m] > 0).sum()),
+            "false_flips": int(res["false_flips"][m].sum()), "episodes_with_false_flips": ff_eps,
+            "false_flip_pct_of_no_flip_survivable": _pct(ff_eps, int(in_ok.sum())),
+            "false_flip_pct_of_episodes": _pct(ff_eps, n),
+            "latency_flipped": int(lat.size), "latency_of": len(says_flip),
+            "latency_p50_ms": float(1e3 * np.percentile(lat, 50)) if lat.size else None,
+            "latency_p90_ms": float(1e3 * np.percentile(lat, 90)) if lat.size else None,
+        }
+    return out
+
+
+def _ms(v) -> str:
+    return "-" if v is None else f"{v:.0f}"
+
+
+def decision_table(nums: dict) -> str:
+    """Survival, crashes, flips, false flips and latency per controller, and the best-choice bound line."""
+    lines = ["| controller | survived | crashed | flips (episodes) | false flips (episodes, % of no-flip-survivable, "
+             "% of all) | onset -> flip p50 / p90 (ms), flipped of bound-says-flip |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for c, d in nums["controllers"].items():
+        lines.append(
+            f"| `{c}` | {d['survived']} ({d['survived_pct']:.1f} %) | {d['crashed']} ({d['crashed_pct']:.1f} %) | "
+            f"{d['flips']} ({d['episodes_with_flips']}) | {d['false_flips']} ({d['episodes_with_false_flips']}, "
+            f"{d['false_flip_pct_of_no_flip_survivable']:.1f} %, {d['false_flip_pct_of_episodes']:.1f} %) | "
+            f"{_ms(d['latency_p50_ms'])} / {_ms(d['latency_p90_ms'])}, {d['latency_flipped']} of "
+            f"{d['latency_of']} |")
+    b = nums["bound"]
+    lines.append(f"| best choice per episode (bound) | {b['survived']} ({b['survived_pct']:.1f} %) | - | - | - | - |")
+    return "\n".join(lines)
+
+
 def summary_table(res: dict[str, np.ndarray], controllers: Sequence[str]) -> str:
     lines = ["| controller | episodes | survived | 95 % CI | crashed | ground contact | recovered | "
-             "no-impulse crashes | mean peak tilt (deg) | mean altitude loss (m) | median recovery (s) | flips | "
-             "false flips |",
-             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "no-impulse crashes | mean peak tilt (deg) | mean altitude loss (m) | median recovery (s) |",
+             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for c in controllers:
         m = res["controller"] == c
         n = int(m.sum())
@@ -50,16 +125,12 @@ def summary_table(res: dict[str, np.ndarray], controllers: Sequence[str]) -> str
         lo, hi = wilson_interval(k, n)
         none = m & (res["magnitude_n"] == 0)
         rec = res["recovery_time_s"][m & np.isfinite(res["recovery_time_s"])]
-        ref_ok = m & (res["reference_loc"] == 0)
-        ff = int(res["false_flips"][m].sum())
         lines.append(
             f"| {label(c)} (`{c}`) | {n} | {100 * k / n:.1f} % | {100 * lo:.1f}-{100 * hi:.1f} % | "
             f"{100 * res['crashed'][m].mean():.1f} % | {100 * res['ground_contact'][m].mean():.1f} % | "
             f"{100 * res['recovered'][m].mean():.1f} % | "
             f"{int(res['crashed'][none].sum())} / {int(none.sum())} | {res['peak_tilt_deg'][m].mean():.0f} | "
-            f"{res['max_altitude_loss_m'][m].mean():.2f} | {np.median(rec) if rec.size else math.nan:.2f} | "
-            f"{int(res['flips'][m].sum())} | {ff} in {int((res['false_flips'][ref_ok] > 0).sum())} of "
-            f"{int(ref_ok.sum())} |")
+            f"{res['max_altitude_loss_m'][m].mean():.2f} | {np.median(rec) if rec.size else math.nan:.2f} |")
     return "\n".join(lines)
 
 
@@ -76,22 +147,38 @@ def breakdown_table(res: dict[str, np.ndarray], controllers: Sequence[str], colu
             mv = m & (res[column] == v)
             cells.append(f"{100 * res['survived'][mv].mean():.0f} % ({int(mv.sum())})" if mv.any() else "-")
         lines.append(f"| `{c}` | " + " | ".join(cells) + " |")
+    one = res["controller"] == next((c for c in controllers if (res["controller"] == c).any()), None)
+    one &= res["bound_survived"] >= 0  # one row per episode carries the episode's bound
+    if one.any():
+        cells = []
+        for v in values:
+            mv = one & (res[column] == v)
+            cells.append(f"{100 * res['bound_survived'][mv].mean():.0f} % ({int(mv.sum())})" if mv.any() else "-")
+        lines.append("| best choice (bound) | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def write_summary(res: dict[str, np.ndarray], controllers: Sequence[str], path: Path, stats: dict | None,
-                  sp: SweepParams, model_sha: str | None = None) -> Path:
+                  sp: SweepParams, model_sha: str | None = None, nums: dict | None = None) -> Path:
     n_ep = len(set(res["episode_id"].tolist()))
+    nums = summary_numbers(res, controllers) if nums is None else nums
     parts = [
         "# Safety sweep: survival of BTC against the baselines", "",
         f"{n_ep} episodes of {sp.n_episodes} in the design (seed {sp.seed}), every controller on the same "
         f"episodes; gusts {'on' if sp.gusts else 'off'}, sensor noise {'on' if sp.sensor_noise else 'off'}. "
         "survived = no crash, no ground contact and under control (near upright or inverted, low tilt rate, "
         f"speed <= {sp.control_speed_m_s:g} m/s) for the last {sp.control_hold_s:g} s; recovered = also back "
-        f"within {sp.recovery_position_m:g} m of the setpoint. False flips: flips in episodes whose no-flip "
-        f"rollout (`{REFERENCE}`) never "
-        "lost control (count, in how many of those episodes).", "",
+        f"within {sp.recovery_position_m:g} m of the setpoint.", "",
         summary_table(res, controllers), "",
+        "## Flip decisions against the counterfactual truth", "",
+        f"Counterfactual (btc_evaluation.counterfactual): each episode's BTC flight (`{REFERENCE}`'s controller) "
+        f"held NOMINAL is the no-flip reference; where it does not survive, flips are tried from the impulse "
+        f"start every {sp.oracle_stride_ticks} tick(s) up to {sp.oracle_scan_s:g} s later. Not flipping survives "
+        f"{nums['no_flip_survived']} of {nums['counterfactual_known']} episodes; the bound says flip (not flipping "
+        f"fails, a flip survives) in {nums['bound_says_flip']}. Best choice per episode = not flipping survives or "
+        "a scanned flip does; `btc_oracle` flips at the earliest such tick. False flips = flips in episodes where "
+        "not flipping survives. Latency = first FLIP entry - impulse start over the bound-says-flip episodes.", "",
+        decision_table(nums), "",
         "## Survival by impact direction", "", breakdown_table(res, controllers, "direction", ""), "",
         "## Survival by hover altitude (m)", "", breakdown_table(res, controllers, "hover_altitude_m", ""), "",
         "## Survival by magnitude (N)", "", breakdown_table(res, controllers, "magnitude_n", ""), "",
@@ -101,7 +188,9 @@ def write_summary(res: dict[str, np.ndarray], controllers: Sequence[str], path: 
     if stats and stats.get("runs"):
         parts += [f"Run: {stats['runs']} controller-episodes in {stats['seconds']:.0f} s "
                   f"({stats['runs_per_s']:.2f} controller-episodes/s, {stats['episodes_per_s']:.3f} episodes/s with "
-                  f"{len(controllers)} controllers, executor {stats['executor']}).", ""]
+                  f"{len(controllers)} controllers, executor {stats['executor']}"
+                  + (f"; {stats['cpu_seconds']:.0f} CPU s = {stats['episodes_per_cpu_s']:.3f} episodes per CPU s"
+                     if stats.get("cpu_seconds") else "") + ").", ""]
     path.write_text("\n".join(parts))
     return path
 
@@ -115,10 +204,21 @@ def report(out_dir: Path, sp: SweepParams, stats: dict | None = None) -> dict:
     res = store.read_results(out_dir / store.RESULTS)
     figs = make_figures(res, sp.controllers, out_dir / FIGURES, load_vehicle_params().arm_length_m)
     meta = store.read_config(out_dir)
-    summary = write_summary(res, sp.controllers, out_dir / SUMMARY, stats, sp, meta.get("model_sha256"))
+    nums = summary_numbers(res, sp.controllers)
+    summary = write_summary(res, sp.controllers, out_dir / SUMMARY, stats, sp, meta.get("model_sha256"), nums)
+    store.write_summary_json(out_dir, _json_safe(nums))
     rates = {}
     for c in sp.controllers:
         m = res["controller"] == c
         if m.any():
             rates[c] = float(res["survived"][m].mean())
-    return {"figures": figs, "summary": summary, "survival": rates, "results": res}
+    return {"figures": figs, "summary": summary, "survival": rates, "results": res, "numbers": nums}
+
+
+def _json_safe(v):
+    """NaN -> None (strict JSON)."""
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v

@@ -22,7 +22,7 @@ CONFIG = "sweep.json"
 
 _INT_COLUMNS = {"episode_id", "seed", "arm", "replicate", "n_gusts", "sensor_noise", "survived", "crashed",
                 "ground_contact", "loc", "in_control", "recovered", "flips", "false_flips", "reference_loc",
-                "final_mode", "final_eta"}
+                "reference_survived", "bound_survived", "final_mode", "final_eta"}
 _STR_COLUMNS = {"controller", "direction", "crash_reason", "loc_reason"}
 
 
@@ -95,6 +95,11 @@ def write_config(out_dir: Path, sp, chunk_size: int, model_sha: str | None) -> d
     results, meta_path = out_dir / RESULTS, out_dir / CONFIG
     meta = {"design_hash": sp.design_hash(), "config": json.loads(sp.to_json()), "n_design": sp.n_episodes,
             "model_sha256": model_sha}
+    if results.exists():
+        with results.open(newline="") as fh:
+            header = next(csv.reader(fh), None)
+        if header is not None and tuple(header) != COLUMNS:
+            raise SystemExit(f"{out_dir} holds results with other columns (an older sweep); use a new --out")
     if meta_path.exists() and results.exists():
         old = json.loads(meta_path.read_text())
         if old.get("design_hash") != meta["design_hash"] or old.get("chunk_size", chunk_size) != chunk_size:
@@ -104,6 +109,13 @@ def write_config(out_dir: Path, sp, chunk_size: int, model_sha: str | None) -> d
     meta["chunk_size"] = chunk_size
     meta_path.write_text(json.dumps(meta, indent=2, sort_keys=True))
     return meta
+
+
+def write_summary_json(out_dir: Path, summary: dict) -> None:
+    """Put the report's numbers under "summary" in sweep.json (the configuration stays as written)."""
+    meta = read_config(out_dir)
+    meta["summary"] = summary
+    (out_dir / CONFIG).write_text(json.dumps(meta, indent=2, sort_keys=True))
 
 
 def read_config(out_dir: Path) -> dict:
