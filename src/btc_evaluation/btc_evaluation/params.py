@@ -142,6 +142,9 @@ class SweepParams:
     gusts: bool = param("gusts of the impacts model in every episode")
     sensor_noise: bool = param("sensor noise of the impacts model on what the controllers and the frontend see")
     impacts: ImpactsParams = param("the impacts section: directions, point height, gusts, sensor noise")
+    reversal_dead_time_s: float = param(
+        "plant: 3D ESC reversal dead time of every episode (btc_dynamics_sim plant_model; 0 = ideal reversal)",
+        "s", ge=0, le=1.0)
     oracle_stride_ticks: int = param("counterfactual scan: flip ticks tried every this many ticks from the onset", ONE,
                                      ge=1)
     oracle_scan_s: float = param("counterfactual scan: flip ticks tried up to this long after the onset", "s", ge=0)
@@ -189,6 +192,8 @@ class SweepParams:
         d.update(d.pop(IMPACTS_SECTION))
         if self.gusts:
             d["gust_model"] = "btc_dynamics_sim.impacts"
+        if d["reversal_dead_time_s"] == 0.0:  # the ideal plant: the episodes of designs from before the knob
+            d.pop("reversal_dead_time_s")
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -87,6 +87,9 @@ safety_sweep:
     # Gusts (on with --gusts) and sensor noise (on with --sensor-noise), as the impacts section models them.
     gusts: false
     sensor_noise: false
+    # Plant: a 3D ESC holds a rotor whose speed crosses zero at zero this long (s) before it spins the other
+    # way (btc_dynamics_sim plant_model.reversal_dead_time_s). 0: the ideal reversal of the paper.
+    reversal_dead_time_s: 0.0
     # Counterfactual truth (btc_evaluation.counterfactual): each episode's BTC flight held NOMINAL is the
     # no-flip reference; where it does not survive, flips are tried at the impulse start and every
     # oracle_stride_ticks ticks (10 ms each) after it, up to oracle_scan_s later, stopping at the first

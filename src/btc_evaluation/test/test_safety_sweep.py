@@ -216,6 +216,7 @@ def test_episodes_keep_their_draws_and_the_design_hash_across_the_shared_impacts
     # oracle_stride_ticks / oracle_scan_s (issue 13): the episodes are the same, the rows are not.
     assert sp.design_hash() == "d44e976d21cdd68e"
     assert dataclasses.replace(sp, sensor_noise=True).design_hash() == "a6b65bd7cf69f56e"
+    assert dataclasses.replace(sp, reversal_dead_time_s=0.05).design_hash() != sp.design_hash()  # other flights
     assert dataclasses.replace(sp, gusts=True).design_hash() != "190e303daed31599"  # the old gusts
     plant = Plant(vp)
     assert _digest(sample_episode(load_generator_params(), vp, 1000, i, plant) for i in range(20)) == \
@@ -275,3 +276,21 @@ def test_ray_executor_gives_the_process_pool_results(tmp_path, ray_head):
     key = lambda d: (int(d["episode_id"]), d["controller"])  # noqa: E731
     assert len(ref) == 6
     assert sorted(strip, key=key) == sorted(ref, key=key)  # bit-identical numbers (repr floats)
+
+
+def test_the_reversal_dead_time_reaches_every_episode_plant():
+    """--reversal-dead-time is the plant's 3D ESC model in each episode's flight (and 0 the ideal plant)."""
+    from btc_common.vehicle import load_vehicle_params
+    from btc_dynamics_sim.params import IDEAL_PLANT_MODEL
+    from btc_dynamics_sim.plant import Plant
+    from btc_evaluation.sweep.cli import build_parser, params_from_args
+    from btc_evaluation.sweep.episode import flight_spec
+
+    sp = params_from_args(build_parser().parse_args(["--out", "x", "--reversal-dead-time", "0.05"]))
+    assert sp.reversal_dead_time_s == 0.05
+    vp = load_vehicle_params()
+    plant = Plant(vp)
+    ep = sweep.make_episode(sp, vp, 0)
+    assert flight_spec(plant, sp, ep).plant_model.reversal_dead_time_s == 0.05
+    ideal = dataclasses.replace(sp, reversal_dead_time_s=0.0)
+    assert flight_spec(plant, ideal, ep).plant_model == IDEAL_PLANT_MODEL

@@ -81,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--altitudes", type=_floats, metavar="'M ...'", help="hover altitudes, m")
     ap.add_argument("--replicates", type=int, help="episodes per grid cell")
     ap.add_argument("--time-after", type=float, help="flight after the impulse ends, s")
+    ap.add_argument("--reversal-dead-time", type=float, default=None, metavar="S",
+                    help="3D ESC reversal dead time of the plant, s (default 0: ideal reversal)")
     ap.add_argument("--gusts", action=argparse.BooleanOptionalAction, default=None, help="random gusts")
     ap.add_argument("--sensor-noise", action=argparse.BooleanOptionalAction, default=None, help="sensor noise")
     ap.add_argument("--model", help="frontend model file (default: the shipped one)")
@@ -103,7 +105,8 @@ def params_from_args(args) -> SweepParams:
             "directions": None if args.directions is None else tuple(args.directions),
             "durations_s": args.durations, "start_times_s": args.start_times, "hover_altitudes_m": args.altitudes,
             "replicates": args.replicates, "time_after_impulse_s": args.time_after, "gusts": args.gusts,
-            "sensor_noise": args.sensor_noise, "model_path": args.model}
+            "sensor_noise": args.sensor_noise, "model_path": args.model,
+            "reversal_dead_time_s": args.reversal_dead_time}
     return dataclasses.replace(sp, **{k: v for k, v in over.items() if v is not None})
 
 

@@ -37,13 +37,15 @@ COLUMNS = ("episode_id", "controller", "seed", "magnitude_n", "point_fraction", 
 
 def flight_spec(plant, sp, ep: Episode) -> FlightSpec:
     """Hover at the setpoint from t = 0 with the episode's impulse, gusts and sensor noise."""
+    from btc_dynamics_sim.params import plant_model
     from btc_dynamics_sim.plant import Impulse
 
     hit = (Impulse(ep.force_world_n, ep.point_body_m, ep.impulse_start_s, ep.impulse_duration_s),) \
         if ep.magnitude_n > 0 else ()
     return FlightSpec(plant.hover_state(position_m=ep.hover_m, yaw_rad=ep.yaw_rad), ep.duration_s,
                       ((0.0, Setpoint(ep.hover_m, ep.yaw_rad)),), hit + tuple(ep.gusts),
-                      reference_altitude_m=ep.hover_altitude_m, sensor_noise=episode_noise(sp, ep), tick_s=TICK_S)
+                      reference_altitude_m=ep.hover_altitude_m, sensor_noise=episode_noise(sp, ep), tick_s=TICK_S,
+                      plant_model=plant_model(reversal_dead_time_s=sp.reversal_dead_time_s))
 
 
 def run_episode(sp, ep: Episode, name: str, controller, plant, learned=None, flip_s: float | None = None,
