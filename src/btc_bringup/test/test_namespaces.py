@@ -62,8 +62,8 @@ def test_two_vehicles_hover_independently_under_their_namespaces(ros, tmp_path):
         for ns, v in VEHICLES.items():
             graph = vehicle_graph(ns, v["start"])
             assert graph.resolve("odom") == f"/{ns}/odom"
-            odoms[ns] = ros.collect(Odometry, f"/{ns}/odom", 100)
-            states[ns] = ros.collect(ControllerState, f"/{ns}/controller_state", 100)
+            odoms[ns] = ros.collect(Odometry, f"/{ns}/odom", 1000)  # 10 s deep: a starved probe loses none
+            states[ns] = ros.collect(ControllerState, f"/{ns}/controller_state", 1000)
             statuses[ns] = ros.collect(SimStatus, f"/{ns}/sim_status", status_qos())
             launcher = Launcher(graph, tmp_path / ns, verbose=False)
             launchers.append(launcher)
