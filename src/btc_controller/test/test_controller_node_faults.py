@@ -201,6 +201,7 @@ def test_killing_the_sim_under_sim_time_gives_failsafe_published_repeatedly(ros,
     odoms = ros.collect(Odometry, "/btc/odom", 1000)
     cmds = ros.collect(MotorCommands, "/btc/motor_cmd", 1000)
     states = ros.collect(ControllerState, "/btc/controller_state", 1000)
+    clocks = ros.collect(Clock, "/clock", 1000)
     ros.spin_until(lambda: odoms and stamp_to_s(odoms[-1].header.stamp) >= 1.0, 120.0, "1 s of lockstep sim time")
     sim.send_signal(signal.SIGKILL)  # /clock and odometry stop together
     ros.spin_until(lambda: not sim.alive(), 10.0, "the sim to die")
@@ -215,8 +216,12 @@ def test_killing_the_sim_under_sim_time_gives_failsafe_published_repeatedly(ros,
     ros.spin_until(lambda: len(failsafes()) >= 20, 10.0, "FAILSAFE published repeatedly")
     fs = failsafes()
     assert all("odometry stale" in s.mode_cause for s in fs), fs[0].mode_cause
-    # Stamped with the node clock, which stopped with /clock at the last state.
-    assert all(abs(stamp_to_s(s.header.stamp) - t_last) <= DT + 1e-6 for s in fs)
+    # Stamped with the node clock, which stopped with /clock at the last state: at most the last /clock seen (the
+    # sim publishes /clock, then odometry: a kill between the two leaves the clock one period past the odometry).
+    t_clock = max(stamp_to_s(c.clock) for c in clocks)
+    assert t_last - 1e-9 <= t_clock <= t_last + DT + 1e-6, (t_last, t_clock)
+    assert all(t_last - 1e-6 <= stamp_to_s(s.header.stamp) <= t_clock + 1e-6 for s in fs), \
+        (t_last, t_clock, [stamp_to_s(s.header.stamp) for s in fs[:3]])
     fs_cmds = [c for c in cmds if c.mode == ControllerState.FAILSAFE]
     assert len(fs_cmds) >= 10
     hover = rotor_speed_for_thrust_rad_s(np.full(4, SUP.failsafe_thrust_fraction_of_hover * VP.mass_kg
