@@ -28,9 +28,8 @@ def pytest_report_header(config):
 # Imported lazily so that pure-core unit tests never need a ROS graph.
 
 
-@pytest.fixture
-def ros():
-    """rclpy context + a probe node and its executor for the test process."""
+def _ros_probe():
+    """rclpy context + a probe node and its executor (a generator: set up, yield the probe, tear down)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -42,6 +41,12 @@ def ros():
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+@pytest.fixture
+def ros():
+    """rclpy context + a probe node and its executor for the test process."""
+    yield from _ros_probe()
 
 
 class RosProbe:
@@ -111,17 +116,7 @@ def launch_node(tmp_path):
 @pytest.fixture(scope="module")
 def ros_module():
     """Like ``ros``, shared by every test of a module (rclpy initialised once for the module)."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    rclpy.init()
-    node = rclpy.create_node(f"test_probe_{int(time.monotonic() * 1e6) % 1_000_000}")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    yield RosProbe(node, executor)
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown()
+    yield from _ros_probe()
 
 
 @pytest.fixture(scope="module")
