@@ -216,12 +216,11 @@ def test_killing_the_sim_under_sim_time_gives_failsafe_published_repeatedly(ros,
     ros.spin_until(lambda: len(failsafes()) >= 20, 10.0, "FAILSAFE published repeatedly")
     fs = failsafes()
     assert all("odometry stale" in s.mode_cause for s in fs), fs[0].mode_cause
-    # Stamped with the node clock, which stopped with /clock at the last state: at most the last /clock seen (the
-    # sim publishes /clock, then odometry: a kill between the two leaves the clock one period past the odometry).
+    # Stamped with the node clock, which stopped with /clock: one stamp, between the last odometry and the last
+    # /clock the test received (a SIGKILL drops whatever the sim had not yet sent, odometry or clock).
     t_clock = max(stamp_to_s(c.clock) for c in clocks)
-    assert t_last - 1e-9 <= t_clock <= t_last + DT + 1e-6, (t_last, t_clock)
-    assert all(t_last - 1e-6 <= stamp_to_s(s.header.stamp) <= t_clock + 1e-6 for s in fs), \
-        (t_last, t_clock, [stamp_to_s(s.header.stamp) for s in fs[:3]])
+    stamps = {round(stamp_to_s(s.header.stamp), 6) for s in fs}
+    assert len(stamps) == 1 and t_last - 1e-6 <= min(stamps) <= t_clock + 1e-6, (t_last, t_clock, stamps)
     fs_cmds = [c for c in cmds if c.mode == ControllerState.FAILSAFE]
     assert len(fs_cmds) >= 10
     hover = rotor_speed_for_thrust_rad_s(np.full(4, SUP.failsafe_thrust_fraction_of_hover * VP.mass_kg
