@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -40,10 +41,16 @@ class StateEstimate:
 
 @dataclass(frozen=True)
 class RiskSample:
-    """The frontend's output stamped with the odometry stamp of the window's last sample."""
+    """The frontend's output stamped with the odometry stamp of the window's last sample.
+
+    ``probability``: a 1-output model's P(roll-over) (the paper's decision), or a 2-output model's
+    P(LOC | no flip); ``probability_flip``: a 2-output model's P(LOC | flip now), NaN = absent (a 1-output
+    model). Mirrors btc_msgs/RiskEstimate.
+    """
 
     stamp_s: float
     probability: float
+    probability_flip: float = math.nan
 
 
 @dataclass(frozen=True)

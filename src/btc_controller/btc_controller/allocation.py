@@ -5,9 +5,13 @@ airframe is new data, not new code): row 0 sums the thrusts, rows 1-2 are (r_i x
 row 3 is the drag-torque ratio -s_i km(sign)/kf(sign) (a rotor's drag torque is -s_i km Omega|Omega| and
 its thrust kf Omega|Omega|, each with its own coefficient when reversed). So B depends on each rotor's
 thrust sign; ``mix`` iterates on the signs. Saturation priority: roll/pitch moment, then collective
-thrust, then yaw moment. Output rotor speeds Omega_i = sign(F_i) sqrt(|F_i| / kf(sign F_i)) and the
-normalized command Omega_i / omega_max in [-1, 1] (PX4 ActuatorMotors semantics, linear in speed:
-our documented choice; the MAVLink bridge maps it to the ESC's curve).
+thrust, then yaw moment; a finite ``raise_max`` keeps the collective raised for roll/pitch room at or
+below max(T, raise_max). ``mix_forward_first`` is NOMINAL's recovery thrust on reversible rotors: the
+forward-only range first, the signed range only when that cannot deliver the roll/pitch moment and the
+collective (a rotor then reverses instead of the collective rising to make room).
+Output rotor speeds Omega_i = sign(F_i) sqrt(|F_i| / kf(sign F_i)) and the normalized command
+Omega_i / omega_max in [-1, 1] (PX4 ActuatorMotors semantics, linear in speed: our documented choice;
+the MAVLink bridge maps it to the ESC's curve).
 """
 
 from __future__ import annotations
@@ -92,25 +96,50 @@ class Allocator:
     def inverse(self, signs) -> np.ndarray:
         return self._binv[_signs_key(signs)]
 
-    def mix(self, wrench, f_lo_n: float, f_hi_n: float) -> MixResult:
-        """Allocate [T, Mx, My, Mz] (N, N m) to four thrusts in [f_lo_n, f_hi_n] (see module doc)."""
-        w = [float(x) for x in wrench]
-        finite = all(math.isfinite(x) for x in w)
-        if not finite:  # a NaN/inf demand must not reach the motors: drop the non-finite parts
-            w = [x if math.isfinite(x) else 0.0 for x in w]
+    def mix(self, wrench, f_lo_n: float, f_hi_n: float, raise_max_n: float = math.inf) -> MixResult:
+        """Allocate [T, Mx, My, Mz] (N, N m) to four thrusts in [f_lo_n, f_hi_n] (see module doc); the collective
+        rises above T for roll/pitch room only up to max(T, raise_max_n) (see ``mix``)."""
+        return self._mix_signs(*_finite_wrench(wrench), f_lo_n, f_hi_n, raise_max_n)
+
+    def _mix_signs(self, w: list, finite: bool, f_lo_n: float, f_hi_n: float, raise_max_n: float) -> MixResult:
+        """``mix`` of a finite demand, iterating B on the rotor signs from the last pattern."""
         signs = self._last_signs
         for _ in range(self.sign_iterations):
-            f, k_rp, k_y, t_lim = mix(self._binv_cols[_signs_key(signs)], w, f_lo_n, f_hi_n)
+            f, k_rp, k_y, t_lim = mix(self._binv_cols[_signs_key(signs)], w, f_lo_n, f_hi_n, raise_max_n)
             new_signs = tuple(1 if fi >= 0.0 else -1 for fi in f)
             if new_signs == signs:
                 break
             signs = new_signs
         self._last_signs = signs
+        return self._result(f, k_rp, k_y, t_lim, finite)
+
+    def mix_forward_first(self, wrench, f_lo_forward_n: float, f_lo_reverse_n: float, f_hi_n: float,
+                          raise_max_n: float = math.inf) -> MixResult:
+        """The forward range [f_lo_forward_n >= 0, f_hi_n] unless it saturates roll/pitch or the collective;
+        then the signed range [f_lo_reverse_n < 0, f_hi_n] (NOMINAL recovery thrust, see module doc).
+
+        A yaw moment that does not fit alone never reverses a rotor (yaw gives way first everywhere).
+        """
+        w, finite = _finite_wrench(wrench)
+        f, k_rp, k_y, t_lim = mix(self._binv_cols[0], w, f_lo_forward_n, f_hi_n, raise_max_n)  # all forward
+        if k_rp >= 1.0 and not t_lim:
+            self._last_signs = (1, 1, 1, 1)
+            return self._result(f, k_rp, k_y, t_lim, finite)
+        return self._mix_signs(w, finite, f_lo_reverse_n, f_hi_n, raise_max_n)
+
+    def _result(self, f: list, k_rp: float, k_y: float, t_lim: bool, finite: bool) -> MixResult:
         omega = [rotor_speed_scalar(fi, self.kf_fwd, self.kf_rev, self.omega_max) for fi in f]
         f_arr = np.array(f)
         omega_arr = np.array(omega)
         achieved = self._b[_signs_key(tuple(1 if fi >= 0.0 else -1 for fi in f))] @ f_arr
         return MixResult(f_arr, omega_arr, omega_arr / self.omega_max, achieved, k_rp, k_y, t_lim, finite)
+
+
+def _finite_wrench(wrench) -> tuple[list, bool]:
+    """The demand as floats; a NaN/inf part must not reach the motors: it is dropped (set to 0)."""
+    w = [float(x) for x in wrench]
+    finite = all(math.isfinite(x) for x in w)
+    return (w if finite else [x if math.isfinite(x) else 0.0 for x in w]), finite
 
 
 def rotor_speed_scalar(thrust_n: float, kf_fwd: float, kf_rev: float, omega_max: float) -> float:
@@ -121,10 +150,12 @@ def rotor_speed_scalar(thrust_n: float, kf_fwd: float, kf_rev: float, omega_max:
     return -min(math.sqrt(-thrust_n / kf_rev), omega_max)
 
 
-def mix(binv_columns, wrench, f_lo: float, f_hi: float):
+def mix(binv_columns, wrench, f_lo: float, f_hi: float, raise_max: float = math.inf):
     """Prioritized saturation of F = B^-1 [T, Mx, My, Mz] into [f_lo, f_hi] per rotor.
 
-    1. roll/pitch: the largest k_rp in [0, 1] for which some collective thrust fits k_rp F_rp in range;
+    1. roll/pitch: the largest k_rp in [0, 1] for which some collective thrust fits k_rp F_rp in range,
+       no higher than max(T, raise_max) (a finite ``raise_max``: the collective is not raised beyond it to
+       make room, the moment is scaled instead, so a collective decrease does not turn into a climb);
     2. thrust: the commanded T clipped to the range left by the roll/pitch part;
     3. yaw: the largest k_y in [0, 1] that keeps every rotor in range.
     ``binv_columns`` are the four columns of B^-1 (per-unit responses to T, Mx, My, Mz). Plain floats:
@@ -146,6 +177,11 @@ def mix(binv_columns, wrench, f_lo: float, f_hi: float):
             coef = r[j] - r[i]
             if coef > 1e-12:
                 k_rp = min(k_rp, (hi_t[j] - lo_t[i]) / coef)
+    if raise_max < math.inf:  # lo - k f_i <= cap t_i for every rotor pushed below lo by the moment
+        cap = max(thrust, raise_max)
+        for i in range(4):
+            if f_rp[i] < -1e-12:
+                k_rp = min(k_rp, (cap * t_vec[i] - f_lo) / -f_rp[i])
     k_rp = max(0.0, k_rp)
     base_rp = [k_rp * x for x in f_rp]
     t_low = max((f_lo - base_rp[i]) / t_vec[i] for i in range(4))

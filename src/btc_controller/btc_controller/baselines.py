@@ -5,14 +5,18 @@ risk, setpoint)``, ``snapshot``, ``restore``), so btc_dynamics_sim.closed_loop f
 them; where a variant is only a different setting of the BTC core, it is that core with
 ``dataclasses.replace``d parameters, not new code:
 
-| name            | controller                              | NOMINAL rotor range     | flips | risk input         |
-|-----------------|-----------------------------------------|-------------------------|-------|--------------------|
-| mpc_adrc_uni    | MPC + ADRC, rotors clamped >= 0         | [f_min, F_max]          | no    | fresh 0 (NOMINAL)  |
-| se3_uni         | geometric SE(3), Lee et al. 2010        | [0, F_max]              | no    | ignored            |
-| mpc_adrc_signed | MPC + ADRC, full signed per-rotor range | [-eta_rev F_max, F_max] | no    | fresh 0 (NOMINAL)  |
-| btc_learned     | BTC (MPC + ADRC, flip law, supervisor)  | [f_min, F_max]; flip: ± | yes   | learned frontend   |
-| btc_oracle      | BTC                                     | [f_min, F_max]; flip: ± | yes   | true future LOC    |
-| btc_rule        | BTC                                     | [f_min, F_max]; flip: ± | yes   | none: rule trigger |
+| name            | controller                             | NOMINAL rotor range         | flips | risk input         |
+|-----------------|----------------------------------------|-----------------------------|-------|--------------------|
+| mpc_adrc_uni    | MPC + ADRC, rotors clamped >= 0        | [f_min, F_max]              | no    | fresh 0 (NOMINAL)  |
+| se3_uni         | geometric SE(3), Lee et al. 2010       | [0, F_max]                  | no    | ignored            |
+| mpc_adrc_signed | MPC + ADRC, recovery thrust            | [f_min, F_max], signed (*)  | no    | fresh 0 (NOMINAL)  |
+| btc_learned     | BTC (MPC + ADRC, flip law, supervisor) | as mpc_adrc_signed; flip: ± | yes   | learned frontend   |
+| btc_oracle      | BTC                                    | as mpc_adrc_signed; flip: ± | yes   | true future LOC    |
+| btc_rule        | BTC                                    | as mpc_adrc_signed; flip: ± | yes   | none: rule trigger |
+
+(*) [-eta_rev F_max, F_max] where the forward range cannot deliver the roll/pitch moment and the collective
+(allocation.nominal_allows_reversal, Allocator.mix_forward_first). BTC's NOMINAL phase is exactly the
+signed no-flip controller, so on an episode it does not flip BTC flies mpc_adrc_signed's flight.
 
 ``risk input`` says what the evaluation feeds the supervisor (the risk source of the closed loop):
 the learned frontend's probability of the previous tick's window, the oracle's 0/1 from a no-flip
@@ -70,7 +74,7 @@ def unidirectional_params(cp: ControllerParams) -> ControllerParams:
 
 
 def signed_nominal_params(cp: ControllerParams) -> ControllerParams:
-    """(f) MPC + ADRC allowed the full signed per-rotor range, never flipping."""
+    """(f) MPC + ADRC with NOMINAL's recovery thrust (signed range where forward saturates), never flipping."""
     return dataclasses.replace(
         cp, supervisor=dataclasses.replace(cp.supervisor, flip_enabled=False),
         allocation=dataclasses.replace(cp.allocation, nominal_allows_reversal=True))

@@ -2,7 +2,9 @@
 
 Per tick: 1. validate the inputs -> 2. supervisor (mode, eta) -> 3. the law of the phase ->
 4. signed allocation -> 5. ESO update with what was applied. Laws:
-- NOMINAL: MPC position loop -> U -> (T, phi_d, theta_d) -> ADRC roll/pitch/yaw -> moments;
+- NOMINAL: MPC position loop -> U -> (T, phi_d, theta_d) -> ADRC roll/pitch/yaw -> moments; beyond a large
+  tilt (a tumble) Algorithm 1 with eta = +1 rights the vehicle on NOMINAL's rotor range, then MPC + ADRC
+  restart below a smaller tilt (attitude recovery, hysteresis);
 - FLIP / INVERTED: Algorithm 1 (geometric, Hopf charts) with the supervisor's eta;
 - FAILSAFE: the documented safe command (see supervisor.py), computed here.
 The three ADRC observers run in every mode on the measured Euler angles and the moments the rotors were
@@ -19,10 +21,10 @@ ticks that were never published, so a single late tick does not enter DEGRADED.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,99 +35,15 @@ from btc_common.vehicle import VehicleParams
 
 from .adrc import AdrcChannel
 from .allocation import Allocator, thrust_limits_n
+from .controller_types import ControllerOutput, ControllerSnapshot, LawResult, Measured, SectionTimes
 from .euler import euler_input_matrix, euler_rates_from_body_rates, euler_zyx_scalar
-from .flip import FlipController, FlipOutput
+from .flip import FlipController
 from .mpc import PositionMpc
 from .params import ControllerParams
 from .rotor_lag import RotorLagModel
+from .flip_decision import learned_risk_extras
 from .supervisor import Supervisor, SupervisorInput, SupervisorOutput, odometry_fault, risk_fault
 from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
-
-
-@dataclass(frozen=True)
-class SectionTimes:
-    """Wall time of each part of the last tick, s (zero for parts that did not run)."""
-
-    mpc_s: float
-    adrc_s: float
-    flip_s: float
-    allocation_s: float
-
-
-@dataclass(frozen=True)
-class ControllerOutput:
-    rotor_speed_rad_s: np.ndarray  # (4,) signed, |.| <= omega_max
-    thrust_n: np.ndarray  # (4,) signed per-rotor thrust commanded
-    normalized: np.ndarray  # (4,) in [-1, 1]: Omega / omega_max
-    mode: Mode
-    mode_cause: str
-    eta: int
-    chart: int
-    disturbance: np.ndarray  # (3,) ESO z3 of roll, pitch, yaw, rad/s^2 (d_x, d_y, d_z)
-    position_ref_m: np.ndarray
-    velocity_ref_m_s: np.ndarray  # NOMINAL: velocity after the MPC plan's first step; flip law: 0
-    z_body_desired: np.ndarray  # unit, map
-    attitude_ref_wxyz: np.ndarray  # NOMINAL: TD-filtered Euler references; flip law: R_d of the Hopf chart
-    body_rate_ref_rad_s: np.ndarray  # NOMINAL: TD Euler-rate references (~ body rates upright); flip: w_d
-    accel_cmd_m_s2: np.ndarray  # world, gravity excluded: MPC U, or a_des - g e3 of Algorithm 1
-    collective_thrust_n: float
-    mpc_solve_time_s: float
-    step_time_s: float
-    mpc_ok: bool
-    risk_used: float
-    risk_from_rule: bool
-    section_times: SectionTimes
-
-
-@dataclass(frozen=True)
-class _Measured:
-    """Section 1's result: the estimate checked and in the law's terms (arrays unset when odom_fault)."""
-
-    odom_fault: str
-    p: np.ndarray | None = None
-    v: np.ndarray | None = None
-    q: np.ndarray | None = None  # normalised
-    w: np.ndarray | None = None
-    rot: np.ndarray | None = None
-    cos_tilt: float = 1.0
-    tilt_rate_rad_s: float = 0.0  # |dz_b/dt| = |w x e3|
-
-
-@dataclass(frozen=True)
-class _LawResult:
-    """Section 3's result: the wrench to allocate, its rotor range, and what the output reports."""
-
-    wrench: np.ndarray  # [T, Mx, My, Mz]
-    limits: tuple[float, float]
-    z_body_desired: np.ndarray
-    chart: int
-    attitude_ref_wxyz: np.ndarray
-    body_rate_ref_rad_s: np.ndarray
-    accel_cmd_m_s2: np.ndarray
-    velocity_ref_m_s: np.ndarray
-    mpc_ok: bool = True
-    mpc_solve_time_s: float = 0.0
-    t_mpc_s: float = 0.0
-    t_adrc_s: float = 0.0
-    t_flip_s: float = 0.0
-
-
-@dataclass(frozen=True)
-class ControllerSnapshot:
-    """Everything BtcController remembers between ticks (see :meth:`BtcController.snapshot`)."""
-
-    supervisor: tuple
-    mpc: tuple
-    flip: tuple
-    allocator: tuple
-    channels: tuple
-    rotor_model: tuple | None
-    applied_thrust_n: float
-    last_phase: Mode | None
-    setpoint: Setpoint | None
-    last_flip: FlipOutput | None
-    last_accel_cmd: np.ndarray
-    tick_times: tuple[float, ...] = ()
 
 
 class BtcController:
@@ -155,8 +73,9 @@ class BtcController:
         # Times of the last ticks on valid odometry (the ticks the risk node can answer).
         self._tick_times: deque[float] = deque(maxlen=int(math.ceil(cp.supervisor.risk_timeout_s / self.dt)) + 2)
         self._signed_limits = thrust_limits_n(vp, True)
-        nominal_signed = cp.allocation.nominal_allows_reversal
-        self._nominal_limits = thrust_limits_n(vp, nominal_signed, cp.allocation.f_min_nominal_n)
+        self._nominal_limits = thrust_limits_n(vp, False, cp.allocation.f_min_nominal_n)
+        # NOMINAL recovery thrust: the signed range only where the forward range saturates (mix_forward_first)
+        self._nominal_reverse_lo_n = self._signed_limits[0] if cp.allocation.nominal_allows_reversal else None
         self.reset()
 
     def reset(self) -> None:
@@ -171,6 +90,7 @@ class BtcController:
         self._setpoint: Setpoint | None = None
         self._last_flip = None
         self._last_accel_cmd = np.zeros(3)
+        self._recovering = False
         self._tick_times.clear()
 
     # ---- public API ----------------------------------------------------------------------------------
@@ -189,7 +109,8 @@ class BtcController:
             self.supervisor.snapshot(), self.mpc.snapshot(), self.flip.snapshot(), self.allocator.snapshot(),
             tuple(ch.snapshot() for ch in self.channels),
             None if self.rotor_model is None else self.rotor_model.snapshot(), self._applied_thrust_n,
-            self._last_phase, self._setpoint, self._last_flip, self._last_accel_cmd.copy(), tuple(self._tick_times))
+            self._last_phase, self._setpoint, self._last_flip, self._last_accel_cmd.copy(), tuple(self._tick_times),
+            self._recovering)
 
     def restore(self, snap: ControllerSnapshot) -> None:
         self.supervisor.restore(snap.supervisor)
@@ -203,6 +124,7 @@ class BtcController:
         self._applied_thrust_n, self._last_phase = snap.applied_thrust_n, snap.last_phase
         self._setpoint, self._last_flip = snap.setpoint, snap.last_flip
         self._last_accel_cmd = snap.last_accel_cmd.copy()
+        self._recovering = snap.nominal_recovery
         self._tick_times.clear()
         self._tick_times.extend(snap.tick_times)
 
@@ -231,12 +153,18 @@ class BtcController:
         if phase != self._last_phase:
             self._on_enter(phase, angles, rates)
         self._last_phase = phase
-        if phase == Mode.NOMINAL:
+        if phase == Mode.NOMINAL and self._update_recovery(meas.cos_tilt, rates):
+            law = self._recovery_law(meas)
+        elif phase == Mode.NOMINAL:
             law = self._nominal_law(meas, yaw)
         else:
-            law = self._flip_law(meas, sup)
+            law = self._flip_law(meas, sup.eta, sup.phase == Mode.FLIP)
         t0 = time.perf_counter()
-        mixed = self.allocator.mix(law.wrench, law.limits[0], law.limits[1])
+        if law.reverse_lo_n is None:
+            mixed = self.allocator.mix(law.wrench, law.limits[0], law.limits[1], law.raise_max_n)
+        else:
+            mixed = self.allocator.mix_forward_first(law.wrench, law.limits[0], law.reverse_lo_n, law.limits[1],
+                                                     law.raise_max_n)
         t_alloc = time.perf_counter() - t0
         t0 = time.perf_counter()
         self._observe(angles, rates, mixed.rotor_speed_rad_s, mixed.wrench_achieved)
@@ -247,14 +175,14 @@ class BtcController:
 
     # ---- the sections of a tick ----------------------------------------------------------------------
 
-    def _measure(self, now_s: float, est: StateEstimate | None, setpoint: Setpoint | None) -> _Measured:
+    def _measure(self, now_s: float, est: StateEstimate | None, setpoint: Setpoint | None) -> Measured:
         """1. Validate the estimate (and the clock); keep the setpoint current."""
         prm = self.cp.supervisor
         fault = odometry_fault(now_s, est, prm.odom_timeout_s, prm.quaternion_norm_tolerance)
         if not math.isfinite(now_s):
             fault = "controller clock not finite"
         if fault:
-            return _Measured(fault)
+            return Measured(fault)
         p = np.asarray(est.p_world_m, dtype=float)
         v = np.asarray(est.v_world_m_s, dtype=float)
         q = np.asarray(est.q_wxyz, dtype=float)
@@ -262,16 +190,16 @@ class BtcController:
         w = np.asarray(est.w_body_rad_s, dtype=float)
         rot = quat_to_rot(q)
         self._update_setpoint(setpoint, p, q)
-        return _Measured("", p, v, q, w, rot, float(rot[2, 2]), math.hypot(w[0], w[1]))
+        return Measured("", p, v, q, w, rot, float(rot[2, 2]), math.hypot(w[0], w[1]))
 
-    def _supervise(self, now_s: float, meas: _Measured, risk: RiskSample | None) -> SupervisorOutput:
+    def _supervise(self, now_s: float, meas: Measured, risk: RiskSample | None) -> SupervisorOutput:
         """2. Mode and eta from the faults, the risk (or the rule) and the flip law's last errors."""
         r_fault = self._risk_fault(now_s, risk)
         last = self._last_flip
         return self.supervisor.update(SupervisorInput(
             now_s, meas.odom_fault, None if r_fault else float(risk.probability), r_fault, meas.cos_tilt,
             meas.tilt_rate_rad_s, None if last is None else last.z_error,
-            None if last is None else last.rate_error_rad_s))
+            None if last is None else last.rate_error_rad_s, **learned_risk_extras(risk, r_fault)))
 
     def _risk_fault(self, now_s: float, risk: RiskSample | None) -> str:
         """risk_fault, with staleness counted in this controller's unanswered ticks (module docstring)."""
@@ -283,8 +211,9 @@ class BtcController:
                 return ""  # the controller's own ticks were missing, not the risk stream's answers
         return fault
 
-    def _nominal_law(self, meas: _Measured, yaw: float) -> _LawResult:
-        """3a. NOMINAL: MPC -> U -> (T, phi_d, theta_d) -> ADRC moments; forward (or signed) rotor range."""
+    def _nominal_law(self, meas: Measured, yaw: float) -> LawResult:
+        """3a. NOMINAL: MPC -> U -> (T, phi_d, theta_d) -> ADRC moments; forward range (signed where it saturates,
+        when nominal_allows_reversal)."""
         p, v = meas.p, meas.v
         sp = self._setpoint
         p_ref = np.asarray(sp.position_m, dtype=float)
@@ -298,8 +227,11 @@ class BtcController:
         t_mpc = time.perf_counter() - t0
         u = res.u
         t0 = time.perf_counter()
+        # Attitude for the collective that acts (rotor-lag model: it includes the allocator raising the
+        # collective for roll/pitch room), so the horizontal acceleration realised is the planned one.
+        acting = self._applied_thrust_n if self.cp.mpc.attitude_from_acting_thrust else None
         thrust, phi_d, theta_d = thrust_attitude_from_accel(
-            u[0], u[1], u[2], yaw, self.m, self.g, self.cp.mpc.tilt_max_rad)
+            u[0], u[1], u[2], yaw, self.m, self.g, self.cp.mpc.tilt_max_rad, thrust_acting_n=acting)
         refs = (phi_d, theta_d, sp.yaw_rad)
         moments = [ch.control(r) for ch, r in zip(self.channels, refs, strict=True)]
         t_adrc = time.perf_counter() - t0
@@ -311,23 +243,54 @@ class BtcController:
         rate_ref = np.array([td[0].v2, td[1].v2, td[2].v2])  # Euler-rate references (~ body rates upright)
         self._last_accel_cmd = u
         self._last_flip = None
-        return _LawResult(np.array([thrust, moments[0], moments[1], moments[2]]), self._nominal_limits, z_bd,
-                          chart, att_ref, rate_ref, u, res.predicted_velocity_m_s, res.ok, res.solve_time_s,
-                          t_mpc, t_adrc, 0.0)
+        return LawResult(np.array([thrust, moments[0], moments[1], moments[2]]), self._nominal_limits, z_bd,
+                         chart, att_ref, rate_ref, u, res.predicted_velocity_m_s, res.ok, res.solve_time_s,
+                         t_mpc, t_adrc, 0.0, reverse_lo_n=self._nominal_reverse_lo_n,
+                         raise_max_n=self._collective_raise_max(meas.cos_tilt))
 
-    def _flip_law(self, meas: _Measured, sup: SupervisorOutput) -> _LawResult:
-        """3b. FLIP / INVERTED: Algorithm 1 toward the supervisor's eta; full signed rotor range."""
+    def _collective_raise_max(self, cos_tilt: float) -> float:
+        """How far the allocator may raise NOMINAL's collective for roll/pitch room: up to the collective that
+        acts now (a decrease request never becomes a climb) inside the raise-free tilt; unbounded beyond it,
+        where getting the attitude back comes before the altitude."""
+        prm = self.cp.allocation
+        if not prm.nominal_raise_to_acting or cos_tilt < math.cos(prm.raise_free_tilt_rad):
+            return math.inf
+        return self._applied_thrust_n
+
+    def _update_recovery(self, cos_tilt: float, rates) -> bool:
+        """NOMINAL attitude recovery (hysteresis on the tilt): True while the geometric law holds the attitude.
+
+        The Euler-angle ADRC cannot take a large rotation back (past 90 deg its angles jump and an unwrapped
+        error asks to unwind whole turns): beyond nominal_recovery_enter_tilt_rad Algorithm 1 with eta = +1
+        (SO(3) error, NOMINAL's rotor range) rights the vehicle, and below the exit tilt MPC + ADRC restart
+        bumplessly from the measured state."""
+        prm = self.cp.flip
+        if not self._recovering and cos_tilt < math.cos(prm.nominal_recovery_enter_tilt_rad):
+            self._recovering = True
+        elif self._recovering and cos_tilt > math.cos(prm.nominal_recovery_exit_tilt_rad):
+            self._recovering = False
+            self._restart_nominal(rates)
+        return self._recovering
+
+    def _recovery_law(self, meas: Measured) -> LawResult:
+        """3c. NOMINAL attitude recovery: Algorithm 1 toward eta = +1 on NOMINAL's rotor range."""
+        law = self._flip_law(meas, 1, True)
+        self._last_flip = None  # no flip is under way: the supervisor's settle test must not see this one
+        return dataclasses.replace(law, limits=self._nominal_limits, reverse_lo_n=self._nominal_reverse_lo_n)
+
+    def _flip_law(self, meas: Measured, eta: int, capture: bool) -> LawResult:
+        """3b. FLIP / INVERTED: Algorithm 1 toward ``eta`` (capture: mid-flip); full signed rotor range."""
         sp = self._setpoint
         t0 = time.perf_counter()
         accel_est = (self._applied_thrust_n / self.m) * meas.rot[:, 2] - self.g * E3
         out = self.flip.step(meas.p, meas.v, meas.rot, meas.w, np.asarray(sp.position_m, dtype=float), sp.yaw_rad,
-                             sup.eta, sup.phase == Mode.FLIP, accel_est)
+                             eta, capture, accel_est)
         t_flip = time.perf_counter() - t0
         self._last_flip = out
         self._last_accel_cmd = np.zeros(3)
-        return _LawResult(np.array([out.thrust_n, *out.moment_body_nm]), self._signed_limits, out.z_body_desired,
-                          out.chart, out.q_desired_wxyz, out.w_desired_body_rad_s,
-                          out.a_des_world_m_s2 - self.g * E3, np.zeros(3), t_flip_s=t_flip)
+        return LawResult(np.array([out.thrust_n, *out.moment_body_nm]), self._signed_limits, out.z_body_desired,
+                         out.chart, out.q_desired_wxyz, out.w_desired_body_rad_s,
+                         out.a_des_world_m_s2 - self.g * E3, np.zeros(3), t_flip_s=t_flip)
 
     # ---- internals -----------------------------------------------------------------------------------
 
@@ -348,10 +311,15 @@ class BtcController:
             if not ch.initialised or self._last_phase is None:
                 ch.reset(y, dy)
         if phase == Mode.NOMINAL:
-            self.mpc.reset()
-            for ch, dy in zip(self.channels, rates, strict=True):
-                ch.normalise_angle()
-                ch.td.reset(ch.eso.z1, dy)
+            self._recovering = False
+            self._restart_nominal(rates)
+
+    def _restart_nominal(self, rates) -> None:
+        """MPC + ADRC take over: the MPC warm start is dropped and the TDs restart from the observed attitude."""
+        self.mpc.reset()
+        for ch, dy in zip(self.channels, rates, strict=True):
+            ch.normalise_angle()
+            ch.td.reset(ch.eso.z1, dy)
 
     def _observe(self, angles, rates, omega_cmd: np.ndarray, wrench_cmd: np.ndarray) -> None:
         """ESO step with the moment expected to act until the next tick (rotor-lag model, or as commanded)."""
@@ -380,13 +348,13 @@ class BtcController:
                         -self.omega_max, self.omega_max)
         if self.rotor_model is not None:
             self.rotor_model.step(omega)
-        law = _LawResult(np.zeros(4), self._signed_limits, np.array([0.0, 0.0, 1.0 if sup.failsafe_eta >= 0 else -1.0]),
-                         self.flip.chart, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), np.zeros(3))
+        law = LawResult(np.zeros(4), self._signed_limits, np.array([0.0, 0.0, 1.0 if sup.failsafe_eta >= 0 else -1.0]),
+                        self.flip.chart, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), np.zeros(3))
         eta = sup.failsafe_eta if sup.failsafe_eta != 0 else sup.eta
         return self._output(sup, eta, law, omega, thrust, float(thrust.sum()), SectionTimes(0.0, 0.0, 0.0, 0.0),
                             t_start)
 
-    def _output(self, sup: SupervisorOutput, eta: int, law: _LawResult, omega: np.ndarray, thrust: np.ndarray,
+    def _output(self, sup: SupervisorOutput, eta: int, law: LawResult, omega: np.ndarray, thrust: np.ndarray,
                 collective_n: float, times: SectionTimes, t_start: float) -> ControllerOutput:
         sp = self._setpoint
         return ControllerOutput(

@@ -70,6 +70,17 @@ from .supervisor import Mode
 _EPS_S = 1e-6
 
 
+def risk_sample_from_msg(msg: RiskEstimate) -> tuple[RiskSample | None, str]:
+    """RiskEstimate -> RiskSample, or (None, why not): ``probability`` must be in [0, 1], ``probability_flip``
+    NaN (absent: a 1-output model) or in [0, 1] (inf or out of range: the message is invalid)."""
+    p, p_flip = float(msg.probability), float(msg.probability_flip)
+    if not (math.isfinite(p) and 0.0 <= p <= 1.0):
+        return None, f"probability {p} not in [0, 1]"
+    if not (math.isnan(p_flip) or 0.0 <= p_flip <= 1.0):
+        return None, f"probability_flip {p_flip} neither NaN (absent) nor in [0, 1]"
+    return RiskSample(stamp_to_s(msg.header.stamp), p, p_flip), ""
+
+
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("controller_node", automatically_declare_parameters_from_overrides=True)
@@ -88,6 +99,7 @@ class ControllerNode(Node):
         self.setpoint_gate = StampGate("setpoint", tol)
         self.clock_watch = ClockWatch()
         self.rejected = 0
+        self.warned_no_flip_head = False
         self.steady_failsafe_ticks = 0
         self.steady_active = False  # the steady-clock watchdog is publishing FAILSAFE
         self.restart_state()
@@ -203,16 +215,21 @@ class ControllerNode(Node):
 
     def on_risk(self, msg: RiskEstimate) -> None:
         now_ns = self.now_ns()
-        p = float(msg.probability)
-        if not (math.isfinite(p) and 0.0 <= p <= 1.0):
-            self.reject("risk", f"probability {p} not in [0, 1]")
+        sample, why = risk_sample_from_msg(msg)
+        if sample is None:
+            self.reject("risk", why)
             return
         verdict = self.risk_gate.check(stamp_to_ns(msg.header.stamp), now_ns)
         if not verdict:
             if verdict.reason:
                 self.reject("risk", verdict.reason)
             return
-        self.risk = RiskSample(stamp_to_s(msg.header.stamp), p)
+        self.risk = sample
+        if (self.cp.supervisor.decision == "advantage" and math.isnan(sample.probability_flip)
+                and not self.warned_no_flip_head):
+            self.warned_no_flip_head = True
+            self.get_logger().warn(f"supervisor.decision = advantage, but the risk ({msg.model_name}) has no "
+                                   "P(LOC | flip now): flipping on the paper rule (btc_controller/flip_decision.py)")
         if self.sync_misses >= self.np.risk_sync_max_misses:
             self.get_logger().info("risk stream back: synchronising again")
         self.sync_misses = 0

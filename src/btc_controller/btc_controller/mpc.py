@@ -3,9 +3,14 @@
 x_{k+1} = [[1, dt], [0, 1]] x_k + [dt^2/2, dt] a_k per axis (x, y, z), horizon N dt >= 0.5 s;
 cost sum_k q_p e_k^2 + q_v v_k^2 + r a_k^2 with the discrete-Riccati cost-to-go as terminal weight
 (the finite horizon then agrees with the infinite-horizon LQR whenever no bound is active);
-box bounds on a (tilt limit for x/y, collective-thrust limits for z) and on v_1..v_N.
-Velocity bounds are relaxed to what is reachable from the current velocity at full deceleration, so
-the QP stays feasible after an impact leaves the vehicle faster than v_max.
+box bounds on a (tilt limit for x/y, collective-thrust limits for z) and on v_1..v_N, and (option
+``thrust_tilt_coupling``) the thrust cone |(a_x, a_y)| <= (a_z + g) tan(tilt_max) as an inscribed octagon:
+the horizontal acceleration a tilt-limited thrust vector can give shrinks with the collective, so a plan
+that brakes a climb at minimum thrust knows it has little horizontal authority left (the thrust map
+would otherwise cut the horizontal part the plan relied on).
+Velocity bounds are relaxed to what is reachable from the current velocity by braking, so the QP stays
+feasible after an impact leaves the vehicle faster than v_max; with the cone, the braking rate is the
+largest fraction of the box limits every axis can brake with at once inside the cone.
 
 The QP is a casadi ``qpsol`` built once; it is evaluated through casadi's zero-copy numpy buffer
 (a plain call converts numpy to DM at ~25 us per argument). The previous solution, shifted by one step,
@@ -54,6 +59,24 @@ def riccati_terminal_weight(dt_s: float, q_p: float, q_v: float, r: float, itera
             return p_new
         p = p_new
     return p
+
+
+OCTAGON_COS = math.cos(math.pi / 8.0)  # inscribed regular octagon: edges at R cos(pi/8) from the centre
+OCTAGON_NORMALS = tuple((math.cos(j * math.pi / 4.0), math.sin(j * math.pi / 4.0)) for j in range(8))
+
+
+def cone_braking_fraction(brake: np.ndarray, g_m_s2: float, kappa: float) -> float:
+    """Largest beta in [0, 1] with beta * brake inside the thrust cone n_j . b_xy <= kappa (b_z + g), all j.
+
+    ``brake`` is the full-braking input per axis (0 for axes within their velocity limit); beta * brake
+    is then a feasible input for the relaxed velocity bounds of every axis at once.
+    """
+    beta = 1.0
+    for nx, ny in OCTAGON_NORMALS:
+        lhs = nx * brake[0] + ny * brake[1] - kappa * brake[2]
+        if lhs > 1e-12:
+            beta = min(beta, kappa * g_m_s2 / lhs)
+    return max(0.0, beta)
 
 
 def reachable_velocity_bounds(
@@ -125,6 +148,8 @@ class PositionMpc:
         self.a_lo = np.array([-a_xy, -a_xy, a_z_lo])
         self.a_hi = np.array([a_xy, a_xy, a_z_hi])
         self.v_max = np.asarray(params.velocity_max_m_s, dtype=float)
+        # |a_xy| <= (a_z + g) tan(tilt_max), inner octagon: n_j . a_xy - kappa a_z <= kappa g
+        self.kappa = math.tan(params.tilt_max_rad) * OCTAGON_COS if params.thrust_tilt_coupling else 0.0
         self._build()
 
     # ---- construction (once) -------------------------------------------------------------------------
@@ -147,7 +172,12 @@ class PositionMpc:
                 if k < n - 1:
                     cost += q_p * pk * pk + q_v * vk * vk
             cost += p_term[0, 0] * pk * pk + 2 * p_term[0, 1] * pk * vk + p_term[1, 1] * vk * vk
-        g = ca.vertcat(*vel)
+        cone = []
+        if prm.thrust_tilt_coupling:
+            for k in range(n):
+                for nx, ny in OCTAGON_NORMALS:
+                    cone.append(nx * a[k] + ny * a[n + k] - self.kappa * a[2 * n + k])
+        g = ca.vertcat(*vel, *cone)
         with _quiet_stdout():
             solver = ca.qpsol("mpc_qp", prm.solver, {"x": a, "p": par, "f": cost, "g": g},
                               _solver_options(prm.solver, prm.max_iterations))
@@ -165,9 +195,9 @@ class PositionMpc:
         self._brake_hi = self.a_hi[:, None] * k_dt[None, :]
         # Zero-copy evaluation buffers. Pairs the check uses together share one array:
         # z = [x; g], lam = [lam_x; lam_g], lb = [lbx; lbg], ub = [ubx; ubg], lam0 = [lam_x0; lam_g0].
-        m = 3 * n
-        self._z, self._lam = np.zeros(2 * m), np.zeros(2 * m)
-        self._lb, self._ub, self._lam0 = np.zeros(2 * m), np.zeros(2 * m), np.zeros(2 * m)
+        m, ng = 3 * n, 3 * n + len(cone)
+        self._z, self._lam = np.zeros(m + ng), np.zeros(m + ng)
+        self._lb, self._ub, self._lam0 = np.zeros(m + ng), np.zeros(m + ng), np.zeros(m + ng)
         self._x0, self._par, self._f = np.zeros(m), np.zeros(6), np.zeros(1)
         self._lam_p = np.zeros(6)
         ins = {"x0": self._x0, "p": self._par, "lbx": self._lb[:m], "ubx": self._ub[:m], "lbg": self._lb[m:],
@@ -184,10 +214,12 @@ class PositionMpc:
             self._buf.set_res(i, memoryview(outs[name]))
         self._lb[:m] = np.repeat(self.a_lo, n)
         self._ub[:m] = np.repeat(self.a_hi, n)
-        self._ubg2d = self._ub[m:].reshape(3, n)  # views: per-axis velocity bounds
-        self._lbg2d = self._lb[m:].reshape(3, n)
+        self._lb[2 * m:] = -np.inf  # thrust cone rows: n_j . a_xy - kappa a_z <= kappa g
+        self._ub[2 * m:] = self.kappa * self.g
+        self._ubg2d = self._ub[m:2 * m].reshape(3, n)  # views: per-axis velocity bounds
+        self._lbg2d = self._lb[m:2 * m].reshape(3, n)
         # Stationarity of L = f + lam_x' x + lam_g' g: [H 0] z + [I A'] lam + G p = 0 (casadi's signs).
-        self._k_z = np.hstack([h, np.zeros((m, m))])
+        self._k_z = np.hstack([h, np.zeros((m, ng))])
         self._k_lam = np.hstack([np.eye(m), am.T])
         with _quiet_stdout():  # the first evaluation creates the solver memory (another banner)
             self._eval()
@@ -217,10 +249,15 @@ class PositionMpc:
         vel = np.asarray(v_world_m_s, dtype=float)
         self._par[:3] = err
         self._par[3:] = vel
-        # Reachable velocity bounds of all axes at once (see reachable_velocity_bounds).
+        # Reachable velocity bounds of all axes at once (see reachable_velocity_bounds), braking at the
+        # fraction of the box limits that all axes over their limit can use together inside the cone.
+        beta = 1.0
+        if self.kappa > 0.0:
+            brake = np.where(vel > self.v_max, self.a_lo, np.where(vel < -self.v_max, self.a_hi, 0.0))
+            beta = cone_braking_fraction(brake, self.g, self.kappa)
         v0 = vel[:, None]
-        np.maximum(self._vmax_col, v0 + self._brake_lo, out=self._ubg2d)
-        np.minimum(-self._vmax_col, v0 + self._brake_hi, out=self._lbg2d)
+        np.maximum(self._vmax_col, v0 + beta * self._brake_lo, out=self._ubg2d)
+        np.minimum(-self._vmax_col, v0 + beta * self._brake_hi, out=self._lbg2d)
         if self._have_previous:  # previous plan shifted by one step (tail repeated), and its multipliers
             x_prev = self._z[:3 * n].reshape(3, n)
             x0 = self._x0.reshape(3, n)

@@ -68,6 +68,10 @@ class MpcParams:
     thrust_min_fraction_of_hover: float = param("lower collective-thrust bound as a fraction of hover thrust", ONE,
                                                 gt=0, lt=1)
     thrust_max_fraction_of_max: float = param("upper collective-thrust bound as a fraction of 4 F_max", ONE, gt=0, le=1)
+    thrust_tilt_coupling: bool = param("bound the horizontal demand by the planned collective: |(Ux, Uy)| <= "
+                                       "(Uz + g) tan(tilt_max) (inscribed octagon), as the thrust map can deliver")
+    attitude_from_acting_thrust: bool = param("thrust map: tilt for the collective that acts (rotor-lag model, incl. "
+                                              "the allocator's raise for roll/pitch room) when above the command")
     velocity_max_m_s: Vec3 = param("velocity box limit, x y z", "m/s", gt=0)
     kkt_tolerance: float = param("accept a QP solution below this KKT residual and bound violation", ONE, gt=0)
     fallback_kp: Vec3 = param("saturated-PD fallback position gain when the solver fails, x y z", "1/s^2", ge=0)
@@ -96,6 +100,15 @@ class FlipParams:
     use_rate_feedforward: bool = param("feed the derivative of z_bd into the desired body rates")
     min_attitude_error: float = param("|e_R| floor beyond a 90 deg error (a flip from rest must start)", ONE, gt=0,
                                       le=1)
+    nominal_recovery_enter_tilt_rad: float = param("NOMINAL attitude recovery: beyond this tilt this law (eta = +1) "
+                                                   "rights the vehicle instead of the Euler-angle ADRC (pi: never)",
+                                                   "rad", gt=0, le=math.pi)
+    nominal_recovery_exit_tilt_rad: float = param("... and MPC + ADRC take over again below this tilt", "rad", gt=0,
+                                                  lt=math.pi, constraints="must be < nominal_recovery_enter_tilt_rad")
+
+    def __post_init__(self):
+        require(self.nominal_recovery_exit_tilt_rad < self.nominal_recovery_enter_tilt_rad,
+                "nominal_recovery_exit_tilt_rad", "must be < nominal_recovery_enter_tilt_rad")
 
 
 @params_dataclass
@@ -103,16 +116,31 @@ class AllocationParams:
     """Signed allocation with prioritized saturation."""
 
     f_min_nominal_n: float = param("NOMINAL lower per-rotor thrust (use nominal_allows_reversal for < 0)", "N", ge=0)
-    nominal_allows_reversal: bool = param("NOMINAL may reverse rotors when the allocation saturates")
+    nominal_allows_reversal: bool = param("NOMINAL recovery thrust: the signed range where the forward range cannot "
+                                          "deliver the roll/pitch moment and the collective (yaw alone never)")
+    nominal_raise_to_acting: bool = param("NOMINAL: the allocator raises the collective for roll/pitch room only up "
+                                          "to the collective acting now (a decrease request never becomes a climb)")
+    raise_free_tilt_rad: float = param("... inside this tilt; beyond it the collective may rise to the full range",
+                                       "rad", gt=0, le=math.pi)
     sign_iterations: int = param("iterations of the per-rotor sign assignment", ONE, ge=1)
 
 
 @params_dataclass
 class SupervisorParams:
-    """Mode supervisor: risk hysteresis, flip settling, stale/invalid input faults."""
+    """Mode supervisor: flip decision (btc_controller.flip_decision), risk hysteresis, flip settling, faults."""
 
     flip_enabled: bool = param("false: never flip (the frontend's dataset and the unidirectional baselines)")
-    risk_enter: float = param("flip when the risk reaches this", ONE, gt=0, le=1)
+    decision: str = param("flip decision: paper (risk >= risk_enter) or advantage (P(LOC | no flip) - "
+                          "P(LOC | flip now) >= flip_margin for decision_hold_s; needs a 2-output risk model)",
+                          choices=("paper", "advantage"))
+    flip_margin: float = param("advantage: flip when P(LOC | no flip) - P(LOC | flip now) reaches this", ONE, ge=0,
+                               lt=1)
+    decision_hold_s: float = param("advantage: the condition must hold on consecutive fresh risk samples this long "
+                                   "(0: a single sample)", "s", ge=0, le=0.5)
+    advantage_risk_floor: float = param("advantage: flip only when P(LOC | no flip) is at least this", ONE, ge=0,
+                                        le=1)
+    risk_enter: float = param("flip when the risk reaches this (paper; while INVERTED: flip back, both modes)",
+                              ONE, gt=0, le=1)
     risk_rearm: float = param("re-arm the flip trigger only after the risk fell below this", ONE, ge=0,
                               constraints="must be < risk_enter")
     risk_low_hold_s: float = param("an explicit command_flip needs the risk below risk_rearm this long", "s", ge=0)

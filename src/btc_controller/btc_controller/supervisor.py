@@ -11,8 +11,12 @@ INVERTED (Algorithm 1 holding eta = -1). The reported mode is the phase, except
   once the risk has been stale for risk_timeout_s (the stale test itself), and left only once fresh risk
   has been back for risk_restore_hold_s. During that hold the mode stays DEGRADED and the trigger uses
   max(learned risk, rule): a real high risk flips at once, the rule still guards.
-Risk hysteresis: a hit is risk >= risk_enter while armed; it disarms, and re-arms only once the risk
-is back below risk_rearm. A hit in NOMINAL flips to inverted (eta = -1) when flipping is enabled; a hit
+Flip decision (``decision``, flip_decision.py): ``paper`` (default): a hit is risk >= risk_enter while
+armed; it disarms, and re-arms only once the risk is back below risk_rearm. ``advantage``: in NOMINAL a
+hit is P(LOC | no flip) - P(LOC | flip now) >= flip_margin with P(LOC | no flip) >= advantage_risk_floor,
+held on consecutive fresh risk samples for decision_hold_s, while armed (same arming on P(LOC | no flip));
+elsewhere (INVERTED, the rule of DEGRADED) and for a risk stream without P(LOC | flip now) the hit is the
+paper one. A hit in NOMINAL flips to inverted (eta = -1) when flipping is enabled; a hit
 while INVERTED flips back upright (eta = +1); hits during a FLIP are absorbed. A FLIP ends (INVERTED or
 NOMINAL) once |z_b - z_bd| and |e_w| have stayed small for settle_hold_s. ``command_flip`` starts either
 flip explicitly once the risk has stayed below risk_rearm for risk_low_hold_s.
@@ -31,6 +35,8 @@ from dataclasses import dataclass
 
 from btc_common.types import Mode
 
+from .flip_decision import ADVANTAGE, advantage_condition, debounce, held_long_enough
+from .flip_decision import probability_flip_fault as _flip_fault
 from .params import SupervisorParams
 
 # Values no flying quadrotor (or its estimator, when sane) can produce: beyond them the sample is invalid.
@@ -69,6 +75,8 @@ def risk_fault(now_s: float, risk, timeout_s: float) -> str:
         return "risk not finite"
     if not 0.0 <= risk.probability <= 1.0:
         return f"risk {risk.probability:.3f} outside [0, 1]"
+    if why := _flip_fault(risk):  # NaN = absent (a 1-output model) is fine; inf or outside [0, 1] is not
+        return why
     age = now_s - risk.stamp_s
     if age > timeout_s + _STAMP_EPS_S:
         return f"risk stale: {age * 1e3:.0f} ms > {timeout_s * 1e3:.0f} ms"
@@ -99,6 +107,8 @@ class SupervisorInput:
     tilt_rate_rad_s: float  # |dz_b/dt|
     z_error: float | None = None  # flip law |z_b - z_bd| (last tick), None if it did not run
     rate_error_rad_s: float | None = None  # flip law |e_w| (last tick)
+    risk_flip: float | None = None  # P(LOC | flip now) of a 2-output model; None: absent or no usable risk
+    risk_stamp_s: float | None = None  # stamp of the risk sample (fresh-sample test); None: each tick is one
 
 
 @dataclass(frozen=True)
@@ -112,6 +122,7 @@ class SupervisorOutput:
     failsafe_elapsed_s: float
     failsafe_eta: int  # sign of the FAILSAFE thrust (0: zero command)
     changed: bool  # reported mode changed this tick
+    risk_flip: float = math.nan  # P(LOC | flip now) of this tick's learned sample (NaN: absent or not used)
 
 
 @dataclass(frozen=True)
@@ -124,7 +135,8 @@ class Transition:
 
 _STATE_FIELDS = ("phase", "eta", "mode", "cause", "armed", "low_since", "settled_since", "failsafe_start",
                  "failsafe_eta", "valid_since", "ever_valid", "last_cos_tilt", "last_now", "pending_flip",
-                 "risk_used", "risk_from_rule", "risk_fresh_since")
+                 "risk_used", "risk_from_rule", "risk_fresh_since", "risk_flip_used", "advantage_since",
+                 "advantage_last_stamp")
 
 
 class Supervisor:
@@ -151,6 +163,9 @@ class Supervisor:
         self.risk_used = 0.0
         self.risk_from_rule = True
         self.risk_fresh_since: float | None = None  # since when the learned risk has been fresh (None: stale)
+        self.risk_flip_used = math.nan
+        self.advantage_since: float | None = None  # advantage mode: stamp of the first sample of the held run
+        self.advantage_last_stamp: float | None = None  # ... and of the last sample judged
 
     def snapshot(self) -> tuple:
         """Every field of the supervisor's state, transitions included (all immutable values)."""
@@ -181,7 +196,7 @@ class Supervisor:
     def _output(self, now_s: float, changed: bool) -> SupervisorOutput:
         elapsed = now_s - self.failsafe_start if self.mode == Mode.FAILSAFE else 0.0
         return SupervisorOutput(self.mode, self.phase, self.eta, self.cause, self.risk_used, self.risk_from_rule,
-                                elapsed, self.failsafe_eta, changed)
+                                elapsed, self.failsafe_eta, changed, self.risk_flip_used)
 
     @property
     def failsafe_latched(self) -> bool:
@@ -203,8 +218,8 @@ class Supervisor:
             if resumed is None:
                 return self._output(now, False)
             changed = resumed
-        risk, from_rule, hit = self._risk_and_hit(inp)
-        cause = self._phase_transition(inp, risk, from_rule, hit)
+        risk, from_rule, hit, why = self._risk_and_hit(inp)
+        cause = self._phase_transition(inp, risk, from_rule, hit, why)
         self.pending_flip = None
         changed = self._report_mode(now, inp.risk_fault, from_rule, cause) or changed
         return self._output(now, changed)
@@ -253,8 +268,9 @@ class Supervisor:
         return (self.mode == Mode.DEGRADED and self.risk_fresh_since is not None
                 and now - self.risk_fresh_since < self.params.risk_restore_hold_s - _STAMP_EPS_S)
 
-    def _risk_and_hit(self, inp: SupervisorInput) -> tuple[float, bool, bool]:
-        """2. Risk: learned when fresh, else the rule (the larger while restoring); (risk, from_rule, hit)."""
+    def _risk_and_hit(self, inp: SupervisorInput) -> tuple[float, bool, bool, str]:
+        """2. Risk: learned when fresh, else the rule (the larger while restoring); (risk, from_rule, hit, why):
+        ``why`` is the cause of an advantage-mode hit ('' for a paper one)."""
         prm, now = self.params, inp.now_s
         if inp.risk is None:
             self.risk_fresh_since = None
@@ -268,25 +284,51 @@ class Supervisor:
                 rule = rule_based_risk(inp.cos_tilt, inp.tilt_rate_rad_s, self.eta, prm)
                 risk, from_rule = max(risk, rule), rule > risk
         self.risk_used, self.risk_from_rule = risk, from_rule
+        self.risk_flip_used = math.nan if from_rule or inp.risk_flip is None else float(inp.risk_flip)
         if risk < prm.risk_rearm:
             self.armed = True
             if self.low_since is None:
                 self.low_since = now
         else:
             self.low_since = None
-        hit = self.armed and risk >= prm.risk_enter
+        why = ""
+        if prm.decision == ADVANTAGE and self.phase == Mode.NOMINAL and not from_rule:
+            hit, why = self._advantage_hit(inp, risk)
+        else:
+            self.advantage_since = self.advantage_last_stamp = None
+            hit = self.armed and risk >= prm.risk_enter
         if hit:
             self.armed = False
-        return risk, from_rule, hit
+        return risk, from_rule, hit, why
 
-    def _phase_transition(self, inp: SupervisorInput, risk: float, from_rule: bool, hit: bool) -> str:
+    def _advantage_hit(self, inp: SupervisorInput, p: float) -> tuple[bool, str]:
+        """2b. advantage mode in NOMINAL on a learned risk: the held advantage condition (flip_decision.py)."""
+        prm = self.params
+        if inp.risk_flip is None:  # a 1-output risk stream: the paper rule on its probability (documented)
+            self.advantage_since = self.advantage_last_stamp = None
+            hit = self.armed and p >= prm.risk_enter
+            return hit, (f"learned risk {p:.2f} >= {prm.risk_enter:.2f} (paper rule: the risk stream has no "
+                         "P(LOC | flip now))" if hit else "")
+        p_flip = float(inp.risk_flip)
+        stamp = inp.now_s if inp.risk_stamp_s is None else inp.risk_stamp_s
+        cond = advantage_condition(p, p_flip, prm.flip_margin, prm.advantage_risk_floor)
+        self.advantage_since, self.advantage_last_stamp, held = debounce(
+            self.advantage_since, self.advantage_last_stamp, stamp, cond)
+        if not (self.armed and held_long_enough(held, prm.decision_hold_s)):
+            return False, ""
+        self.advantage_since = None  # the run is used up: a later flip needs a new one (and re-arming)
+        return True, (f"learned P(LOC | no flip) {p:.2f} - P(LOC | flip now) {p_flip:.2f} = {p - p_flip:.2f} >= "
+                      f"{prm.flip_margin:.2f} for {held * 1e3:.0f} ms")
+
+    def _phase_transition(self, inp: SupervisorInput, risk: float, from_rule: bool, hit: bool, why: str) -> str:
         """3. Phase transitions (hit, commanded flip, flip settled); returns the cause ('' if none)."""
         prm = self.params
         source = "rule" if from_rule else "learned"
         if self.phase == Mode.NOMINAL:
             if hit and prm.flip_enabled:
                 self._set_phase(Mode.FLIP, -1)
-                return f"{source} risk {risk:.2f} >= {prm.risk_enter:.2f}: flip to inverted"
+                why = why or f"{source} risk {risk:.2f} >= {prm.risk_enter:.2f}"
+                return f"{why}: flip to inverted"
             if self.pending_flip == -1:
                 self._set_phase(Mode.FLIP, -1)
                 return "commanded flip to inverted"

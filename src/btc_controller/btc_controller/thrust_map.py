@@ -5,6 +5,12 @@ m p'' = T R e3 - m g e3, so U = p'' gives
 T = m sqrt(Ux^2 + Uy^2 + (Uz + g)^2),
 theta_d = atan((Ux cos psi + Uy sin psi) / (Uz + g)),
 phi_d = atan(cos(theta_d) (Ux sin psi - Uy cos psi) / (Uz + g)).
+The attitude realises the horizontal acceleration only if the collective is the commanded one. When
+more acts (the allocator raised the collective to make room for roll/pitch moments, or the rotors are
+still spinning down), the tilt is computed for the thrust that acts: sin(tilt) = |U_h| / (T_acting/m),
+i.e. Uz + g is replaced by sqrt((T_acting/m)^2 - |U_h|^2) in the angles (the collective command is not).
+Without this, braking a climb at minimum thrust (Uz + g = 2.9 m/s^2) turns a 2 m/s^2 horizontal demand
+into 34 deg of tilt at the raised collective: 5x the planned horizontal acceleration and a limit cycle.
 """
 
 from __future__ import annotations
@@ -21,12 +27,14 @@ def thrust_attitude_from_accel(
     g_m_s2: float,
     tilt_max_rad: float | None = None,
     uz_plus_g_min: float = 0.5,
+    thrust_acting_n: float | None = None,
 ) -> tuple[float, float, float]:
     """(T, phi_d, theta_d) for desired world accelerations (Ux, Uy, Uz) at yaw psi.
 
     Two guards keep the map defined: Uz + g is floored at ``uz_plus_g_min`` (an upright vehicle cannot
     pull down faster than gravity), and when ``tilt_max_rad`` is given the horizontal part is scaled so
     the thrust axis tilts at most that much (the MPC box bounds each axis, not their combination).
+    ``thrust_acting_n`` (N): the collective that acts; above T, the angles are for it (module doc).
     """
     uzg = max(uz + g_m_s2, uz_plus_g_min)
     if tilt_max_rad is not None:
@@ -37,6 +45,9 @@ def thrust_attitude_from_accel(
             ux *= scale
             uy *= scale
     thrust = mass_kg * math.sqrt(ux * ux + uy * uy + uzg * uzg)
+    if thrust_acting_n is not None and thrust_acting_n > thrust:
+        a_acting = thrust_acting_n / mass_kg
+        uzg = math.sqrt(a_acting * a_acting - ux * ux - uy * uy)
     c, s = math.cos(psi_rad), math.sin(psi_rad)
     theta_d = math.atan((ux * c + uy * s) / uzg)
     phi_d = math.atan(math.cos(theta_d) * (ux * s - uy * c) / uzg)

@@ -71,6 +71,18 @@ controller_node:
       # Uz in [f_min g - g, f_max (4 F_max / m) - g]: collective thrust bounds as fractions.
       thrust_min_fraction_of_hover: 0.3
       thrust_max_fraction_of_max: 0.7
+      # Thrust cone in the QP: |(Ux, Uy)| <= (Uz + g) tan(tilt_max) (an inscribed octagon), the horizontal
+      # acceleration a tilt-limited thrust vector gives at the planned collective (without it, a plan braking a
+      # climb at minimum thrust, Uz + g = 2.9 m/s^2, counts on up to 6.7 m/s^2 sideways that the thrust map cuts
+      # to 2). Off: on the first 400 episodes of the default sweep (with attitude_from_acting_thrust, before the
+      # attitude recovery and the raise limit existed) it traded altitude for horizontal braking after big
+      # lateral hits (3 m climbs) and mpc_adrc_uni survived 90.5 % with it against 93.2 % without.
+      thrust_tilt_coupling: false
+      # Thrust map: tilt for the collective that acts (rotor-lag model; includes the allocator raising the
+      # collective for roll/pitch room) when it exceeds the command, so the horizontal acceleration realised is
+      # the planned one. Without it, braking a climb at minimum thrust after a 20 N hit from below tilts 34 deg
+      # for 2 m/s^2 at the raised (max) collective: 5x the planned acceleration, a tilt limit cycle and a climb.
+      attitude_from_acting_thrust: true
       velocity_max_m_s: [2.0, 2.0, 1.5]
       # A solution is accepted when its KKT residual and bound violation are below this.
       kkt_tolerance: 1.0e-5
@@ -100,16 +112,44 @@ controller_node:
       # |e_R| floor beyond a 90 deg error: e_R = sin(angle) axis vanishes at 180 deg, so without it a
       # flip commanded from rest would never start.
       min_attitude_error: 0.5
+      # NOMINAL attitude recovery (eta = +1, NOMINAL's rotor range): beyond the enter tilt this law rights the
+      # vehicle instead of the Euler-angle ADRC, whose angles jump past 90 deg and whose unwrapped error asks to
+      # unwind whole turns after a tumble; MPC + ADRC restart bumplessly below the exit tilt. pi: never.
+      nominal_recovery_enter_tilt_rad: 1.4
+      nominal_recovery_exit_tilt_rad: 0.52
 
     allocation:
       # NOMINAL per-rotor thrust range [f_min_nominal_n, F_max]; FLIP/INVERTED use [-eta_rev F_max, F_max].
       f_min_nominal_n: 0.0
-      nominal_allows_reversal: false
+      # Recovery thrust on reversible rotors: NOMINAL uses [-eta_rev F_max, F_max] where the forward range cannot
+      # deliver the roll/pitch moment and the collective (a rotor reverses instead of the collective rising to
+      # make room); yaw alone never reverses a rotor. BTC and mpc_adrc_signed share it, so BTC flies exactly the
+      # signed no-flip controller until it flips; the unidirectional baselines set it false.
+      nominal_allows_reversal: true
+      # Desaturation in NOMINAL: the allocator raises the collective above the command to make room for roll/pitch
+      # moments (forward rotors cannot pull) only up to the collective acting now, so a decrease request (braking a
+      # climb at minimum thrust) never turns into a climb: beyond that the moment is scaled (or, with reversal, a
+      # rotor reverses). Beyond raise_free_tilt_rad (about the sweep's in-control tilt) righting the vehicle comes
+      # first and the collective may rise to the full range, as before.
+      nominal_raise_to_acting: true
+      raise_free_tilt_rad: 0.7
       sign_iterations: 3
 
     supervisor:
       # false: never flip (the frontend's dataset and the unidirectional baselines).
       flip_enabled: true
+      # Flip decision (btc_controller/flip_decision.py). paper: the learned risk (P(roll-over) of a
+      # 1-output model) >= risk_enter flips, re-armed below risk_rearm. advantage (a 2-output model): flip
+      # when P(LOC | no flip) - P(LOC | flip now) >= flip_margin and P(LOC | no flip) >= advantage_risk_floor
+      # on every fresh risk sample for decision_hold_s (0: one sample; a one-tick spike never flips), while
+      # armed (the same re-arm below risk_rearm). While INVERTED both modes flip back on the paper rule
+      # (on P(LOC | no flip)). A risk stream without P(LOC | flip now) in advantage mode: paper rule,
+      # with the cause saying so. flip_margin, decision_hold_s and advantage_risk_floor are placeholders
+      # until a 2-output model ships with values chosen on validation (survival under a false-flip budget).
+      decision: paper
+      flip_margin: 0.2
+      decision_hold_s: 0.02
+      advantage_risk_floor: 0.5
       risk_enter: 0.8
       risk_rearm: 0.3
       # An explicit command_flip needs the risk below risk_rearm for this long.

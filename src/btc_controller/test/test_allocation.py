@@ -152,3 +152,51 @@ def test_restoring_the_sign_pattern_repeats_a_one_iteration_mix():
     assert not np.array_equal(first.thrust_n, second.thrust_n)  # ... and the next mix starts from it
     alloc.restore(snap)
     np.testing.assert_array_equal(alloc.mix(wrench, lo, hi).thrust_n, first.thrust_n)
+
+
+# ---- NOMINAL recovery thrust: forward first, reversed rotors only where forward saturates ---------------
+
+def test_forward_first_is_the_forward_mix_wherever_that_one_delivers_the_wrench():
+    alloc, fwd = Allocator(VP), Allocator(VP)
+    for wrench in ([MG, 0.2, -0.1, 0.02], [0.6 * MG, 0.3, 0.3, 0.0], [1.5 * MG, -0.8, 0.5, -0.05]):
+        ref = fwd.mix(wrench, *NOMINAL)
+        assert ref.roll_pitch_scale == 1.0 and not ref.thrust_limited
+        out = alloc.mix_forward_first(wrench, NOMINAL[0], SIGNED[0], F_MAX)
+        np.testing.assert_array_equal(out.thrust_n, ref.thrust_n)
+        assert out.thrust_n.min() >= 0.0
+
+
+def test_forward_first_reverses_a_rotor_instead_of_raising_the_collective_for_roll_room():
+    # 0.3 of hover thrust (4.1 N) with 1.6 N m of roll: each rotor pair differs by M / (2 d), so forward-only
+    # must raise the collective to M / d = 1.6 / 0.159 = 10.1 N (a climb); the signed range keeps the
+    # commanded 4.1 N by running two rotors backwards.
+    wrench = [0.3 * MG, 1.6, 0.0, 0.0]
+    fwd = Allocator(VP).mix(wrench, *NOMINAL)
+    assert fwd.thrust_limited and fwd.wrench_achieved[0] == pytest.approx(1.6 / (VP.arm_length_m / math.sqrt(2)))
+    out = Allocator(VP).mix_forward_first(wrench, NOMINAL[0], SIGNED[0], F_MAX)
+    np.testing.assert_allclose(out.wrench_achieved, wrench, atol=1e-9)
+    assert out.thrust_n.min() < 0.0 and not out.thrust_limited
+
+
+def test_forward_first_never_reverses_a_rotor_for_yaw_alone():
+    out = Allocator(VP).mix_forward_first([MG, 0.3, 0.0, 2.0], NOMINAL[0], SIGNED[0], F_MAX)
+    assert out.thrust_n.min() >= 0.0 and out.yaw_scale < 1.0
+    np.testing.assert_allclose(out.wrench_achieved[:3], [MG, 0.3, 0.0], atol=1e-9)
+
+
+def test_forward_first_uses_reversal_only_when_the_forward_range_saturates_roll_pitch_or_thrust():
+    alloc, fwd = Allocator(VP), Allocator(VP)
+    rng = np.random.default_rng(1)
+    reversed_ticks = 0
+    for _ in range(3000):
+        wrench = np.abs(rng.normal(size=4)) * [20.0, 0.0, 0.0, 0.0] + rng.normal(size=4) * [0.0, 1.5, 1.5, 0.3]
+        out = alloc.mix_forward_first(wrench, NOMINAL[0], SIGNED[0], F_MAX)
+        assert np.all(out.thrust_n >= SIGNED[0] - 1e-12) and np.all(out.thrust_n <= F_MAX + 1e-12)
+        ref = fwd.mix(wrench, *NOMINAL)
+        forward_saturates = ref.roll_pitch_scale < 1.0 or ref.thrust_limited
+        if out.thrust_n.min() < 0.0:
+            reversed_ticks += 1
+            assert forward_saturates
+        if not forward_saturates:
+            np.testing.assert_array_equal(out.thrust_n, ref.thrust_n)
+    assert 100 < reversed_ticks < 2900  # both branches were exercised

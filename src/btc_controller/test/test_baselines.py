@@ -13,6 +13,7 @@ from btc_common.params_io import ParameterError
 from btc_common.rotations import quat_from_axis_angle, quat_to_rot
 from btc_common.types import RiskSample, Setpoint, StateEstimate
 from btc_common.vehicle import load_vehicle_params
+from btc_controller.allocation import Allocator
 from btc_controller.baselines import (
     CONTROLLER_NAMES,
     VARIANTS,
@@ -161,7 +162,7 @@ def test_variant_parameters_differ_only_where_the_variant_does():
     uni, signed, btc = unidirectional_params(CP), signed_nominal_params(CP), btc_params(CP)
     assert not uni.supervisor.flip_enabled and not uni.allocation.nominal_allows_reversal
     assert not signed.supervisor.flip_enabled and signed.allocation.nominal_allows_reversal
-    assert btc.supervisor.flip_enabled and not btc.allocation.nominal_allows_reversal
+    assert btc.supervisor.flip_enabled and btc.allocation.nominal_allows_reversal  # recovery thrust, by default
     for p in (uni, signed, btc):
         assert (p.adrc, p.mpc, p.flip) == (CP.adrc, CP.mpc, CP.flip)
     assert set(CONTROLLER_NAMES) == {"mpc_adrc_uni", "se3_uni", "mpc_adrc_signed", "btc_learned", "btc_oracle",
@@ -193,3 +194,33 @@ def test_on_a_50N_hit_the_unidirectional_core_never_reverses_and_the_signed_one_
     assert uni_cmds.min() >= 0.0
     assert sig_cmds.min() < -100.0  # the signed range is used to fight the roll
     assert all(o.mode == Mode.NOMINAL for o in uni_outs + sig_outs)
+
+
+def test_btc_in_nominal_flies_the_signed_no_flip_controller_and_reverses_only_where_forward_saturates():
+    # Until it flips, BTC is the signed no-flip controller (same NOMINAL law, same recovery thrust), so it
+    # cannot do worse than mpc_adrc_signed on an episode it does not flip. The 50 N hit, risk held at 0:
+    btc = build_controller("btc_rule", CP, VP, SE3)
+    requests = []
+    mix = btc.allocator.mix_forward_first
+
+    def recording(wrench, lo_fwd, lo_rev, hi, *raise_max):
+        out = mix(wrench, lo_fwd, lo_rev, hi, *raise_max)
+        requests.append((np.array(wrench, dtype=float), lo_fwd, hi, raise_max, out.thrust_n.copy()))
+        return out
+
+    btc.allocator.mix_forward_first = recording
+    hit = [EXP2.impulse(VP, start_s=1.0)]
+    p_btc, cmd_btc, outs, _ = fly(btc, 3.0, hit)
+    p_sig, cmd_sig, _, _ = fly(build_controller("mpc_adrc_signed", CP, VP, SE3), 3.0, hit)
+    assert all(o.mode == Mode.NOMINAL for o in outs)
+    np.testing.assert_array_equal(cmd_btc, cmd_sig)
+    np.testing.assert_array_equal(p_btc, p_sig)
+    forward = Allocator(VP)
+    reversed_ticks = 0
+    for wrench, lo, hi, raise_max, thrust in requests:
+        if thrust.min() < 0.0:
+            reversed_ticks += 1
+            ref = forward.mix(wrench, lo, hi, *raise_max)
+            assert ref.roll_pitch_scale < 1.0 or ref.thrust_limited
+    print(f"\n50 N hit, BTC in NOMINAL: {reversed_ticks} of {len(requests)} ticks with a reversed rotor")
+    assert reversed_ticks > 0 and cmd_btc.min() < -100.0

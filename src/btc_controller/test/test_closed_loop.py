@@ -18,6 +18,7 @@ import pytest
 from btc_common.rotations import euler_zyx_from_quat, tilt_angle_rad
 from btc_common.types import Setpoint
 from btc_common.vehicle import load_vehicle_params
+from btc_controller.baselines import unidirectional_params
 from btc_controller.controller import BtcController
 from btc_controller.params import load_controller_params
 from btc_controller.supervisor import Mode
@@ -230,9 +231,10 @@ def test_exp2_second_hit_flips_back_upright(exp2):
 
 
 def test_exp2_without_flipping_loses_control():
-    # The same 50 N hit with flipping disabled (the unidirectional baseline): the nominal loop alone
-    # cannot stop the roll-over, which is why the flip exists.
-    cp = dataclasses.replace(CP, supervisor=dataclasses.replace(CP.supervisor, flip_enabled=False))
+    # The same 50 N hit with flipping disabled and forward-only rotors (the unidirectional baseline): the
+    # nominal loop alone cannot stop the roll-over, which is why the flip exists. (With the signed range in
+    # NOMINAL, the default recovery thrust, the same hit peaks below 90 deg: see test_baselines.)
+    cp = unidirectional_params(CP)
     f = fly(7.0, [EXP2.impulse(VP)], risk=RiskSchedule(lambda t: 1.0 if t >= 5.0 else 0.0), cp=cp)
     print(f"\nExp 2 without flip: LOC at {f.plant.outcome.loc_time_s} s ({f.plant.outcome.loc_reason}), "
           f"peak tilt {math.degrees(f.plant.outcome.peak_tilt_rad):.0f} deg")

@@ -149,3 +149,30 @@ def test_restoring_the_warm_start_puts_back_the_plan_and_repeats_the_solves_bit_
     for now, then in zip(mpc.snapshot(), snap, strict=True):
         np.testing.assert_array_equal(now, then)
     np.testing.assert_array_equal([mpc.solve(*args).u for args in path[4:]], straight)
+
+
+def test_thrust_cone_option_keeps_every_planned_step_inside_the_tilt_cone_and_stays_feasible():
+    # Braking a climb after an oblique hit: without the cone the plan asks for the box corner (6.7, -6.7)
+    # sideways at minimum thrust, where a 0.6 rad tilt gives only (Uz + g) tan(0.6) = 2.0 m/s^2.
+    off, on = make_mpc(thrust_tilt_coupling=False), make_mpc(thrust_tilt_coupling=True)
+    args = ([0.2, 0.0, 1.3], [4.8, -2.9, 4.9], [0.0, 0.0, 1.0])
+    u_off = off.solve(*args).u
+    assert math.hypot(u_off[0], u_off[1]) > 3.0 * (u_off[2] + G) * math.tan(CP.mpc.tilt_max_rad)
+    res = on.solve(*args)
+    assert res.ok, res.status
+    plan = on._z[: 3 * on.n].reshape(3, on.n)
+    np.testing.assert_array_less(np.hypot(plan[0], plan[1]),
+                                 (plan[2] + G) * math.tan(CP.mpc.tilt_max_rad) + 1e-6)
+    # all three axes over their velocity limit at once: the relaxed bounds brake at a fraction that fits the cone
+    assert on.solve([0.0, 0.0, 2.0], [5.0, 5.0, 4.0], [0.0, 0.0, 2.0]).ok
+
+
+def test_cone_braking_fraction_hand_computed():
+    from btc_controller.mpc import OCTAGON_COS, cone_braking_fraction
+
+    kappa = math.tan(0.6) * OCTAGON_COS  # 0.632
+    assert cone_braking_fraction(np.array([0.0, 0.0, -6.87]), G, kappa) == 1.0  # z alone always fits
+    # x braking at 6.71 with z braking at -6.87: beta (6.71 + 6.87 kappa) = 9.81 kappa -> beta = 6.20 / 11.05
+    beta = cone_braking_fraction(np.array([6.71, 0.0, -6.87]), G, kappa)
+    assert beta == pytest.approx(G * kappa / (6.71 + 6.87 * kappa))
+    assert beta == pytest.approx(0.5610, abs=1e-4)

@@ -175,8 +175,10 @@ def test_row_k_is_the_state_at_t_k_and_the_command_that_answers_it():
 
 def test_stop_at_crash_ends_before_the_controller_and_answer_final_answers_the_last_state():
     plant = Plant(VP)
-    no_flip = dataclasses.replace(CP, supervisor=dataclasses.replace(CP.supervisor, flip_enabled=False))
+    from btc_controller.baselines import unidirectional_params  # forward-only, no flip: Exp 2 loses control
     from btc_controller.controller import BtcController
+
+    no_flip = unidirectional_params(CP)
 
     ctl = BtcController(no_flip, VP)
     # Stopped at loss of control, answering the last state (the data generator's rows).

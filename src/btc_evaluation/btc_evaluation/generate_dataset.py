@@ -134,8 +134,11 @@ def sample_episode(gp: GeneratorParams, vp: VehicleParams, base_seed: int, episo
 
 
 def flipping_disabled(cp):
-    """The controller parameters with the supervisor's flipping switched off (a hard hit really loses control)."""
-    return replace(cp, supervisor=replace(cp.supervisor, flip_enabled=False))
+    """The paper-mode data set's controller: flipping off and NOMINAL forward-only (btc_controller.baselines
+    unidirectional_params), so a hard hit really loses control; the paper's roll-over label is about it."""
+    from btc_controller.baselines import unidirectional_params
+
+    return unidirectional_params(cp)
 
 
 def run_episode(spec: EpisodeSpec, plant: Plant, controller) -> tuple[dict[str, np.ndarray], dict]:

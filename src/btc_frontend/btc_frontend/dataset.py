@@ -13,6 +13,13 @@ generator's shards ``shard_NNNNN.npz``, read in name order). Keys:
 - ``episode_offsets`` int64 (E + 1,): episode e owns ticks offsets[e]:offsets[e+1].
 - Per episode (E,) metadata, ``meta_<name>``: see :data:`META_FIELDS` (impulse parameters, outcome,
   time of loss of control; NaN / '' where not applicable).
+- Optional, all four or none (:data:`DECISION_FIELDS`): the flip decision's labels, per tick, for the window
+  whose newest row is that tick (a 2-output model, train_decision.py): ``y_no_flip`` and ``y_flip`` float32
+  (N,) in [0, 1], loss of control (1) or not (0) if the vehicle does not flip / flips now (soft labels
+  allowed), and ``mask_no_flip``, ``mask_flip`` bool (N,): which of them is known (a masked-out label is
+  ignored whatever its value, NaN included). Counterfactual branches (btc_evaluation.counterfactual) give
+  them: labels.decision_columns puts the branch at tick k on row k - 1 (the risk of row k - 1 is what the
+  controller reads at tick k).
 
 An episode ends at the tick where loss of control is first seen (later windows are excluded from
 training anyway) or at its planned duration.
@@ -58,6 +65,7 @@ META_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "max_altitude_loss_m": (np.float64, ()),
 }
 SPLITS = ("train", "val", "test")
+DECISION_FIELDS = {"y_no_flip": np.float32, "y_flip": np.float32, "mask_no_flip": np.bool_, "mask_flip": np.bool_}
 
 
 class DatasetFormatError(ValueError):
@@ -80,6 +88,10 @@ class EpisodeSet:
     @property
     def n_ticks(self) -> int:
         return int(self.offsets[-1])
+
+    @property
+    def has_decision_labels(self) -> bool:
+        return all(k in self.ticks for k in DECISION_FIELDS)
 
     def episode_slice(self, e: int) -> slice:
         return slice(int(self.offsets[e]), int(self.offsets[e + 1]))
@@ -120,6 +132,10 @@ class EpisodeSet:
         if not sets:
             raise DatasetFormatError("no episodes")
         ticks = {k: np.concatenate([s.ticks[k] for s in sets]) for k in TICK_FIELDS}
+        if any(s.has_decision_labels for s in sets):  # a set without them: every label unknown (masked out)
+            for k, dtype in DECISION_FIELDS.items():
+                ticks[k] = np.concatenate([s.ticks[k] if s.has_decision_labels else
+                                           np.zeros(s.n_ticks, dtype) for s in sets]).astype(dtype)
         offsets = [np.zeros(1, dtype=np.int64)]
         base = 0
         for s in sets:
@@ -149,6 +165,9 @@ def save_episodes(path: str | Path, episodes: EpisodeSet) -> None:
               "episode_offsets": episodes.offsets.astype(np.int64)}
     for k, dtype in TICK_FIELDS.items():
         arrays[k] = episodes.ticks[k].astype(dtype)
+    if episodes.has_decision_labels:
+        for k, dtype in DECISION_FIELDS.items():
+            arrays[k] = episodes.ticks[k].astype(dtype)
     for k, (dtype, _) in META_FIELDS.items():
         v = episodes.meta[k]
         arrays["meta_" + k] = v.astype("U32") if dtype is np.str_ else v.astype(dtype)
@@ -170,6 +189,10 @@ def load_episode_file(path: str | Path) -> EpisodeSet:
         if missing:
             raise DatasetFormatError(f"{path}: missing arrays {missing}")
         ticks = {k: z[k] for k in TICK_FIELDS}
+        present = [k for k in DECISION_FIELDS if k in z]
+        if present and len(present) != len(DECISION_FIELDS):
+            raise DatasetFormatError(f"{path}: decision labels need all of {list(DECISION_FIELDS)}, has {present}")
+        ticks.update({k: z[k].astype(dtype) for k, dtype in DECISION_FIELDS.items() if present})
         offsets = z["episode_offsets"].astype(np.int64)
         meta = {k: z["meta_" + k] for k in META_FIELDS}
         config_json = str(z["config_json"])
@@ -269,6 +292,55 @@ def build_windows(eps: EpisodeSet, episodes: np.ndarray, window_steps: int, stri
         rows=np.concatenate(rows) if rows else np.zeros((0, N_CHANNELS)),
         newest=cat(newest, np.int64), episode=cat(episode, np.int64), t_end_s=cat(t_end, np.float64),
         label=cat(label, np.int8), window_steps=window_steps, stride=stride)
+
+
+@dataclass
+class DecisionWindowSet(WindowSet):
+    """Full windows with flip-decision labels: ``label`` float32 (n, 2) = (y_no_flip, y_flip), ``mask`` bool
+    (n, 2) = which are known (masked-out labels are 0 here). Only windows with at least one known label."""
+
+    mask: np.ndarray = None
+
+    def known(self, head: int) -> np.ndarray:
+        """Indices of the windows whose label of ``head`` (0: no flip, 1: flip now) is known."""
+        return np.flatnonzero(self.mask[:, head])
+
+
+def build_decision_windows(eps: EpisodeSet, episodes: np.ndarray, window_steps: int,
+                           stride: int) -> DecisionWindowSet:
+    """The full windows of ``episodes`` whose newest row carries a known decision label (module docstring)."""
+    if not eps.has_decision_labels:
+        raise DatasetFormatError(f"no decision labels ({', '.join(DECISION_FIELDS)}) in this data set: a 2-output "
+                                 "model trains on counterfactual labels")
+    rows, newest, episode, t_end, label, mask = [], [], [], [], [], []
+    base = 0
+    first = first_full_row(window_steps, stride)
+    for e in np.asarray(episodes, dtype=int):
+        s = eps.episode_slice(e)
+        r = eps.rows(e)
+        m = np.stack([eps.ticks["mask_no_flip"][s], eps.ticks["mask_flip"][s]], axis=1).astype(bool)
+        y = np.stack([eps.ticks["y_no_flip"][s], eps.ticks["y_flip"][s]], axis=1).astype(np.float32)
+        m[:first] = False
+        if np.any(m & ~((y >= 0) & (y <= 1))):
+            raise DatasetFormatError(
+                f"episode {int(eps.meta['episode_id'][e])}: known decision labels must be in [0, 1]")
+        k = np.flatnonzero(m.any(axis=1))
+        rows.append(r)
+        newest.append(base + k)
+        episode.append(np.full(len(k), e))
+        t_end.append(eps.times(e)[k])
+        label.append(np.where(m[k], y[k], 0.0).astype(np.float32))
+        mask.append(m[k])
+        base += len(r)
+
+    def cat(a, dt, shape=(0,)):
+        return np.concatenate(a).astype(dt) if a else np.zeros(shape, dt)
+
+    return DecisionWindowSet(
+        rows=np.concatenate(rows) if rows else np.zeros((0, N_CHANNELS)),
+        newest=cat(newest, np.int64), episode=cat(episode, np.int64), t_end_s=cat(t_end, np.float64),
+        label=cat(label, np.float32, (0, 2)), window_steps=window_steps, stride=stride,
+        mask=cat(mask, bool, (0, 2)))
 
 
 def describe(eps: EpisodeSet) -> dict:

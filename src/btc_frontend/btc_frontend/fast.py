@@ -19,11 +19,17 @@ Runtime 1..8), OMP/MKL thread variables, the import order (rclpy, onnxruntime, t
 the rounding mode (directed rounding gives 3..5e-6), malloc perturbation, torch's fp32-precision switches
 (tf32 is a no-op on this CPU). test_risk_node, which holds the node's ONNX Runtime outputs to 1e-5 of torch's,
 never needed loosening, which points at the eager side; a float64 reference takes it out of the check.
+
+Outputs: a 1-output model gives one probability per window (P(roll-over)); a 2-output model two,
+[P(LOC | no flip), P(LOC | flip now)] (models.py). :meth:`FastRiskPredictor.__call__` returns the first
+(what RiskEstimate.probability carries either way), :meth:`FastRiskPredictor.predict` both (the second NaN
+for a 1-output model); the start-up check covers every output.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 
 import numpy as np
 import onnxruntime as ort
@@ -36,7 +42,7 @@ MATCH_TOLERANCE = 1e-5  # the fast path against the file's weights on probe wind
 
 
 class FastRiskPredictor:
-    """Probability of loss of control of raw feature windows (W, 9) or (n, W, 9), via ONNX Runtime."""
+    """Probabilities of loss of control of raw feature windows (W, 9) or (n, W, 9), via ONNX Runtime."""
 
     def __init__(self, loaded: LoadedModel, threads: int = 1, verify: bool = True):
         opts = ort.SessionOptions()
@@ -51,6 +57,7 @@ class FastRiskPredictor:
             raise ModelFileError(f"{loaded.path}: ONNX graph does not load: {exc}") from exc
         self.loaded = loaded
         self.window_steps = loaded.config.window_steps
+        self.outputs = loaded.config.outputs
         self._input = self.session.get_inputs()[0].name
         if verify:
             err = self.max_difference_to_reference()
@@ -60,6 +67,7 @@ class FastRiskPredictor:
             self.startup_difference = err
 
     def logit_and_probability(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Calibrated logits and probabilities: (n,) each for a 1-output model, (n, 2) for a 2-output one."""
         x = np.ascontiguousarray(windows, dtype=np.float32)
         if x.ndim == 2:
             x = x[None]
@@ -72,8 +80,13 @@ class FastRiskPredictor:
         return self.logit_and_probability(windows)[1]
 
     def __call__(self, window: np.ndarray) -> float:
-        """Probability of one window (W, 9)."""
-        return float(self.logit_and_probability(window)[1][0])
+        """The first probability of one window (W, 9): P(roll-over), or P(LOC | no flip) of a 2-output model."""
+        return float(self.logit_and_probability(window)[1].reshape(-1)[0])
+
+    def predict(self, window: np.ndarray) -> tuple[float, float]:
+        """(probability, probability_flip) of one window (W, 9); probability_flip is NaN for a 1-output model."""
+        p = self.logit_and_probability(window)[1].reshape(-1)
+        return float(p[0]), (float(p[1]) if self.outputs == 2 else math.nan)
 
     def max_difference_to_reference(self, n_probe: int = 16, seed: int = 0) -> float:
         """Largest fast-vs-exact difference over probe windows spread around the model's normalisation.

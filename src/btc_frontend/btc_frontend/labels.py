@@ -58,3 +58,25 @@ def alarm_events(probability: np.ndarray, enter: float, rearm: float) -> int:
         elif not armed and p < rearm:
             armed = True
     return count
+
+
+def decision_columns(n_ticks: int, branch_ticks, survive_no_flip, survive_flip_now,
+                     survive_no_flip_known=None, survive_flip_known=None) -> dict[str, np.ndarray]:
+    """The episode file's decision-label arrays (dataset.DECISION_FIELDS) of one episode of ``n_ticks`` rows.
+
+    Counterfactual branches (btc_evaluation.counterfactual.training_labels) at ticks k: the controller decides
+    at tick k on the risk of the window ending at row k - 1 (tick contract), so branch k labels row k - 1:
+    ``y_no_flip = 1 - survive_no_flip``, ``y_flip = 1 - survive_flip_now`` (loss of control = did not survive).
+    ``*_known`` (bool per branch, default all known) mask a label out; rows without a branch are unknown.
+    """
+    k = np.asarray(branch_ticks, dtype=np.int64)
+    if np.any(k < 1) or np.any(k > n_ticks):
+        raise ValueError(f"branch ticks must be in [1, {n_ticks}] (row k - 1 must exist)")
+    out = {"y_no_flip": np.zeros(n_ticks, np.float32), "y_flip": np.zeros(n_ticks, np.float32),
+           "mask_no_flip": np.zeros(n_ticks, bool), "mask_flip": np.zeros(n_ticks, bool)}
+    for name, survived, known in (("no_flip", survive_no_flip, survive_no_flip_known),
+                                  ("flip", survive_flip_now, survive_flip_known)):
+        known = np.ones(len(k), bool) if known is None else np.asarray(known, bool)
+        out[f"y_{name}"][k - 1] = 1.0 - np.asarray(survived, dtype=np.float32)
+        out[f"mask_{name}"][k - 1] = known
+    return out

@@ -6,11 +6,16 @@ loads without the training code and cannot run code). Keys:
 
 - ``format`` (str), ``version`` (int);
 - ``config``: :class:`btc_frontend.models.ModelConfig` as a dict (architecture, window_steps, stride,
-  sizes, label horizon, the 9 channel names);
+  sizes, label horizon, the 9 channel names, ``outputs``: 1 = P(roll-over), 2 = [P(LOC | no flip),
+  P(LOC | flip now)]). ``outputs`` was added within version 1: a file without it (the shipped
+  models/*.pt) is a 1-output model and loads as before, bit for bit; code older than the key refuses a
+  file that has it (unknown config key), which is the right answer for a 2-output file;
 - ``state_dict``: the module's tensors, including the buffers ``feature_mean``/``feature_std`` (fitted on
-  the training split only), ``prior_offset`` and ``temperature`` (calibration fitted on validation);
+  the training split only), ``prior_offset`` and ``temperature`` (calibration fitted on validation;
+  scalars for 1 output, one per head for 2);
 - ``onnx``: the same model exported to ONNX (input ``window`` (batch, W, 9) float32 of raw features,
-  outputs ``logit`` and ``probability`` (batch,)), the risk node's fast path (fast.py);
+  outputs ``logit`` and ``probability``: (batch,) for 1 output, (batch, 2) for 2), the risk node's fast
+  path (fast.py);
 - ``info``: JSON text (how it was trained: command, seed, data set, per-epoch history, metrics).
 """
 
@@ -49,9 +54,13 @@ class LoadedModel:
     def name(self) -> str:
         return f"{self.config.architecture} v{MODEL_VERSION} ({self.path.name})"
 
+    @property
+    def outputs(self) -> int:
+        return self.config.outputs
+
 
 class _ProbabilityGraph(nn.Module):
-    """What the ONNX graph computes: calibrated logit and probability of raw feature windows."""
+    """What the ONNX graph computes: calibrated logits and probabilities of raw feature windows."""
 
     def __init__(self, model: RiskModel):
         super().__init__()
@@ -127,7 +136,7 @@ def load_model_file(path: str | Path) -> LoadedModel:
 
 
 def reference_probability(loaded: LoadedModel, windows) -> torch.Tensor:
-    """Eager torch probabilities of raw feature windows (n, W, 9) (the reference for the fast path)."""
+    """Eager torch probabilities of raw feature windows (n, W, 9): (n,) or (n, 2) (the fast path's reference)."""
     x = torch.as_tensor(windows, dtype=torch.float32)
     if x.ndim == 2:
         x = x.unsqueeze(0)

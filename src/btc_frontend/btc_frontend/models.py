@@ -1,7 +1,12 @@
 """Risk models (torch; no rclpy): the paper's GRU + temporal attention, and the CNN-LSTM-attention baseline.
 
-Both map a window (batch, W, 9) of raw features (features.window_features) to a logit of loss of control
-within the horizon. The train-set standardisation (mean/std per channel) and the calibration (a prior
+Both map a window (batch, W, 9) of raw features (features.window_features) to logits of loss of control.
+``outputs`` (ModelConfig) says which:
+- 1 (the paper's frontend): one logit (batch,), P(roll-over) = P(LOC within the horizon after the window end);
+- 2 (the flip decision, DESIGN.md section 5): two logits (batch, 2), two independent sigmoids:
+  [P(LOC | no flip), P(LOC | flip now)] (counterfactual labels, train_decision.py), each head calibrated
+  on its own (prior_offset and temperature are then 2-vectors).
+The train-set standardisation (mean/std per channel) and the calibration (a prior
 correction and a temperature, train.py) are buffers of the module, so a model file carries everything
 needed to go from features to a probability, and the exported ONNX graph does the same arithmetic.
 
@@ -11,8 +16,8 @@ needed to go from features to a probability, and the exported ONNX graph does th
     CNN-LSTM: h_1..h_W' = LSTM(maxpool(relu(conv1d(z))))   (reference [11] of the paper)
     attention (one head, additive, queried by the newest state h_W):
               e_t = v^T tanh(W_h h_t + W_q h_W),  a = softmax(e),  c = sum_t a_t h_t
-    raw logit = w^T [c; h_W] + b
-    calibrated logit = (raw logit - prior_offset) / temperature,  p = sigmoid(calibrated logit)
+    raw logit = W [c; h_W] + b                       (W: outputs x 2H)
+    calibrated logit = (raw logit - prior_offset) / temperature,  p = sigmoid(calibrated logit)   (per head)
 """
 
 from __future__ import annotations
@@ -25,6 +30,10 @@ from torch import nn
 from .features import CHANNELS, N_CHANNELS
 
 ARCHITECTURES = ("gru_attention", "cnn_lstm_attention")
+OUTPUTS = (1, 2)
+OUTPUT_NAMES = {1: ("p_rollover",), 2: ("p_loc_no_flip", "p_loc_flip_now")}
+# Config keys added after files were first written, with the value an older file means by leaving them out.
+_ADDED_KEYS = {"outputs": 1}
 
 
 @dataclass(frozen=True)
@@ -43,6 +52,7 @@ class ModelConfig:
     input_squash: str = "asinh"  # "asinh" or "none", applied to the standardised input
     n_channels: int = N_CHANNELS
     channels: tuple[str, ...] = CHANNELS
+    outputs: int = 1  # 1: P(roll-over); 2: [P(LOC | no flip), P(LOC | flip now)]
 
     def __post_init__(self):
         if self.architecture not in ARCHITECTURES:
@@ -53,6 +63,8 @@ class ModelConfig:
             raise ValueError(f"input_squash must be 'asinh' or 'none', got {self.input_squash!r}")
         if self.window_steps < 2 or self.stride < 1:
             raise ValueError("window_steps must be >= 2 and stride >= 1")
+        if self.outputs not in OUTPUTS:
+            raise ValueError(f"outputs must be one of {OUTPUTS}, got {self.outputs!r}")
         object.__setattr__(self, "channels", tuple(self.channels))
 
     @property
@@ -66,8 +78,10 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
-        """Strict: every field must be present (a file must never pick up a default it was not trained with)."""
+        """Strict: every field must be present (a file must never pick up a default it was not trained with),
+        except the keys added later (``outputs``): a file written before them means what they default to."""
         names = [f.name for f in fields(cls)]
+        d = {**_ADDED_KEYS, **d}
         missing, unknown = sorted(set(names) - set(d)), sorted(set(d) - set(names))
         if missing or unknown:
             raise ValueError(f"model config keys: missing {missing}, unknown {unknown}")
@@ -107,25 +121,27 @@ class RiskModel(nn.Module):
         self.cfg = cfg
         self.register_buffer("feature_mean", torch.zeros(N_CHANNELS))
         self.register_buffer("feature_std", torch.ones(N_CHANNELS))
-        self.register_buffer("prior_offset", torch.zeros(()))
-        self.register_buffer("temperature", torch.ones(()))
+        shape = () if cfg.outputs == 1 else (cfg.outputs,)  # a 1-output file holds scalars
+        self.register_buffer("prior_offset", torch.zeros(shape))
+        self.register_buffer("temperature", torch.ones(shape))
         self.attention = TemporalAttention(cfg.hidden_size, cfg.attention_size)
-        self.head = nn.Linear(2 * cfg.hidden_size, 1)
+        self.head = nn.Linear(2 * cfg.hidden_size, cfg.outputs)
 
     def encode(self, z: torch.Tensor) -> torch.Tensor:  # (B, W, 9) standardised -> (B, T, H)
         raise NotImplementedError
 
     def raw_logit(self, x: torch.Tensor) -> torch.Tensor:
-        """Uncalibrated logit (B,) of raw feature windows x (B, W, 9): what training optimises."""
+        """Uncalibrated logits of raw feature windows x (B, W, 9): (B,) for 1 output, (B, 2) for 2 (training's)."""
         z = (x - self.feature_mean) / self.feature_std
         if self.cfg.input_squash == "asinh":
             z = asinh(z)
         h = self.encode(z)
         context, _ = self.attention(h)
-        return self.head(torch.cat([context, h[:, -1, :]], dim=-1)).squeeze(-1)
+        out = self.head(torch.cat([context, h[:, -1, :]], dim=-1))
+        return out.squeeze(-1) if self.cfg.outputs == 1 else out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Calibrated logit (B,)."""
+        """Calibrated logits, (B,) or (B, 2)."""
         return (self.raw_logit(x) - self.prior_offset) / self.temperature
 
     def probability(self, x: torch.Tensor) -> torch.Tensor:
@@ -135,11 +151,14 @@ class RiskModel(nn.Module):
         self.feature_mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
         self.feature_std.copy_(torch.as_tensor(std, dtype=torch.float32))
 
-    def set_calibration(self, prior_offset: float, temperature: float) -> None:
-        if not temperature > 0:
+    def set_calibration(self, prior_offset, temperature) -> None:
+        """Scalars (broadcast to every head) or one value per head."""
+        offset = torch.as_tensor(prior_offset, dtype=torch.float32).expand(self.prior_offset.shape)
+        temp = torch.as_tensor(temperature, dtype=torch.float32).expand(self.temperature.shape)
+        if not bool(torch.all(temp > 0)):
             raise ValueError(f"temperature must be > 0, got {temperature}")
-        self.prior_offset.fill_(float(prior_offset))
-        self.temperature.fill_(float(temperature))
+        self.prior_offset.copy_(offset)
+        self.temperature.copy_(temp)
 
 
 class GruAttention(RiskModel):

@@ -24,6 +24,7 @@ from .models import ARCHITECTURES
 PACKAGE = "btc_frontend"
 ONE = DIMENSIONLESS
 INPUT_SQUASHES = ("asinh", "none")
+CALIBRATIONS = ("temperature", "platt")
 
 
 @params_dataclass
@@ -58,6 +59,10 @@ class TrainParams:
     """Defaults of the training command line (btc_frontend.train)."""
 
     architecture: str = param("model architecture", choices=ARCHITECTURES)
+    outputs: int = param("1: P(roll-over) on LOC-within-horizon labels (train.py); 2: P(LOC | no flip), P(LOC | "
+                         "flip now) on counterfactual decision labels (train_decision.py)", ONE, ge=1, le=2)
+    calibration: str = param("per-head calibration fitted on validation: temperature (1 output: after the prior "
+                             "offset) or platt (affine, 2 outputs only)", choices=CALIBRATIONS)
     window_steps: int = param("samples per input window", ONE, ge=2)
     stride: int = param("sample stride of the window (1 = 10 ms)", ONE, ge=1)
     horizon_s: float = param("label: loss of control within this time after the window end", "s", gt=0)
@@ -86,6 +91,8 @@ class TrainParams:
 
     def __post_init__(self):
         require(abs(sum(self.split_fractions) - 1) < 1e-9, "split_fractions", "must be >= 0 and sum to 1")
+        require(self.outputs == 2 or self.calibration == "temperature", "calibration",
+                "platt is for outputs = 2 (1 output keeps the prior offset + temperature recipe)")
 
 
 def config_path() -> Path:

@@ -3,7 +3,9 @@
 Subscribes odom (nav_msgs/Odometry) and controller_state (btc_msgs/ControllerState, whose
 header.stamp is the odometry stamp it answered; disturbance_x/y/z and eta are read), pairs them by exact
 stamp, keeps the causal window and publishes risk (btc_msgs/RiskEstimate, header.stamp = the
-newest sample's stamp t_k) for every paired tick once the window is full.
+newest sample's stamp t_k) for every paired tick once the window is full: ``probability`` (P(roll-over) of a
+1-output model, P(LOC | no flip) of a 2-output one) and ``probability_flip`` (P(LOC | flip now) of a
+2-output model, NaN for a 1-output one).
 Both inputs pass the stamp policy first (btc_common.stamp_policy): a stamp more than
 ``future_tolerance_s`` ahead of the node clock, not finite or out of order is dropped with its reason
 (logged, throttled) and the window is kept (a dropped sample is a gap, bridged if short). Invalid values
@@ -76,7 +78,7 @@ class RiskNode(Node):
         self.odom_gate = StampGate("odometry", self.p.future_tolerance_s)
         self.ctrl_gate = StampGate("controller state", self.p.future_tolerance_s)
         self.clock_watch = ClockWatch()
-        self.model_name = f"{cfg.architecture} v{MODEL_VERSION}"
+        self.model_name = f"{cfg.architecture} v{MODEL_VERSION}" + (", 2 outputs" if cfg.outputs == 2 else "")
         self.window_length_s = float(cfg.window_length_s)
         self.window_samples = int(cfg.window_steps)
         self.published = 0
@@ -92,8 +94,9 @@ class RiskNode(Node):
         self.create_subscription(ControllerState, "controller_state", self.on_state, in_qos)
         self.pub = self.create_publisher(RiskEstimate, "risk", status_qos())
         self.get_logger().info(
-            f"risk model {path} ({cfg.architecture}, {cfg.window_steps} samples x {cfg.stride * 10} ms, "
-            f"horizon {cfg.horizon_s:.2f} s); publishing {self.pub.topic_name} once the window is full")
+            f"risk model {path} ({cfg.architecture}, {cfg.outputs} output(s), {cfg.window_steps} samples x "
+            f"{cfg.stride * 10} ms, horizon {cfg.horizon_s:.2f} s); publishing {self.pub.topic_name} once the "
+            "window is full")
         # torch, onnxruntime and rclpy leave ~180k tracked objects: a full (gen 2) collection of them took
         # 65 ms idle and > 100 ms under load, every few seconds, and the risk went stale (DEGRADED). They
         # live as long as the node: move them out of the collector's way (later garbage is still collected).
@@ -152,6 +155,7 @@ class RiskNode(Node):
         out.header.stamp.sec, out.header.stamp.nanosec = divmod(result.stamp_ns, 1_000_000_000)
         out.header.frame_id = self.p.frame_id
         out.probability = float(result.probability)
+        out.probability_flip = float(result.probability_flip)  # NaN for a 1-output model (absent)
         out.model_name = self.model_name
         out.window_length_s = self.window_length_s
         out.window_samples = self.window_samples

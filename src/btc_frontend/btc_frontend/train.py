@@ -2,6 +2,10 @@
 
     train --data data/frontend/v1 --out src/btc_frontend/models/gru_attention.pt
     train --data data/frontend/v1 --architecture cnn_lstm_attention --out src/btc_frontend/models/cnn_lstm_attention.pt
+    train --data DECISION_DATA --outputs 2 --out src/btc_frontend/models/gru_decision.pt   (train_decision.py)
+
+``outputs`` 1 (default) is the recipe below; 2 trains the flip decision's two heads on counterfactual
+labels (btc_frontend.train_decision).
 
 Recipe (defaults in config/btc_frontend.yaml, section ``train``):
 - split by episode (dataset.split_of: a fixed function of the episode id), windows labelled by labels.py;
@@ -57,7 +61,8 @@ def set_determinism(seed: int, threads: int) -> None:
 def model_config(p: TrainParams) -> ModelConfig:
     return ModelConfig(architecture=p.architecture, window_steps=p.window_steps, stride=p.stride,
                        hidden_size=p.hidden_size, attention_size=p.attention_size, conv_channels=p.conv_channels,
-                       conv_kernel=p.conv_kernel, pool=p.pool, horizon_s=p.horizon_s, input_squash=p.input_squash)
+                       conv_kernel=p.conv_kernel, pool=p.pool, horizon_s=p.horizon_s, input_squash=p.input_squash,
+                       outputs=p.outputs)
 
 
 def raw_logits(model: RiskModel, ws: WindowSet, sel: np.ndarray, batch: int = EVAL_BATCH) -> np.ndarray:
@@ -111,6 +116,10 @@ def fit_temperature(logit: np.ndarray, y: np.ndarray, weight: np.ndarray) -> flo
 
 def train(data: str | Path, out: str | Path, p: TrainParams, quiet: bool = False, command: str = "") -> dict:
     """Train, calibrate and save a model; returns the info dict stored in the model file."""
+    if p.outputs == 2:
+        from .train_decision import train_decision
+
+        return train_decision(data, out, p, quiet=quiet, command=command)
     t_start = time.time()
     set_determinism(p.seed, p.threads)
     rng = np.random.default_rng(p.seed)
@@ -213,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", required=True, help="model file to write (e.g. src/btc_frontend/models/gru_attention.pt)")
     ap.add_argument("--config", default=None, help="btc_frontend.yaml to read the 'train' section from")
     ap.add_argument("--architecture", choices=("gru_attention", "cnn_lstm_attention"), help="override")
+    ap.add_argument("--outputs", type=int, choices=(1, 2), help="override outputs (2: the flip decision's heads)")
     ap.add_argument("--seed", type=int, help="override the seed")
     ap.add_argument("--max-epochs", type=int, help="override max_epochs")
     ap.add_argument("--window-steps", type=int, help="override window_steps (20 with --stride 5: 50 ms variant)")
@@ -228,7 +238,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     p = load_train_params(args.config)
-    overrides = {k: v for k, v in {"architecture": args.architecture, "seed": args.seed, "max_epochs": args.max_epochs,
+    overrides = {k: v for k, v in {"architecture": args.architecture, "outputs": args.outputs, "seed": args.seed,
+                                   "max_epochs": args.max_epochs,
                                    "window_steps": args.window_steps, "stride": args.stride,
                                    "threads": args.threads}.items() if v is not None}
     for item in args.set:

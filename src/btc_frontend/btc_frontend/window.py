@@ -27,10 +27,15 @@ Rejected input (logged by the node with the reason returned here), and what happ
   followed by a jump. Gap-free streams never reach this code: their features are unchanged;
 - a longer gap: the window restarts at the new row.
 Nothing is produced until the window is full again (warm-up: W samples at the model's stride).
+
+Predictor: a callable window (W, 9) -> probability (float). One that also has ``predict(window) ->
+(probability, probability_flip)`` (fast.FastRiskPredictor) delivers both numbers of a 2-output model
+(P(LOC | no flip), P(LOC | flip now)); otherwise probability_flip is NaN (absent), as for a 1-output model.
 """
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -81,11 +86,12 @@ class CtrlState:
 class StepResult:
     """What one input message produced: a probability for stamp_ns (or None) and why input was refused."""
 
-    probability: float | None = None
+    probability: float | None = None  # P(roll-over) (1-output model) or P(LOC | no flip) (2-output model)
     stamp_ns: int | None = None
     reason: str | None = None  # set when input was rejected, the window restarted or a gap was bridged
     restarted: bool = False
     bridged: int = 0  # rows interpolated into the window by this message (a short gap)
+    probability_flip: float = math.nan  # P(LOC | flip now) of a 2-output model; NaN: absent
 
 
 def odom_problem(m: Odom, envelope: InputEnvelope = DEFAULT_ENVELOPE) -> str | None:
@@ -195,6 +201,19 @@ class CausalWindow:
         self.rows.extend(rows)
 
 
+def both_probabilities(predictor) -> Callable[[np.ndarray], tuple[float, float]]:
+    """window -> (probability, probability_flip): the predictor's ``predict``, else (predictor(w), NaN)."""
+    predict = getattr(predictor, "predict", None)
+    if predict is None:
+        return lambda w: (float(predictor(w)), math.nan)
+
+    def both(w: np.ndarray) -> tuple[float, float]:
+        p, p_flip = predict(w)
+        return float(p), float(p_flip)
+
+    return both
+
+
 class RiskPipeline:
     """Odometry + controller state in, probabilities out (see the module docstring)."""
 
@@ -202,6 +221,7 @@ class RiskPipeline:
                  max_gap_s: float = DEFAULT_MAX_GAP_S, max_pending: int = 32,
                  max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S, envelope: InputEnvelope = DEFAULT_ENVELOPE):
         self.predictor = predictor
+        self.predict = both_probabilities(predictor)
         self.window = CausalWindow(window_steps, stride, max_gap_s, max_bridge_gap_s)
         self.max_pending = max_pending
         self.envelope = envelope
@@ -299,21 +319,23 @@ class RiskPipeline:
             reason = f"gap of {bridged + 1} tick periods bridged: {bridged} missing row(s) interpolated"
         if not self.window.full:
             return StepResult(reason=reason, restarted=bool(reason) and not bridged, bridged=bridged)
-        return StepResult(float(self.predictor(self.window.features())), stamp, reason, bridged=bridged)
+        p, p_flip = self.predict(self.window.features())
+        return StepResult(p, stamp, reason, bridged=bridged, probability_flip=p_flip)
 
 
 def offline_risk_trace(predictor: Callable[[np.ndarray], float], window_steps: int, stride: int,
                        stamps_ns: np.ndarray, p_world_m: np.ndarray, q_wxyz: np.ndarray, d_rad_s2: np.ndarray,
                        eta: np.ndarray, max_gap_s: float = DEFAULT_MAX_GAP_S,
-                       max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S) -> list[tuple[int, float]]:
-    """(stamp, probability) the pipeline gives for a stream of ticks delivered odometry first, then state."""
+                       max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S, with_flip: bool = False) -> list[tuple]:
+    """(stamp, probability) the pipeline gives for a stream of ticks delivered odometry first, then state
+    ((stamp, probability, probability_flip) with ``with_flip``)."""
     pipe = RiskPipeline(predictor, window_steps, stride, max_gap_s, max_bridge_gap_s=max_bridge_gap_s)
     out = []
     for k in range(len(stamps_ns)):
         pipe.add_odom(Odom(int(stamps_ns[k]), np.asarray(p_world_m[k], float), np.asarray(q_wxyz[k], float)))
         r = pipe.add_ctrl(CtrlState(int(stamps_ns[k]), np.asarray(d_rad_s2[k], float), int(eta[k])))
         if r.probability is not None:
-            out.append((r.stamp_ns, r.probability))
+            out.append((r.stamp_ns, r.probability, r.probability_flip) if with_flip else (r.stamp_ns, r.probability))
     return out
 
 
@@ -325,6 +347,11 @@ class LearnedRiskSource:
     def __init__(self, predictor: Callable[[np.ndarray], float], window_steps: int, stride: int):
         self.predictor, self.window_steps, self.stride = predictor, window_steps, stride
         self.reset()
+
+    @property
+    def outputs(self) -> int:
+        """1 (P(roll-over)) or 2 (P(LOC | no flip), P(LOC | flip now)): the predictor's, 1 if it does not say."""
+        return int(getattr(self.predictor, "outputs", 1))
 
     def reset(self) -> None:
         self.pipe = RiskPipeline(self.predictor, self.window_steps, self.stride)
@@ -340,7 +367,7 @@ class LearnedRiskSource:
                                     np.asarray(estimate.q_wxyz, dtype=float)))
         r = self.pipe.add_ctrl(CtrlState(stamp, np.asarray(out.disturbance, dtype=float), int(out.eta)))
         if r.probability is not None:
-            self.last = RiskSample(r.stamp_ns / NS, r.probability)
+            self.last = RiskSample(r.stamp_ns / NS, r.probability, r.probability_flip)
 
     def snapshot(self) -> tuple:
         return self.pipe.snapshot(), self.last

@@ -29,6 +29,13 @@ risk_node:
 train:
   ros__parameters:
     architecture: gru_attention
+    # 1: P(roll-over), labels = loss of control within horizon_s (the paper's frontend, the shipped models).
+    # 2: [P(LOC | no flip), P(LOC | flip now)] on a data set with decision labels (y_no_flip, y_flip + masks,
+    # from counterfactual branching; btc_frontend/dataset.py), for supervisor.decision = advantage.
+    outputs: 1
+    # Calibration on validation, per head: temperature (1 output: after the sampling prior offset, as
+    # the shipped models) or platt (sigmoid(a z + b), 2 outputs only).
+    calibration: temperature
     # 100 samples at stride 1 (10 ms) = 1 s; the 50 ms variant is window_steps 20, stride 5.
     window_steps: 100
     stride: 1

@@ -3,7 +3,9 @@
 A recorded closed-loop episode of the committed fixture (a hit that ends in loss of control) is played
 to the node as /btc/odom + /btc/controller_state, with a NaN odometry in the middle; the probabilities on
 /btc/risk must be those of the offline reference model on the same stream, stamp by stamp, and nothing
-may be published before the window is full or while it refills after the bad sample.
+may be published before the window is full or while it refills after the bad sample. The same with a
+2-output model: both numbers (probability = P(LOC | no flip), probability_flip = P(LOC | flip now)); a
+1-output model publishes probability_flip = NaN (absent).
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from nav_msgs.msg import Odometry
 from btc_common.node_common import status_qos
 from btc_common.odometry import stamp_to_ns
 from btc_frontend.dataset import load_episodes
-from btc_frontend.model_file import load_model_file
+from btc_frontend.model_file import load_model_file, save_model_file
+from btc_frontend.models import ModelConfig, build_model
 from btc_frontend.window import NS, offline_risk_trace
 from btc_msgs.msg import ControllerState, RiskEstimate
 
@@ -46,24 +49,73 @@ def pick_stream():
             t["eta"][s].astype(int))
 
 
-def reference_predictor(loaded):
-    def predict(window: np.ndarray) -> float:
+class ReferencePredictor:
+    """Eager torch (float32) probabilities of one window: the first (call) and both (predict, NaN if 1 output)."""
+
+    def __init__(self, loaded):
+        self.model, self.outputs = loaded.model, loaded.config.outputs
+
+    def predict(self, window: np.ndarray) -> tuple[float, float]:
         with torch.inference_mode():
-            return float(loaded.model.probability(torch.from_numpy(window[None]))[0])
-    return predict
+            p = self.model.probability(torch.from_numpy(window[None]))[0].reshape(-1)
+        return float(p[0]), (float(p[1]) if self.outputs == 2 else math.nan)
+
+    def __call__(self, window: np.ndarray) -> float:
+        return self.predict(window)[0]
+
+
+def two_output_copy_of_the_shipped_model(path: Path) -> Path:
+    """The shipped GRU with a second head (half its weights, bias - 1): a 2-output file with real numbers."""
+    shipped = load_model_file(MODEL)
+    cfg = ModelConfig(**{**shipped.config.to_dict(), "outputs": 2})
+    model = build_model(cfg)
+    state = {k: v.clone() for k, v in shipped.model.state_dict().items()}
+    state["head.weight"] = torch.cat([state["head.weight"], 0.5 * state["head.weight"]])
+    state["head.bias"] = torch.cat([state["head.bias"], state["head.bias"] - 1.0])
+    state["prior_offset"] = state["prior_offset"].repeat(2)
+    state["temperature"] = state["temperature"].repeat(2)
+    model.load_state_dict(state)
+    return save_model_file(path, model, {"note": "test: shipped weights, second head derived"})
 
 
 def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node):
     stamps, p, q, d, eta = pick_stream()
     loaded = load_model_file(MODEL)
     w, stride = loaded.config.window_steps, loaded.config.stride
-    expected = offline_risk_trace(reference_predictor(loaded), w, stride, stamps, p, q, d, eta)
+    expected = offline_risk_trace(ReferencePredictor(loaded), w, stride, stamps, p, q, d, eta)
     # Warm-up and the refill after the NaN: first outputs at ticks w-1 and BAD_TICK + w.
     exp_stamps = [s for s, _ in expected]
     assert exp_stamps[0] == stamps[w - 1] and stamps[BAD_TICK + w] in exp_stamps
     assert stamps[BAD_TICK + w - 1] not in exp_stamps and max(v for _, v in expected) > 0.8
 
-    node = launch_node("btc_frontend", "risk_node", parameters={"model_path": str(MODEL)})
+    got, node = stream_through_node(ros, launch_node, MODEL, (stamps, p, q, d, eta), exp_stamps)
+    got_p = np.array([m.probability for m in got], dtype=np.float64)
+    exp_p = np.array([v for _, v in expected])
+    assert np.max(np.abs(got_p - exp_p)) <= 1e-5
+    assert all(math.isnan(m.probability_flip) for m in got)  # a 1-output model: absent
+    m0 = got[0]
+    assert m0.window_samples == w and m0.window_length_s == pytest.approx(1.0) and "gru_attention" in m0.model_name
+    assert "non-finite odometry" in node.output() and "1 output(s)" in node.output()
+
+
+def test_risk_node_publishes_both_numbers_of_a_two_output_model(ros, launch_node, tmp_path):
+    stamps, p, q, d, eta = pick_stream()
+    path = two_output_copy_of_the_shipped_model(tmp_path / "two.pt")
+    loaded = load_model_file(path)
+    w, stride = loaded.config.window_steps, loaded.config.stride
+    expected = offline_risk_trace(ReferencePredictor(loaded), w, stride, stamps, p, q, d, eta, with_flip=True)
+    exp = np.array([(v, f) for _, v, f in expected])
+    assert np.all(np.isfinite(exp)) and np.max(np.abs(exp[:, 0] - exp[:, 1])) > 0.1  # two different heads
+    got, node = stream_through_node(ros, launch_node, path, (stamps, p, q, d, eta), [s for s, _, _ in expected])
+    got_pf = np.array([(m.probability, m.probability_flip) for m in got], dtype=np.float64)
+    assert np.max(np.abs(got_pf - exp)) <= 1e-5
+    assert "2 output(s)" in node.output() and got[0].model_name == "gru_attention v1, 2 outputs"
+
+
+def stream_through_node(ros, launch_node, model_path: Path, stream, exp_stamps) -> tuple[list, object]:
+    """Start risk_node on ``model_path``, play the stream in lockstep with its answers; (risks, node)."""
+    stamps, p, q, d, eta = stream
+    node = launch_node("btc_frontend", "risk_node", parameters={"model_path": str(model_path)})
     got: list[RiskEstimate] = ros.collect(RiskEstimate, "/btc/risk", status_qos())
     # Depth 10 on the test's writers: a reliable keep-last-1 writer may overwrite a sample not yet acknowledged.
     pub_odom = ros.node.create_publisher(Odometry, "/btc/odom", status_qos())
@@ -123,12 +175,7 @@ def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node
     got = got[n_prime:]
     got_stamps = [m.header.stamp.sec * NS + m.header.stamp.nanosec for m in got]
     assert got_stamps == exp_stamps, "the node published for other stamps than the offline pipeline"
-    got_p = np.array([m.probability for m in got], dtype=np.float64)
-    exp_p = np.array([v for _, v in expected])
-    assert np.max(np.abs(got_p - exp_p)) <= 1e-5
-    m0 = got[0]
-    assert m0.window_samples == w and m0.window_length_s == pytest.approx(1.0) and "gru_attention" in m0.model_name
-    assert "non-finite odometry" in node.output()
+    return got, node
 
 
 def test_risk_node_refuses_a_missing_model_file(launch_node, tmp_path):
