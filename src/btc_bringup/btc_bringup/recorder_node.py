@@ -13,6 +13,7 @@ import importlib
 import sys
 from pathlib import Path
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import WriterError
@@ -51,7 +52,10 @@ class Recorder(Node):
         self.counts: dict[str, int] = {}
         self.pending = {self.resolve_topic_name(t) for t in self.p.topics}
         self.qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_timer(0.1, self.discover)
+        # Discovery runs on the steady clock: under use_sim_time a timer on the node clock waits for /clock,
+        # and a lockstep sim does not advance it before its subscribers (this recorder among them) are there
+        # (on the node clock the recorder missed the first 0.2 s of odometry and ~1 s of the outputs).
+        self.create_timer(0.1, self.discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.discover()
         self.get_logger().info(f"recording {len(self.pending)} topics into {out}: {', '.join(sorted(self.pending))}")
 

@@ -76,6 +76,11 @@ def test_fixture_bag_is_small_and_complete():
     topics = bag_topics(FIXTURE)
     for t in [*INPUTS[:2], "/btc/risk", "/btc/motor_cmd", "/btc/controller_state"]:
         assert topics[t][1] > 100, (t, topics[t])
+    # Recorded from the first state on (a recorder that subscribed late once lost 0.0-0.19 s of odometry, and a
+    # replay from 0.2 s then drifted from the recording: the controller without its plant is not stable).
+    assert min(recorded("/btc/motor_cmd", MotorCommands)) == 0.0
+    assert min(round(stamp_to_s(deserialize_message(r.data, Odometry).header.stamp), 6)
+               for r in read_bag(FIXTURE, ["/btc/odom"])) == 0.0
     modes = mode_sequence(recorded("/btc/controller_state", ControllerState).values())
     assert ControllerState.FLIP in modes and ControllerState.INVERTED in modes, modes
 

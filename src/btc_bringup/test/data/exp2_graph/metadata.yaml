@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 7000000000
+    nanoseconds: 7010000000
   files:
   - duration:
-      nanoseconds: 7000000000
-    message_count: 3169
+      nanoseconds: 7010000000
+    message_count: 3412
     path: exp2.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 3169
+  message_count: 3412
   relative_file_paths:
   - exp2.mcap
   ros_distro: rosbags
@@ -27,15 +27,7 @@ rosbag2_bagfile_information:
       type: rosgraph_msgs/msg/Clock
       type_description_hash: 
         RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-  - message_count: 591
-    topic_metadata:
-      name: /btc/controller_state
-      offered_qos_profiles: []
-      serialization_format: cdr
-      type: btc_msgs/msg/ControllerState
-      type_description_hash: 
-        RIHS01_b26ea2e5e39aa48e2ec8ca15b0f80f1da992c313ba4d3ab8bfdec06f6f1786d8
-  - message_count: 591
+  - message_count: 701
     topic_metadata:
       name: /btc/motor_cmd
       offered_qos_profiles: []
@@ -43,7 +35,7 @@ rosbag2_bagfile_information:
       type: btc_msgs/msg/MotorCommands
       type_description_hash: 
         RIHS01_7b02d9a07bd5a3ca678889cbea2422aff75df8bea288e398dbd00d3bac63d9a4
-  - message_count: 682
+  - message_count: 704
     topic_metadata:
       name: /btc/odom
       offered_qos_profiles: []
@@ -51,7 +43,15 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-  - message_count: 601
+  - message_count: 701
+    topic_metadata:
+      name: /btc/controller_state
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: btc_msgs/msg/ControllerState
+      type_description_hash: 
+        RIHS01_b26ea2e5e39aa48e2ec8ca15b0f80f1da992c313ba4d3ab8bfdec06f6f1786d8
+  - message_count: 602
     topic_metadata:
       name: /btc/risk
       offered_qos_profiles: []
