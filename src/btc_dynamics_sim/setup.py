@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_node = btc_dynamics_sim.sim_node:main",
+            "px4_standin = btc_dynamics_sim.px4_standin_node:main",
         ],
     },
 )

@@ -24,6 +24,7 @@ setup(
         "console_scripts": [
             "mocap_node = btc_hardware.mocap_node:main",
             "mavlink_bridge = btc_hardware.mavlink_bridge:main",
+            "px4_bridge = btc_hardware.px4_bridge:main",
         ],
     },
 )

@@ -24,6 +24,7 @@ NODES = {
     "risk_node": "btc_frontend",
     "mocap_node": "btc_hardware",
     "mavlink_bridge": "btc_hardware",
+    "px4_bridge": "btc_hardware",
     "recorder": "btc_bringup",
     "replay": "btc_bringup",
 }

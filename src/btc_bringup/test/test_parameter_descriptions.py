@@ -27,11 +27,12 @@ from btc_dynamics_sim.params import SimNodeParams
 from btc_evaluation.params import EvaluateParams, GeneratorParams, SweepParams
 from btc_frontend.params import RiskNodeParams, TrainParams
 from btc_hardware.params import MavlinkBridgeParams, MocapNodeParams
+from btc_hardware.px4_params import Px4BridgeParams
 
 BUILTIN = {"use_sim_time", "start_type_description_service"}
 ALL_PARAMETER_CLASSES = [VehicleParams, ControllerParams, ControllerNodeParams, Se3Params, SimNodeParams,
-                         RiskNodeParams, TrainParams, MocapNodeParams, MavlinkBridgeParams, RecorderParams,
-                         ReplayParams, GeneratorParams, EvaluateParams, SweepParams]
+                         RiskNodeParams, TrainParams, MocapNodeParams, MavlinkBridgeParams, Px4BridgeParams,
+                         RecorderParams, ReplayParams, GeneratorParams, EvaluateParams, SweepParams]
 BAG = str(Path(__file__).with_name("data") / "exp2_graph")
 
 
@@ -80,6 +81,7 @@ def _nodes(tmp_path):
         "mocap_node": ("btc_hardware", {}, {"": MocapNodeParams}),
         "mavlink_bridge": ("btc_hardware", {"connection_url": f"udpin:127.0.0.1:{_free_udp_port()}"},
                            {"": MavlinkBridgeParams, "vehicle": VehicleParams}),
+        "px4_bridge": ("btc_hardware", {}, {"": Px4BridgeParams, "vehicle": VehicleParams}),
         "recorder": ("btc_bringup", {"output_dir": str(tmp_path / "bag")}, {"": RecorderParams}),
         "replay": ("btc_bringup", replay, {"": ReplayParams}),
     }
@@ -126,7 +128,7 @@ def _check_range(name: str, tp, spec: ParamSpec, d) -> None:
 
 
 @pytest.mark.parametrize("executable", ["sim_node", "controller_node", "risk_node", "mocap_node", "mavlink_bridge",
-                                        "recorder", "replay"])
+                                        "px4_bridge", "recorder", "replay"])
 def test_node_declares_every_parameter_with_a_description_range_and_read_only(ros, launch_node, tmp_path,
                                                                               executable):
     package, overrides, blocks = _nodes(tmp_path)[executable]

@@ -84,3 +84,44 @@ mavlink_bridge:
       # Keep it as private as the key. A corrupt file stops the bridge (exit 2); a missing one starts afresh.
       state_file: ""
       state_save_period_s: 1.0
+
+# PX4 over uXRCE-DDS (docs/px4_bridge.md): px4_msgs of PX4 v1.16.0 on the agent's /fmu/in, /fmu/out topics.
+px4_bridge:
+  ros__parameters:
+    # The agent's topic prefix (PX4 UXRCE_DDS_NS_IDX = N gives /px4_N/fmu).
+    px4_namespace: /fmu
+    # PX4 v1.16 versions VehicleStatus (MESSAGE_VERSION 1): its topic carries the _v1 suffix.
+    vehicle_status_topic: out/vehicle_status_v1
+    # Relative to the node's namespace (/btc/motor_cmd, /btc/odom in the default graph).
+    command_topic: motor_cmd
+    # normalized (Omega / omega_max as is), rotor_speed (/ omega_max) or thrust (the airframe's inverse curve).
+    command_source: normalized
+    best_effort_commands: false
+    odom_topic: odom
+    frame_world: map
+    frame_body: base_link
+    # synced: PX4's timestamp_sample is on the ROS clock (uXRCE-DDS time sync, UXRCE_DDS_SYNCT = 1, the default).
+    # arrival: node clock at arrival - (timestamp - timestamp_sample); for a link without time sync.
+    stamp_source: synced
+    # BTC rotor i -> PX4 motor slot motor_order[i] (control[k], CA_ROTORk). Print the matching PX4 airframe
+    # parameters with: python -m btc_hardware.px4_motors --motor-order 0 1 2 3
+    motor_order: [0, 1, 2, 3]
+    target_system: 1
+    target_component: 1
+    source_system: 1
+    source_component: 191
+    # PX4 needs the OffboardControlMode proof of life at >= 2 Hz; 20 Hz keeps COM_OF_LOSS_T far away.
+    offboard_rate_hz: 20.0
+    # The failsafe contract of the MAVLink bridge: no valid command for 100 ms -> NaN (disarmed) + status.
+    # Judged on the node clock (sim time under use_sim_time), with a steady-clock watchdog for a stopped clock.
+    command_timeout_s: 0.1
+    clock_stall_timeout_s: 0.5
+    # Arming needs odometry from PX4 no older than this (PX4 publishes vehicle_odometry at 100-250 Hz).
+    odometry_timeout_s: 0.1
+    link_timeout_s: 1.0
+    ack_timeout_s: 1.0
+    failsafe_latch: true
+    disarmed_output_rate_hz: 20.0
+    poll_rate_hz: 500.0
+    status_rate_hz: 10.0
+    disarm_on_shutdown: true
