@@ -13,13 +13,14 @@ SRC_FILES := $(shell find src -type f \( -name '*.py' -o -name '*.msg' -o -name 
 	$(wildcard ros2_ws/colcon/*)
 PYTEST_ARGS ?=
 
-.PHONY: setup venv build test lint demo bench clean distclean help
+.PHONY: setup venv build test lint demo bench results clean distclean help
 
 help:
 	@echo "make setup   create .venv (pinned wheels from requirements.txt) and colcon-build ros2_ws"
 	@echo "make test    setup if needed, then ruff + pytest over src/*/test (real DDS, random ROS_DOMAIN_ID)"
 	@echo "make demo    setup if needed, then run Exp 1 and Exp 2 through the node graph (bags + figures in out/)"
 	@echo "make bench   run every benchmark in bench/ and print one table"
+	@echo "make results regenerate the flip decision's data set, model, thresholds and sweep tables (hours)"
 	@echo "make clean   remove the colcon build/install/log; make distclean also removes .venv"
 
 setup: $(BUILD_STAMP)
@@ -48,6 +49,9 @@ demo: $(BUILD_STAMP)
 
 bench: $(BUILD_STAMP)
 	$(ENV) && python bench/run_all.py
+
+results: $(BUILD_STAMP)
+	$(ENV) && bash tools/make_results.sh
 
 clean:
 	rm -rf $(WS)/build $(WS)/install $(WS)/log

@@ -23,6 +23,8 @@ setup(
     entry_points={
         "console_scripts": [
             "generate_dataset = btc_evaluation.generate_dataset:main",
+            "generate_decision_dataset = btc_evaluation.decision_dataset:main",
+            "choose_decision_threshold = btc_evaluation.decision_threshold:main",
             "evaluate_frontend = btc_evaluation.evaluate_frontend:main",
             "safety_sweep = btc_evaluation.sweep.cli:main",
         ],

@@ -11,6 +11,7 @@ them; where a variant is only a different setting of the BTC core, it is that co
 | se3_uni         | geometric SE(3), Lee et al. 2010       | [0, F_max]                  | no    | ignored            |
 | mpc_adrc_signed | MPC + ADRC, recovery thrust            | [f_min, F_max], signed (*)  | no    | fresh 0 (NOMINAL)  |
 | btc_learned     | BTC (MPC + ADRC, flip law, supervisor) | as mpc_adrc_signed; flip: ± | yes   | learned frontend   |
+| btc_decision    | BTC, supervisor.decision = advantage   | as mpc_adrc_signed; flip: ± | yes   | 2-output frontend  |
 | btc_oracle      | BTC                                    | as mpc_adrc_signed; flip: ± | yes   | true future LOC    |
 | btc_rule        | BTC                                    | as mpc_adrc_signed; flip: ± | yes   | none: rule trigger |
 
@@ -41,6 +42,7 @@ from .params import ControllerParams
 
 RISK_ZERO = "zero"  # a fresh risk of 0 every tick: the supervisor stays NOMINAL (never DEGRADED)
 RISK_LEARNED = "learned"
+RISK_DECISION = "decision"  # the 2-output frontend: P(LOC | no flip), P(LOC | flip now)
 RISK_ORACLE = "oracle"
 RISK_NONE = "none"  # no risk stream: DEGRADED, the rule-based trigger decides
 RISK_IGNORED = "ignored"
@@ -60,6 +62,7 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
     Variant("se3_uni", "SE(3) geometric unidirectional", RISK_IGNORED, False, True),
     Variant("mpc_adrc_signed", "MPC+ADRC signed, no flip", RISK_ZERO, False, False),
     Variant("btc_learned", "BTC, learned risk", RISK_LEARNED, True, False),
+    Variant("btc_decision", "BTC, learned decision", RISK_DECISION, True, False),
     Variant("btc_oracle", "BTC, oracle risk", RISK_ORACLE, True, False),
     Variant("btc_rule", "BTC, rule trigger", RISK_NONE, True, False),
 )}
@@ -83,6 +86,13 @@ def signed_nominal_params(cp: ControllerParams) -> ControllerParams:
 def btc_params(cp: ControllerParams) -> ControllerParams:
     """(c)-(e) BTC: flipping enabled; the variants differ only in the risk they are fed."""
     return dataclasses.replace(cp, supervisor=dataclasses.replace(cp.supervisor, flip_enabled=True))
+
+
+def decision_params(cp: ControllerParams, decision: str) -> ControllerParams:
+    """BTC with the supervisor's flip decision ``decision`` (paper: P(roll-over) thresholds; advantage: the
+    2-output frontend's P(LOC | no flip) - P(LOC | flip now) against flip_margin, btc_controller/flip_decision.py)."""
+    p = btc_params(cp)
+    return dataclasses.replace(p, supervisor=dataclasses.replace(p.supervisor, decision=decision))
 
 
 class ForwardOnly:
@@ -128,4 +138,8 @@ def build_controller(name: str, cp: ControllerParams, vp: VehicleParams, se3: Se
         return ForwardOnly(BtcController(unidirectional_params(cp), vp))
     if name == "mpc_adrc_signed":
         return BtcController(signed_nominal_params(cp), vp)
+    if name == "btc_learned":
+        return BtcController(decision_params(cp, "paper"), vp)
+    if name == "btc_decision":
+        return BtcController(decision_params(cp, "advantage"), vp)
     return BtcController(btc_params(cp), vp)

@@ -38,10 +38,10 @@ from .allocation import Allocator, thrust_limits_n
 from .controller_types import ControllerOutput, ControllerSnapshot, LawResult, Measured, SectionTimes
 from .euler import euler_input_matrix, euler_rates_from_body_rates, euler_zyx_scalar
 from .flip import FlipController
+from .flip_decision import learned_risk_extras
 from .mpc import PositionMpc
 from .params import ControllerParams
 from .rotor_lag import RotorLagModel
-from .flip_decision import learned_risk_extras
 from .supervisor import Supervisor, SupervisorInput, SupervisorOutput, odometry_fault, risk_fault
 from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 

@@ -144,12 +144,16 @@ controller_node:
       # on every fresh risk sample for decision_hold_s (0: one sample; a one-tick spike never flips), while
       # armed (the same re-arm below risk_rearm). While INVERTED both modes flip back on the paper rule
       # (on P(LOC | no flip)). A risk stream without P(LOC | flip now) in advantage mode: paper rule,
-      # with the cause saying so. flip_margin, decision_hold_s and advantage_risk_floor are placeholders
-      # until a 2-output model ships with values chosen on validation (survival under a false-flip budget).
+      # with the cause saying so. flip_margin, advantage_risk_floor and decision_hold_s: chosen for the
+      # shipped 2-output model (btc_frontend models/gru_decision.pt) on the validation episodes of its data
+      # set by choose_decision_threshold (most survived under a 2 % false-flip budget, ties to the most
+      # conservative rule; docs/results/decision_threshold_val.json): no candidate beat never flipping there.
+      # The graph flies `paper` with the 1-output model by default; advantage needs the risk node's
+      # model_path set to models/gru_decision.pt.
       decision: paper
-      flip_margin: 0.2
-      decision_hold_s: 0.02
-      advantage_risk_floor: 0.5
+      flip_margin: 0.6
+      decision_hold_s: 0.05
+      advantage_risk_floor: 0.8
       risk_enter: 0.8
       risk_rearm: 0.3
       # An explicit command_flip needs the risk below risk_rearm for this long.

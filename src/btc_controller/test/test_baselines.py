@@ -165,9 +165,14 @@ def test_variant_parameters_differ_only_where_the_variant_does():
     assert btc.supervisor.flip_enabled and btc.allocation.nominal_allows_reversal  # recovery thrust, by default
     for p in (uni, signed, btc):
         assert (p.adrc, p.mpc, p.flip) == (CP.adrc, CP.mpc, CP.flip)
-    assert set(CONTROLLER_NAMES) == {"mpc_adrc_uni", "se3_uni", "mpc_adrc_signed", "btc_learned", "btc_oracle",
-                                     "btc_rule"}
-    assert [n for n, v in VARIANTS.items() if v.flips] == ["btc_learned", "btc_oracle", "btc_rule"]
+    assert set(CONTROLLER_NAMES) == {"mpc_adrc_uni", "se3_uni", "mpc_adrc_signed", "btc_learned", "btc_decision",
+                                     "btc_oracle", "btc_rule"}
+    assert [n for n, v in VARIANTS.items() if v.flips] == ["btc_learned", "btc_decision", "btc_oracle", "btc_rule"]
+    # btc_learned flies the paper's decision, btc_decision the advantage one; nothing else differs from BTC.
+    for name, decision in (("btc_learned", "paper"), ("btc_decision", "advantage")):
+        p = build_controller(name, CP, VP, SE3).cp
+        assert p.supervisor.decision == decision
+        assert p == dataclasses.replace(btc, supervisor=dataclasses.replace(btc.supervisor, decision=decision))
     assert isinstance(build_controller("se3_uni", CP, VP, SE3), GeometricSe3Controller)
     assert isinstance(build_controller("mpc_adrc_uni", CP, VP, SE3), ForwardOnly)
     with pytest.raises(ValueError, match="unknown controller"):

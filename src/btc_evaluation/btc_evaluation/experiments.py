@@ -102,3 +102,68 @@ def similar_hits_loc_rate(eps, exp: Experiment, band: float = 0.15) -> dict:
             "peak_tilt_deg_range": [float(np.degrees(m["peak_tilt_rad"][sel]).min()),
                                     float(np.degrees(m["peak_tilt_rad"][sel]).max())] if sel.any() else []}
 
+
+
+# ---- the flip decision (supervisor.decision = advantage) on Exp 1 / Exp 2 ----------------------------------
+
+@dataclass
+class DecisionTrace:
+    """A 2-output model's (P(LOC | no flip), P(LOC | flip now)) on an experiment flown held NOMINAL."""
+
+    name: str
+    force_n: float
+    start_s: float
+    t_s: np.ndarray
+    p_no_flip: np.ndarray
+    p_flip: np.ndarray
+    no_flip_survived: bool  # the counterfactual truth of the no-flip flight (sweep survival rule)
+    peak_tilt_rad: float
+
+    @property
+    def advantage(self) -> np.ndarray:
+        return self.p_no_flip - self.p_flip
+
+    def summary(self, flip_margin: float, risk_floor: float) -> dict:
+        """Peaks after the hit and the margin to the decision: > 0 = the advantage rule fires (by that much)."""
+        after = self.t_s >= self.start_s
+        # The rule fires where both hold: its margin is the smaller of the two distances, maximised over time.
+        margin = np.minimum(self.advantage - flip_margin, self.p_no_flip - risk_floor)
+        k = int(np.argmax(np.where(after, margin, -np.inf)))
+        return {"experiment": self.name, "force_n": self.force_n, "no_flip_survived": self.no_flip_survived,
+                "peak_tilt_deg": float(np.degrees(self.peak_tilt_rad)),
+                "peak_p_no_flip": float(self.p_no_flip[after].max()),
+                "peak_advantage": float(self.advantage[after].max()),
+                "decision_margin": float(margin[k]), "decision_margin_t_s": float(self.t_s[k])}
+
+
+def run_decision_experiments(predictor, window_steps: int, stride: int, sweep_config: str | None = None,
+                             controller_config: str | None = None) -> dict[str, DecisionTrace]:
+    """Exp 1 and Exp 2 flown by BTC held NOMINAL (the counterfactual parent: the signed no-flip flight), the
+    2-output model's trace on them, and whether that flight survives (btc_evaluation.counterfactual)."""
+    from btc_common.vehicle import load_vehicle_params
+    from btc_controller.baselines import btc_params
+    from btc_controller.controller import BtcController
+    from btc_controller.params import load_controller_params
+    from btc_dynamics_sim.plant import arm_centre_point_body_m
+
+    from .counterfactual import Counterfactual
+    from .params import load_sweep_params
+    from .sweep.design import Episode
+
+    vp = load_vehicle_params()
+    sp = load_sweep_params(sweep_config)
+    plant, ctrl = Plant(vp), BtcController(btc_params(load_controller_params(controller_config)), vp)
+    out = {}
+    for name, exp in EXPERIMENTS.items():
+        ep = Episode(-1, exp.force_n, 0.5, "below", exp.hit_duration_s, exp.start_s, exp.hover_position_m[2], 0,
+                     exp.arm, exp.yaw_rad, exp.force_world_n, tuple(arm_centre_point_body_m(vp, exp.arm)),
+                     exp.start_s + exp.hit_duration_s + sp.time_after_impulse_s, (), 0)
+        nf = Counterfactual(sp, ep, ctrl, plant).no_flip()
+        log = nf.log
+        stamps = np.round(log.t_s * NS).astype(np.int64)
+        trace = offline_risk_trace(predictor, window_steps, stride, stamps, log.p_world_m, log.q_wxyz,
+                                   log.disturbance, log.eta, with_flip=True)
+        out[name] = DecisionTrace(name, exp.force_n, exp.start_s, np.array([s for s, _, _ in trace]) / NS,
+                                  np.array([p for _, p, _ in trace]), np.array([f for _, _, f in trace]),
+                                  bool(nf.survived), float(log.outcome.peak_tilt_rad))
+    return out

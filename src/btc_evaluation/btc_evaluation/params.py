@@ -157,6 +157,8 @@ class SweepParams:
     recovery_speed_m_s: float = param("recovered: slower than this", "m/s", gt=0)
     physics_rate_hz: float = param("plant integration rate", "Hz", ge=100)
     model_path: str = param("frontend model file; empty: the shipped model (btc_frontend models/gru_attention.pt)")
+    decision_model_path: str = param("btc_decision's 2-output frontend model file; empty: the shipped one "
+                                     "(btc_frontend models/gru_decision.pt)")
 
     def __post_init__(self):
         from btc_controller.baselines import CONTROLLER_NAMES
@@ -189,6 +191,7 @@ class SweepParams:
         """
         d = dataclass_to_dict(self)
         d.pop("controllers")
+        d.pop("decision_model_path")  # which model flies btc_decision, as model_path, is checked by its sha256
         d.update(d.pop(IMPACTS_SECTION))
         if self.gusts:
             d["gust_model"] = "btc_dynamics_sim.impacts"

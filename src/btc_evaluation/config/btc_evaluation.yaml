@@ -70,7 +70,7 @@ evaluate:
 safety_sweep:
   ros__parameters:
     seed: 0
-    controllers: [mpc_adrc_uni, se3_uni, mpc_adrc_signed, btc_learned, btc_oracle, btc_rule]
+    controllers: [mpc_adrc_uni, se3_uni, mpc_adrc_signed, btc_learned, btc_decision, btc_oracle, btc_rule]
     # Impulse magnitude (N; 0 = no impulse: the control group), application point as a fraction of the
     # arm length along a random arm (0 = centre of mass, 0.5 = arm centre, 1 = rotor hub), direction,
     # duration (s), start time (s) and hover altitude (m).
@@ -112,3 +112,5 @@ safety_sweep:
     physics_rate_hz: 1000.0
     # Empty: the shipped frontend model (btc_frontend models/gru_attention.pt).
     model_path: ""
+    # Empty: the shipped 2-output decision model of btc_decision (btc_frontend models/gru_decision.pt).
+    decision_model_path: ""

@@ -21,7 +21,7 @@ from btc_common.params_io import dataclass_from_dict
 from ..params import SweepParams
 from .design import TICK_S, make_episode
 from .episode import episode_row, reference_columns, run_episode
-from .risk import load_learned, resolve_model_path
+from .risk import SHIPPED_DECISION_MODEL, load_learned, resolve_model_path
 
 REFERENCE = "btc_oracle"  # the BTC controller the counterfactual branches; btc_oracle's row is its oracle flight
 
@@ -39,9 +39,11 @@ def process_state(config_json: str) -> dict:
     sp = dataclass_from_dict(SweepParams, json.loads(config_json))
     _CACHE.clear()
     _CACHE.update(config=config_json, sp=sp, vp=load_vehicle_params(), cp=load_controller_params(),
-                  se3=load_se3_params(), predictor=None)
+                  se3=load_se3_params(), predictor=None, decision_predictor=None)
     if "btc_learned" in sp.controllers:
         _CACHE["predictor"] = load_learned(sp.model_path)
+    if "btc_decision" in sp.controllers:
+        _CACHE["decision_predictor"] = load_learned(sp.decision_model_path, SHIPPED_DECISION_MODEL)
     return _CACHE
 
 
@@ -75,7 +77,9 @@ def run_chunk(config_json: str, episode_ids: Sequence[int]) -> list[dict]:
     plant = Plant(vp, physics_rate_hz=sp.physics_rate_hz)
     names = list(sp.controllers)
     controllers = {n: build_controller(n, st["cp"], vp, st["se3"]) for n in dict.fromkeys([*names, REFERENCE])}
-    learned = LearnedRiskSource(*st["predictor"]) if st["predictor"] is not None else None
+    learned = {n: LearnedRiskSource(*st[key]) for n, key in (("btc_learned", "predictor"),
+                                                              ("btc_decision", "decision_predictor"))
+               if st[key] is not None}
     rows = []
     for eid in episode_ids:
         ep = make_episode(sp, vp, int(eid))
@@ -84,10 +88,14 @@ def run_chunk(config_json: str, episode_ids: Sequence[int]) -> list[dict]:
             if n == REFERENCE:
                 rows.append(episode_row(sp, ep, n, best["log"], best["flags"], wall, ref))
             else:
-                rows.append(run_episode(sp, ep, n, controllers[n], plant, learned if n == "btc_learned" else None,
+                rows.append(run_episode(sp, ep, n, controllers[n], plant, learned.get(n),
                                         reference=ref))
     return rows
 
 
 def model_sha256(sp: SweepParams) -> str:
     return hashlib.sha256(resolve_model_path(sp.model_path).read_bytes()).hexdigest()
+
+
+def decision_model_sha256(sp: SweepParams) -> str:
+    return hashlib.sha256(resolve_model_path(sp.decision_model_path, SHIPPED_DECISION_MODEL).read_bytes()).hexdigest()

@@ -14,10 +14,11 @@ numpy's generator seeded with (seed, i) through the impacts model shared with ge
 results. Each episode starts in hover at the setpoint; the plant and controller cores run in closed loop
 at 100 Hz exactly as the node graph does (controller tick at t_k on the estimate of t_k, then 10 ms of 1 kHz RK4).
 
-Controllers (btc_controller.baselines): mpc_adrc_uni, se3_uni, mpc_adrc_signed, btc_learned, btc_oracle,
-btc_rule. Risk input: the learned frontend (btc_frontend RiskPipeline + ONNX fast path) gets tick k's
-row after the tick and its probability is read at tick k+1; btc_oracle flips at the counterfactual
-oracle's tick (below); btc_rule gets no risk stream (DEGRADED: the supervisor's rule on tilt and tilt rate).
+Controllers (btc_controller.baselines): mpc_adrc_uni, se3_uni, mpc_adrc_signed, btc_learned, btc_decision,
+btc_oracle, btc_rule. Risk input: the learned frontend (btc_frontend RiskPipeline + ONNX fast path) gets tick
+k's row after the tick and its probability is read at tick k+1 (btc_learned: the 1-output model and the paper's
+thresholds; btc_decision: the 2-output model and supervisor.decision = advantage); btc_oracle flips at the
+counterfactual oracle's tick (below); btc_rule gets no risk stream (DEGRADED: the supervisor's rule on tilt and tilt rate).
 
 Counterfactual truth (btc_evaluation.counterfactual), once per episode and shared by every row: the BTC
 flight held NOMINAL is the no-flip reference; where it fails, flips are tried at the impulse start and
@@ -86,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gusts", action=argparse.BooleanOptionalAction, default=None, help="random gusts")
     ap.add_argument("--sensor-noise", action=argparse.BooleanOptionalAction, default=None, help="sensor noise")
     ap.add_argument("--model", help="frontend model file (default: the shipped one)")
+    ap.add_argument("--decision-model", help="btc_decision's 2-output model file (default: the shipped one)")
     ap.add_argument("--executor", choices=EXECUTORS, default="process",
                     help="process: local process pool (default); ray: a Ray cluster; inline: this process")
     ap.add_argument("--workers", type=int, help="process pool size (default: all cores)")
@@ -106,6 +108,7 @@ def params_from_args(args) -> SweepParams:
             "durations_s": args.durations, "start_times_s": args.start_times, "hover_altitudes_m": args.altitudes,
             "replicates": args.replicates, "time_after_impulse_s": args.time_after, "gusts": args.gusts,
             "sensor_noise": args.sensor_noise, "model_path": args.model,
+            "decision_model_path": args.decision_model,
             "reversal_dead_time_s": args.reversal_dead_time}
     return dataclasses.replace(sp, **{k: v for k, v in over.items() if v is not None})
 

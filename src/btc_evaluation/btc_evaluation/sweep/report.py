@@ -182,6 +182,8 @@ def write_summary(res: dict[str, np.ndarray], controllers: Sequence[str], path: 
         "## Survival by impact direction", "", breakdown_table(res, controllers, "direction", ""), "",
         "## Survival by hover altitude (m)", "", breakdown_table(res, controllers, "hover_altitude_m", ""), "",
         "## Survival by magnitude (N)", "", breakdown_table(res, controllers, "magnitude_n", ""), "",
+        "## Survival by application point (fraction of the arm: 0 = centre of mass, 1 = rotor hub)", "",
+        breakdown_table(res, controllers, "point_fraction", ""), "",
     ]
     if model_sha:
         parts += [f"Frontend model: {resolve_model_path(sp.model_path).name}, sha256 {model_sha[:16]}.", ""]

@@ -4,7 +4,8 @@ Each variant's ``risk_source`` (btc_controller.baselines.VARIANTS) maps to one o
 sources (btc_dynamics_sim.closed_loop.RiskSource: reset / sample / observe / snapshot / restore), so the
 runner does not branch on the variant and a flight can be branched:
 zero -> ConstantRisk(0) (the supervisor stays NOMINAL), oracle -> RiskSchedule(oracle_risk),
-learned -> btc_frontend.window.LearnedRiskSource, none / ignored -> NoRisk.
+learned (the 1-output model) and decision (the 2-output one) -> btc_frontend.window.LearnedRiskSource,
+none / ignored -> NoRisk.
 
 Timing as the node graph runs it: the learned frontend gets tick k's row after the tick and its
 probability is read at tick k+1.
@@ -33,9 +34,9 @@ def oracle_risk(t_s: float, flip_s: float | None) -> float:
 
 def risk_source(name: str, sp, ep, learned, flip_s: float | None = None):
     """The risk source (btc_dynamics_sim.closed_loop.RiskSource) of controller variant ``name`` on ``ep``;
-    ``learned`` is the episode's btc_frontend.window.LearnedRiskSource (btc_learned only), ``flip_s`` the
-    counterfactual oracle's flip time (btc_oracle only; None: never flip)."""
-    from btc_controller.baselines import RISK_LEARNED, RISK_ORACLE, RISK_ZERO, VARIANTS
+    ``learned`` is the episode's btc_frontend.window.LearnedRiskSource (btc_learned, btc_decision: each its
+    model), ``flip_s`` the counterfactual oracle's flip time (btc_oracle only; None: never flip)."""
+    from btc_controller.baselines import RISK_DECISION, RISK_LEARNED, RISK_ORACLE, RISK_ZERO, VARIANTS
     from btc_dynamics_sim.closed_loop import ConstantRisk, NoRisk, RiskSchedule
 
     source = VARIANTS[name].risk_source
@@ -43,34 +44,38 @@ def risk_source(name: str, sp, ep, learned, flip_s: float | None = None):
         return ConstantRisk(0.0)
     if source == RISK_ORACLE:
         return RiskSchedule(lambda t: oracle_risk(t, flip_s))
-    if source == RISK_LEARNED:
+    if source in (RISK_LEARNED, RISK_DECISION):
         if learned is None:
             raise ValueError(f"controller {name} needs the learned frontend")
         return learned
     return NoRisk()  # RISK_NONE (rule trigger) and RISK_IGNORED (no supervisor)
 
 
-def resolve_model_path(path: str) -> Path:
-    """'' -> the shipped model (installed share dir, else the source tree of btc_frontend)."""
+SHIPPED_MODEL = "gru_attention.pt"  # 1-output: P(roll-over), the paper's decision
+SHIPPED_DECISION_MODEL = "gru_decision.pt"  # 2-output: P(LOC | no flip), P(LOC | flip now)
+
+
+def resolve_model_path(path: str, shipped: str = SHIPPED_MODEL) -> Path:
+    """'' -> the shipped model ``shipped`` (installed share dir, else the source tree of btc_frontend)."""
     if path:
         return Path(path)
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        p = Path(get_package_share_directory("btc_frontend")) / "models" / "gru_attention.pt"
+        p = Path(get_package_share_directory("btc_frontend")) / "models" / shipped
         if p.is_file():
             return p
     except Exception:  # not installed: fall back to the source tree
         pass
     import btc_frontend
 
-    return Path(btc_frontend.__file__).resolve().parents[1] / "models" / "gru_attention.pt"
+    return Path(btc_frontend.__file__).resolve().parents[1] / "models" / shipped
 
 
-def load_learned(model_path: str) -> tuple:
+def load_learned(model_path: str, shipped: str = SHIPPED_MODEL) -> tuple:
     """(predictor, window_steps, stride) of the frontend model file: LearnedRiskSource(*load_learned(path))."""
     from btc_frontend.fast import FastRiskPredictor
     from btc_frontend.model_file import load_model_file
 
-    loaded = load_model_file(resolve_model_path(model_path))
+    loaded = load_model_file(resolve_model_path(model_path, shipped))
     return (FastRiskPredictor(loaded, threads=1), loaded.config.window_steps, loaded.config.stride)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..params import SweepParams
 from . import store
-from .chunk import model_sha256
+from .chunk import decision_model_sha256, model_sha256
 from .executors import run_chunks
 
 
@@ -30,7 +30,8 @@ def run_sweep(sp: SweepParams, out_dir: Path, episodes: int | None = None, worke
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     results = out_dir / store.RESULTS
-    store.write_config(out_dir, sp, chunk_size, model_sha256(sp) if "btc_learned" in sp.controllers else None)
+    store.write_config(out_dir, sp, chunk_size, model_sha256(sp) if "btc_learned" in sp.controllers else None,
+                       decision_model_sha256(sp) if "btc_decision" in sp.controllers else None)
     n = sp.n_episodes if episodes is None else min(episodes, sp.n_episodes)
     chunks = store.chunks_to_run(list(range(n)), chunk_size, store.done_episodes(results, sp.controllers))
     todo = sum(len(c) for c in chunks)

@@ -90,11 +90,11 @@ def chunks_to_run(ids: Sequence[int], chunk_size: int, done: set[int]) -> list[l
     return out
 
 
-def write_config(out_dir: Path, sp, chunk_size: int, model_sha: str | None) -> dict:
+def write_config(out_dir: Path, sp, chunk_size: int, model_sha: str | None, decision_sha: str | None = None) -> dict:
     """Write sweep.json, refusing a directory that holds results of another design, chunking or model."""
     results, meta_path = out_dir / RESULTS, out_dir / CONFIG
     meta = {"design_hash": sp.design_hash(), "config": json.loads(sp.to_json()), "n_design": sp.n_episodes,
-            "model_sha256": model_sha}
+            "model_sha256": model_sha, "decision_model_sha256": decision_sha}
     if results.exists():
         with results.open(newline="") as fh:
             header = next(csv.reader(fh), None)
@@ -104,8 +104,9 @@ def write_config(out_dir: Path, sp, chunk_size: int, model_sha: str | None) -> d
         old = json.loads(meta_path.read_text())
         if old.get("design_hash") != meta["design_hash"] or old.get("chunk_size", chunk_size) != chunk_size:
             raise SystemExit(f"{out_dir} holds results of another design, seed or chunk size; use a new --out")
-        if model_sha and old.get("model_sha256") not in (None, model_sha):
-            raise SystemExit(f"{out_dir} holds results of another frontend model file; use a new --out")
+        for key, sha in (("model_sha256", model_sha), ("decision_model_sha256", decision_sha)):
+            if sha and old.get(key) not in (None, sha):
+                raise SystemExit(f"{out_dir} holds results of another frontend model file ({key}); use a new --out")
     meta["chunk_size"] = chunk_size
     meta_path.write_text(json.dumps(meta, indent=2, sort_keys=True))
     return meta

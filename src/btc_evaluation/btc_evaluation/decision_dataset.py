@@ -1,0 +1,244 @@
+"""The flip decision's data set: sweep-design episodes, their BTC flight held NOMINAL, counterfactual labels (CLI).
+
+    generate_decision_dataset --out data/frontend/decision_v1 --seed 1 --replicates 1
+    generate_decision_dataset --out /tmp/d.npz --episodes 24 --single-file
+
+Episodes come from the safety sweep's factorial design (sweep.design.make_episode) with gusts and sensor
+noise on, under another seed than the evaluation (the sweep's default seed is 0, this tool's 1), so the
+frontend is trained on the noisy input it meets in the sweep and on the node graph. Per episode:
+- rows: the BTC flight held NOMINAL (counterfactual.Counterfactual.no_flip, ConstantRisk(0)), row k =
+  (the estimate the controller saw at t_k, i.e. the plant state plus the episode's sensor-noise row k, the
+  ESO disturbance d_k, eta_k): what risk_node windows on the graph. Rows end where the parent flight ended
+  (a crash) or at the planned duration;
+- decision labels (labels.decision_columns; branch k labels row k - 1): impulse episodes are branched at
+  the onset, onset + stride, ... up to onset + ``window_s`` (counterfactual.training_labels): y_no_flip =
+  the parent did not survive, y_flip = the flip started at k did not survive; impulse-free episodes (the
+  design's 0 N group: gusts and noise only) label y_no_flip every ``free_stride_ticks`` ticks from the
+  first full window on (their flight survives: what the decision must learn not to flip on), y_flip
+  unknown. Rows before an impulse's onset carry no label (their no-flip outcome is decided by a hit they
+  cannot see).
+Every episode is a fixed function of (design, seed, episode id); shards resume as in generate_dataset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from btc_common.params_io import dataclass_from_dict, dataclass_to_dict
+from btc_dynamics_sim.impacts import noisy_estimate
+from btc_dynamics_sim.plant import PlantState
+from btc_frontend.dataset import FORMAT, VERSION, episode_files, load_episodes, save_episodes
+from btc_frontend.features import TICK_PERIOD_S
+from btc_frontend.labels import decision_columns
+
+from .counterfactual import Counterfactual, training_labels
+from .generate_dataset import episodes_to_set
+from .params import SweepParams, load_sweep_params
+from .sweep.design import make_episode
+
+GENERATOR_NAME = "btc_evaluation.decision_dataset v1"
+WINDOW_S = 1.0  # the frontend's window (btc_frontend.yaml model.window_length_s): free labels start after it
+
+
+@dataclasses.dataclass(frozen=True)
+class LabelPlan:
+    """Where the branches go (module docstring)."""
+
+    window_s: float = 0.3
+    stride_ticks: int = 3
+    free_stride_ticks: int = 10
+
+    def __post_init__(self):
+        if not (self.window_s >= 0 and self.stride_ticks >= 1 and self.free_stride_ticks >= 1):
+            raise ValueError("window_s >= 0, stride_ticks >= 1 and free_stride_ticks >= 1 needed")
+
+
+def measured_rows(log, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(p_world_m, q_wxyz) (n, 3), (n, 4): what the controller saw at each row of ``log`` (state + noise row)."""
+    n = log.n_rows
+    p, q = np.empty((n, 3)), np.empty((n, 4))
+    for k in range(n):
+        st = PlantState(float(log.t_s[k]), log.p_world_m[k], log.v_world_m_s[k], log.q_wxyz[k],
+                        log.w_body_rad_s[k], log.omega_rad_s[k])
+        est = noisy_estimate(st, None if noise is None else noise[k])
+        p[k], q[k] = est.p_world_m, est.q_wxyz
+    return p, q
+
+
+def decision_episode(sp: SweepParams, ep, controller, plant, plan: LabelPlan) -> tuple[dict, dict]:
+    """(tick arrays incl. the decision labels, metadata) of one design episode (module docstring)."""
+    cf = Counterfactual(sp, ep, controller, plant)
+    nf = cf.no_flip()
+    log = nf.log
+    n = log.n_rows
+    p, q = measured_rows(log, cf.loop.spec.sensor_noise)
+    ticks = {"t_s": log.t_s.copy(), "p_world_m": p, "q_wxyz": q, "d_rad_s2": log.disturbance.copy(),
+             "eta": log.eta.copy()}
+    if ep.magnitude_n > 0:
+        lab = training_labels(cf, plan.window_s, plan.stride_ticks)
+        keep = lab.ticks <= n
+        cols = decision_columns(n, lab.ticks[keep], lab.survive_no_flip[keep], lab.survive_flip_now[keep])
+    else:
+        k = np.arange(int(round(WINDOW_S / TICK_PERIOD_S)) + 1, n + 1, plan.free_stride_ticks)
+        cols = decision_columns(n, k, np.full(len(k), nf.survived), np.ones(len(k), bool),
+                                survive_flip_known=np.zeros(len(k), bool))
+    ticks.update(cols)
+    o = log.outcome
+    hit = ep.magnitude_n > 0
+    meta = {
+        "episode_id": ep.episode_id, "seed": sp.seed, "kind": "impulse" if hit else "free",
+        "impulse_force_world_n": ep.force_world_n if hit else (np.nan,) * 3,
+        "impulse_point_body_m": ep.point_body_m if hit else (np.nan,) * 3,
+        "impulse_magnitude_n": ep.magnitude_n if hit else np.nan,
+        "impulse_start_s": ep.impulse_start_s if hit else np.nan,
+        "impulse_duration_s": ep.impulse_duration_s if hit else np.nan,
+        "impulse_direction": ep.direction if hit else "", "impulse_point_kind": f"arm{ep.arm}" if hit else "",
+        "n_gusts": len(ep.gusts), "manoeuvre": False, "hover_altitude_m": ep.hover_altitude_m,
+        "planned_duration_s": ep.duration_s, "onset_s": ep.impulse_start_s if hit else np.nan,
+        "loc_time_s": o.loc_time_s if o.loc_time_s is not None else np.nan, "loc_reason": o.loc_reason,
+        "crashed": o.crashed, "peak_tilt_rad": o.peak_tilt_rad, "max_altitude_loss_m": o.max_altitude_loss_m,
+        "_no_flip_survived": bool(nf.survived), "_branches": cf.branches, "_flown_ticks": cf.flown_ticks,
+        "_only_flip": int(np.sum(cols["mask_flip"] & cols["mask_no_flip"] & (cols["y_no_flip"] == 1)
+                                 & (cols["y_flip"] == 0))),
+    }
+    return ticks, meta
+
+
+def design_params(seed: int, replicates: int, gusts: bool, sensor_noise: bool, config: str | None) -> SweepParams:
+    sp = load_sweep_params(config)
+    return dataclasses.replace(sp, seed=seed, replicates=replicates, gusts=gusts, sensor_noise=sensor_noise)
+
+
+# ---- process pool --------------------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _worker_init(sp_json: str) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)  # the QP solver's licence banner
+    from btc_common.vehicle import load_vehicle_params
+    from btc_controller.baselines import btc_params
+    from btc_controller.controller import BtcController
+    from btc_controller.params import load_controller_params
+    from btc_dynamics_sim.plant import Plant
+
+    sp = dataclass_from_dict(SweepParams, json.loads(sp_json))
+    vp = load_vehicle_params()
+    _WORKER.update(sp=sp, vp=vp, plant=Plant(vp, physics_rate_hz=sp.physics_rate_hz),
+                   controller=BtcController(btc_params(load_controller_params()), vp))
+
+
+def _run_shard(shard_path: str, episode_ids: list[int], plan: dict, config_json: str) -> dict:
+    sp, vp, plant, ctrl = _WORKER["sp"], _WORKER["vp"], _WORKER["plant"], _WORKER["controller"]
+    t0 = time.time()
+    lp = LabelPlan(**plan)
+    results = [decision_episode(sp, make_episode(sp, vp, i), ctrl, plant, lp) for i in episode_ids]
+    save_episodes(shard_path, episodes_to_set(results, config_json))  # every tick array, labels included
+    return {"episodes": len(results), "no_flip_lost": sum(not r[1]["_no_flip_survived"] for r in results),
+            "only_flip_rows": sum(r[1]["_only_flip"] for r in results),
+            "branches": sum(r[1]["_branches"] for r in results),
+            "flown_ticks": sum(r[1]["_flown_ticks"] for r in results), "seconds": time.time() - t0}
+
+
+def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | None, workers: int, shard_size: int,
+             single_file: bool = False, quiet: bool = False) -> dict:
+    """Write the design's first ``episodes`` episodes (all: None) as shards under ``out`` (or one file)."""
+    from btc_controller.baselines import btc_params
+    from btc_controller.params import load_controller_params
+
+    out = Path(out)
+    n = sp.n_episodes if episodes is None else min(episodes, sp.n_episodes)
+    shard_dir = Path(tempfile.mkdtemp(prefix="btc_decision_shards_")) if single_file else out
+    shard_dir.mkdir(parents=True, exist_ok=True)
+    config_json = json.dumps({"name": GENERATOR_NAME, "format": FORMAT, "version": VERSION, "seed": sp.seed,
+                              "design": json.loads(sp.to_json()), "labels": dataclasses.asdict(plan),
+                              "controller": dataclass_to_dict(btc_params(load_controller_params())),
+                              "tick_period_s": TICK_PERIOD_S}, sort_keys=True)
+    stamp = shard_dir / "generator.json"
+    if stamp.exists() and stamp.read_text() != config_json:
+        raise SystemExit(f"{shard_dir} holds shards of another configuration or seed; use a new --out")
+    stamp.write_text(config_json)
+    shards = [(shard_dir / f"shard_{j:05d}.npz", list(range(j * shard_size, min(n, (j + 1) * shard_size))))
+              for j in range(math.ceil(n / shard_size))]
+    todo = [(str(p), ids) for p, ids in shards if not p.exists()]
+    stats = {"episodes": 0, "no_flip_lost": 0, "only_flip_rows": 0, "branches": 0, "flown_ticks": 0}
+    t0 = time.time()
+    if todo:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(sp.to_json(),)) as pool, \
+                tqdm(total=n, initial=n - sum(len(i) for _, i in todo), unit="episode", disable=quiet,
+                     desc="decision episodes") as bar:
+            futures = [pool.submit(_run_shard, path, ids, dataclasses.asdict(plan), config_json) for path, ids in todo]
+            for fut in as_completed(futures):
+                r = fut.result()
+                for k in stats:
+                    stats[k] += r[k]
+                bar.update(r["episodes"])
+                bar.set_postfix(lost=stats["no_flip_lost"], only_flip=stats["only_flip_rows"])
+    stats["seconds"] = time.time() - t0
+    if single_file:
+        save_episodes(out, load_episodes(shard_dir))
+        shutil.rmtree(shard_dir)
+    eps = load_episodes(out)
+    stats.update(total_episodes=eps.n_episodes, total_ticks=eps.n_ticks, files=len(episode_files(out)),
+                 known_no_flip=int(eps.ticks["mask_no_flip"].sum()), known_flip=int(eps.ticks["mask_flip"].sum()))
+    return stats
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="generate_decision_dataset", description=__doc__.split("\n\n")[0],
+                                 epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, help="output directory of shards (or file with --single-file)")
+    ap.add_argument("--seed", type=int, default=1,
+                    help="design seed (the sweep evaluates seed 0; default: %(default)s)")
+    ap.add_argument("--replicates", type=int, default=1, help="design replicates (default: %(default)s)")
+    ap.add_argument("--episodes", type=int, default=None, help="only the first N episodes of the design")
+    ap.add_argument("--no-gusts", action="store_true", help="without the design's gusts")
+    ap.add_argument("--no-sensor-noise", action="store_true", help="without sensor noise")
+    ap.add_argument("--window-s", type=float, default=LabelPlan.window_s, help="branch window after the onset (s)")
+    ap.add_argument("--stride-ticks", type=int, default=LabelPlan.stride_ticks, help="ticks between branches")
+    ap.add_argument("--free-stride-ticks", type=int, default=LabelPlan.free_stride_ticks,
+                    help="ticks between no-flip labels of impulse-free episodes")
+    ap.add_argument("--config", default=None, help="btc_evaluation.yaml to read the safety_sweep design from")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
+    ap.add_argument("--shard-size", type=int, default=20, help="episodes per shard file (the unit of resuming)")
+    ap.add_argument("--single-file", action="store_true", help="write one file --out (not resumable)")
+    ap.add_argument("--quiet", action="store_true")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if args.replicates < 1 or args.shard_size < 1 or args.workers < 1 or (args.episodes is not None
+                                                                           and args.episodes < 1):
+        raise SystemExit("--replicates, --episodes, --shard-size and --workers must be >= 1")
+    try:
+        plan = LabelPlan(args.window_s, args.stride_ticks, args.free_stride_ticks)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from exc
+    sp = design_params(args.seed, args.replicates, not args.no_gusts, not args.no_sensor_noise, args.config)
+    st = generate(args.out, sp, plan, args.episodes, args.workers, args.shard_size, args.single_file, args.quiet)
+    print(f"{st['episodes']} episodes in {st['seconds']:.1f} s ({st['branches']} flip branches, "
+          f"{st['flown_ticks']} ticks flown); no-flip lost in {st['no_flip_lost']}; {st['only_flip_rows']} rows "
+          f"where only flipping survives; data set: {st['total_episodes']} episodes, {st['total_ticks']} ticks, "
+          f"{st['known_no_flip']} no-flip and {st['known_flip']} flip labels")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,189 @@
+"""Choose the advantage decision's flip_margin, advantage_risk_floor and decision_hold_s on validation (CLI).
+
+    choose_decision_threshold --data data/frontend/decision_v1 --model src/btc_frontend/models/gru_decision.pt
+
+On the decision data set's validation (or test) episodes (btc_evaluation.decision_dataset: BTC flights held
+NOMINAL with gusts and sensor noise, counterfactual labels every few ticks after each impact), the 2-output
+model's (P(LOC | no flip), P(LOC | flip now)) trace is replayed through the supervisor's advantage rule
+(btc_controller.flip_decision: advantage_condition + the debounce on fresh samples + the paper's arming
+below risk_rearm for risk_low_hold_s) for every candidate (margin, floor, hold). The first firing on the
+risk of row r is the flip at tick r + 1, i.e. the branch labelled on row r: its outcome is the label
+there (or at the next labelled row within one branch stride: a flip up to stride - 1 ticks later than
+the rule would start it); a firing where no flip branch is labelled (outside the window after the onset,
+or an impulse-free episode) counts as a flip of unknown outcome, scored as the no-flip outcome. Until a
+firing the flight is the held-NOMINAL parent, which is what the supervisor flies, so the rest is exact.
+
+Per candidate: episodes survived, flips, false flips (flips in an episode whose no-flip flight survives),
+flips of unknown outcome. The choice: the most survived episodes with false flips <= --false-flip-budget
+of the episodes, ties to the largest margin, then floor, then hold (the most conservative rule that does
+as well). Prints the table's best rows and the choice; --json writes everything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+MARGINS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+FLOORS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+HOLDS_S = (0.0, 0.01, 0.02, 0.03, 0.05)
+TICK_S = 0.01
+
+
+@dataclass(frozen=True)
+class EpisodeTrace:
+    """One episode: the model's trace per row and the counterfactual labels of those rows."""
+
+    episode_id: int
+    p_no_flip: np.ndarray  # per row r (NaN before the window is full)
+    p_flip: np.ndarray
+    no_flip_survived: bool
+    flip_survived: np.ndarray  # per row: the flip at tick r + 1 survives (where flip_known)
+    flip_known: np.ndarray
+    impulse: bool
+
+
+def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> list[EpisodeTrace]:
+    from btc_frontend.window import NS, offline_risk_trace
+
+    out = []
+    for e in episodes:
+        sl = eps.episode_slice(int(e))
+        t = eps.ticks
+        stamps = np.round(t["t_s"][sl] * NS).astype(np.int64)
+        trace = offline_risk_trace(predictor, window_steps, stride, stamps, t["p_world_m"][sl], t["q_wxyz"][sl],
+                                   t["d_rad_s2"][sl], t["eta"][sl], with_flip=True)
+        n = len(stamps)
+        p_nf, p_f = np.full(n, np.nan), np.full(n, np.nan)
+        row = {int(s): i for i, s in enumerate(stamps)}
+        for s, p, pf in trace:
+            p_nf[row[int(s)]], p_f[row[int(s)]] = p, pf
+        m_nf = t["mask_no_flip"][sl]
+        nf_lost = t["y_no_flip"][sl][m_nf]
+        if len(nf_lost) and not np.all(nf_lost == nf_lost[0]):
+            raise ValueError(f"episode {int(eps.meta['episode_id'][e])}: no-flip labels differ within the episode")
+        no_flip_survived = bool(len(nf_lost) == 0 or nf_lost[0] == 0)
+        out.append(EpisodeTrace(int(eps.meta["episode_id"][e]), p_nf, p_f, no_flip_survived,
+                                t["y_flip"][sl] == 0, t["mask_flip"][sl].copy(), eps.meta["kind"][e] == "impulse"))
+    return out
+
+
+def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, rearm: float,
+                 low_hold_s: float) -> int | None:
+    """The row whose risk first fires the advantage rule (debounced, armed), None: never."""
+    from btc_controller.flip_decision import advantage_condition
+
+    need = int(round(hold_s / TICK_S)) + 1  # consecutive fresh samples spanning hold_s
+    low_need = int(round(low_hold_s / TICK_S))
+    run = low = 0
+    armed = False
+    for r in range(len(tr.p_no_flip)):
+        p, pf = tr.p_no_flip[r], tr.p_flip[r]
+        if np.isnan(p):
+            continue
+        low = low + 1 if p < rearm else 0
+        armed = armed or low >= low_need
+        run = run + 1 if advantage_condition(p, pf, margin, floor) else 0
+        if armed and run >= need:
+            return r
+    return None
+
+
+def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, bool]:
+    """(survived, outcome known) of the episode when the rule fires on row ``r`` (None: never)."""
+    if r is None:
+        return tr.no_flip_survived, True
+    for j in range(r, min(r + branch_stride, len(tr.flip_known))):
+        if tr.flip_known[j]:
+            return bool(tr.flip_survived[j]), True
+    return tr.no_flip_survived, False
+
+
+def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, rearm: float,
+          low_hold_s: float, branch_stride: int) -> dict:
+    survived = flips = false = unknown = 0
+    for tr in traces:
+        r = first_firing(tr, margin, floor, hold_s, rearm, low_hold_s)
+        ok, known = outcome(tr, r, branch_stride)
+        survived += ok
+        flips += r is not None
+        false += r is not None and tr.no_flip_survived
+        unknown += r is not None and not known
+    return {"flip_margin": margin, "advantage_risk_floor": floor, "decision_hold_s": hold_s, "survived": survived,
+            "flips": flips, "false_flips": false, "unknown_outcome_flips": unknown}
+
+
+def bounds(traces: list[EpisodeTrace]) -> dict:
+    n = len(traces)
+    no_flip = sum(t.no_flip_survived for t in traces)
+    best = sum(t.no_flip_survived or bool(np.any(t.flip_known & t.flip_survived)) for t in traces)
+    return {"episodes": n, "impulse_episodes": sum(t.impulse for t in traces), "no_flip_survived": no_flip,
+            "bound_survived": best}
+
+
+def choose(rows: list[dict], n: int, budget: float) -> dict:
+    ok = [r for r in rows if r["false_flips"] <= budget * n]
+    return max(ok, key=lambda r: (r["survived"], r["flip_margin"], r["advantage_risk_floor"], r["decision_hold_s"]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="choose_decision_threshold", description=__doc__.split("\n\n")[0],
+                                 epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True, help="decision data set (generate_decision_dataset --out)")
+    ap.add_argument("--model", required=True, help="2-output model file (train --outputs 2)")
+    ap.add_argument("--split", choices=("val", "test"), default="val", help="episodes to choose on (default: val)")
+    ap.add_argument("--false-flip-budget", type=float, default=0.02, help="false flips per episode (default 0.02)")
+    ap.add_argument("--branch-stride", type=int, default=None,
+                    help="ticks between the data set's flip branches (default: from its generator.json)")
+    ap.add_argument("--json", help="write the whole table and the choice here")
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    from btc_controller.params import load_controller_params
+    from btc_frontend.dataset import load_episodes, split_episodes
+    from btc_frontend.fast import FastRiskPredictor
+    from btc_frontend.model_file import load_model_file
+    from btc_frontend.params import load_train_params
+
+    loaded = load_model_file(args.model)
+    if loaded.config.outputs != 2:
+        raise SystemExit(f"{args.model}: a {loaded.config.outputs}-output model; the advantage rule needs 2 outputs")
+    eps = load_episodes(args.data)
+    if not eps.has_decision_labels:
+        raise SystemExit(f"{args.data}: no decision labels (generate_decision_dataset writes them)")
+    stride = args.branch_stride
+    if stride is None:
+        meta = json.loads(eps.config_json) if eps.config_json else {}
+        stride = int(meta.get("labels", {}).get("stride_ticks", 1))
+    tp = load_train_params()
+    episodes = split_episodes(eps, tp.split_seed, tuple(tp.split_fractions))[args.split]
+    traces = episode_traces(eps, episodes, FastRiskPredictor(loaded, threads=1), loaded.config.window_steps,
+                            loaded.config.stride)
+    sup = load_controller_params().supervisor
+    rows = [score(traces, m, f, h, sup.risk_rearm, sup.risk_low_hold_s, stride)
+            for m, f, h in itertools.product(MARGINS, FLOORS, HOLDS_S)]
+    b = bounds(traces)
+    pick = choose(rows, b["episodes"], args.false_flip_budget)
+    print(f"{args.split}: {b['episodes']} episodes ({b['impulse_episodes']} with an impulse); no flip survives "
+          f"{b['no_flip_survived']}, best choice {b['bound_survived']}; false-flip budget "
+          f"{args.false_flip_budget * b['episodes']:.1f}")
+    print("margin floor hold  survived flips false unknown")
+    for r in sorted(rows, key=lambda r: (-r["survived"], r["false_flips"]))[:12]:
+        print(f"{r['flip_margin']:6.2f} {r['advantage_risk_floor']:5.2f} {r['decision_hold_s']:4.2f} "
+              f"{r['survived']:9d} {r['flips']:5d} {r['false_flips']:5d} {r['unknown_outcome_flips']:7d}")
+    print(f"choice: flip_margin {pick['flip_margin']}, advantage_risk_floor {pick['advantage_risk_floor']}, "
+          f"decision_hold_s {pick['decision_hold_s']}: survived {pick['survived']}/{b['episodes']}, "
+          f"{pick['flips']} flips, {pick['false_flips']} false")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"split": args.split, "model": str(args.model), **b, "choice": pick,
+                                               "budget": args.false_flip_budget, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

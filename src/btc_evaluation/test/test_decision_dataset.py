@@ -1,0 +1,103 @@
+"""The flip decision's data set (decision_dataset) and the threshold choice on it (decision_threshold)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from btc_common.vehicle import load_vehicle_params
+from btc_controller.baselines import btc_params
+from btc_controller.controller import BtcController
+from btc_controller.params import load_controller_params
+from btc_dynamics_sim.plant import Plant
+from btc_evaluation.counterfactual import Counterfactual
+from btc_evaluation.decision_dataset import LabelPlan, decision_episode, design_params, measured_rows
+from btc_evaluation.decision_threshold import EpisodeTrace, first_firing, outcome
+from btc_evaluation.sweep.design import make_episode
+
+VP = load_vehicle_params()
+
+
+@pytest.fixture(scope="module")
+def cores():
+    return Plant(VP), BtcController(btc_params(load_controller_params()), VP)
+
+
+def _episode(sp, magnitude: float):
+    """The first design episode of ``magnitude`` (the design is a permutation of its grid)."""
+    for i in range(sp.n_episodes):
+        ep = make_episode(sp, VP, i)
+        if ep.magnitude_n == magnitude:
+            return ep
+    raise AssertionError(magnitude)
+
+
+def test_rows_are_what_the_controller_saw_and_labels_sit_on_row_k_minus_1(cores):
+    plant, ctrl = cores
+    sp = dataclasses.replace(design_params(1, 1, True, True, None), magnitudes_n=(150.0,), point_fractions=(1.0,))
+    ep = _episode(sp, 150.0)
+    plan = LabelPlan(window_s=0.1, stride_ticks=5)
+    ticks, meta = decision_episode(sp, ep, ctrl, plant, plan)
+    cf = Counterfactual(sp, ep, ctrl, plant)
+    log = cf.no_flip().log
+    noise = cf.loop.spec.sensor_noise
+    # Rows: the true state plus the episode's noise row (the estimate the controller and the risk node see).
+    p, q = measured_rows(log, noise)
+    np.testing.assert_array_equal(ticks["p_world_m"], p)
+    assert np.max(np.abs(p - log.p_world_m)) > 1e-4  # the noise is there (5 mm sigma)
+    k = 7
+    np.testing.assert_array_equal(p[k], log.p_world_m[k] + noise[k, 0:3])
+    # Labels: branches at onset, onset + 5, onset + 10 ticks -> rows k - 1.
+    onset = int(round(ep.onset_s / 0.01))
+    rows = np.flatnonzero(ticks["mask_flip"])
+    np.testing.assert_array_equal(rows, [onset - 1, onset + 4, onset + 9])
+    np.testing.assert_array_equal(np.flatnonzero(ticks["mask_no_flip"]), rows)
+    assert set(ticks["y_no_flip"][rows]) == {0.0 if cf.no_flip().survived else 1.0}
+    for r in rows:
+        assert ticks["y_flip"][r] == (0.0 if cf.flip_now(r + 1).survived else 1.0)
+    assert meta["kind"] == "impulse" and meta["impulse_magnitude_n"] == 150.0
+
+
+def test_impulse_free_episodes_label_not_flipping_after_the_first_full_window(cores):
+    plant, ctrl = cores
+    sp = dataclasses.replace(design_params(1, 1, True, True, None), magnitudes_n=(0.0,))
+    ep = _episode(sp, 0.0)
+    ticks, meta = decision_episode(sp, ep, ctrl, plant, LabelPlan(free_stride_ticks=50))
+    rows = np.flatnonzero(ticks["mask_no_flip"])
+    assert rows[0] == 100 and np.all(np.diff(rows) == 50)  # branch tick 101 labels row 100: the window is full
+    assert not ticks["mask_flip"].any()
+    assert np.all(ticks["y_no_flip"][rows] == 0.0)  # a calm flight survives
+    assert meta["kind"] == "free" and np.isnan(meta["onset_s"])
+
+
+def _trace(p_nf, p_f, survived_flip=None, known=None, no_flip_survived=False):
+    n = len(p_nf)
+    return EpisodeTrace(0, np.asarray(p_nf, float), np.asarray(p_f, float), no_flip_survived,
+                        np.ones(n, bool) if survived_flip is None else np.asarray(survived_flip, bool),
+                        np.ones(n, bool) if known is None else np.asarray(known, bool), True)
+
+
+def test_the_replayed_rule_debounces_and_needs_the_trigger_armed():
+    calm = [0.0] * 100  # 1 s below risk_rearm arms the trigger
+    spike = _trace(calm + [0.9, 0.0, 0.0, 0.0], [0.0] * 104)
+    assert first_firing(spike, 0.2, 0.5, 0.0, 0.3, 1.0) == 100  # a single sample fires without a hold
+    assert first_firing(spike, 0.2, 0.5, 0.02, 0.3, 1.0) is None  # 20 ms of hold: a one-tick spike does not
+    held = _trace(calm + [0.9, 0.9, 0.9, 0.0], [0.1] * 104)
+    assert first_firing(held, 0.2, 0.5, 0.02, 0.3, 1.0) == 102
+    assert first_firing(held, 0.9, 0.5, 0.0, 0.3, 1.0) is None  # advantage 0.8 < margin 0.9
+    unarmed = _trace([0.5] * 50 + [0.9] * 5, [0.0] * 55)
+    assert first_firing(unarmed, 0.2, 0.5, 0.0, 0.3, 1.0) is None
+
+
+def test_a_firing_takes_the_outcome_of_the_branch_it_starts_or_the_next_labelled_one():
+    known = np.zeros(10, bool)
+    known[[3, 6]] = True
+    surv = np.zeros(10, bool)
+    surv[6] = True
+    tr = _trace([0.0] * 10, [0.0] * 10, surv, known, no_flip_survived=False)
+    assert outcome(tr, None, 3) == (False, True)  # never fired: the no-flip outcome
+    assert outcome(tr, 3, 3) == (False, True)
+    assert outcome(tr, 4, 3) == (True, True)  # rows 4, 5, 6: branch 6
+    assert outcome(tr, 7, 3) == (False, False)  # nothing labelled within the stride: unknown, no-flip outcome

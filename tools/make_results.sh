@@ -1,0 +1,81 @@
+#!/usr/bin/env bash
+# `make results`: regenerate the flip decision's model, thresholds, sweep tables and figures (hours on 2 cores).
+#
+#   make results                                   # the whole chain, full sizes
+#   SWEEP_EPISODES=360 FALSE_FLIP_HOURS=0.5 make results   # smaller (say so when you quote the numbers)
+#
+# Writes the small outputs under docs/results/ (committed: metrics JSON, summary tables, the data set's seed
+# and hash) and the large ones under data/ and out/ (git-ignored). Every step resumes or is idempotent.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RES=docs/results
+DATA=${DECISION_DATA:-data/frontend/decision_v1}
+MODEL=src/btc_frontend/models/gru_decision.pt
+SWEEP_EPISODES=${SWEEP_EPISODES:-}
+DEADTIME_EPISODES=${DEADTIME_EPISODES:-240}
+FALSE_FLIP_HOURS=${FALSE_FLIP_HOURS:-1}
+mkdir -p "$RES" out/results
+
+echo "== 1/6 decision data set (sweep design, seed 1, gusts + sensor noise, counterfactual labels)"
+generate_decision_dataset --out "$DATA" --seed 1
+python - "$DATA" "$RES/decision_dataset.json" <<'EOF'
+import hashlib, json, sys
+from pathlib import Path
+from btc_frontend.dataset import describe, episode_files, load_episodes
+files = episode_files(sys.argv[1])
+h = hashlib.sha256()
+for f in files:
+    h.update(f.read_bytes())
+eps = load_episodes(sys.argv[1])
+d = {"path": sys.argv[1], "seed": 1, "files": len(files), "sha256": h.hexdigest(), **describe(eps),
+     "known_no_flip": int(eps.ticks["mask_no_flip"].sum()), "known_flip": int(eps.ticks["mask_flip"].sum())}
+Path(sys.argv[2]).write_text(json.dumps(d, indent=1, default=str))
+print(json.dumps(d, default=str))
+EOF
+
+echo "== 2/6 train the 2-output model (GRU + attention)"
+python - "$DATA" "$MODEL" "$RES/gru_decision_metrics.json" <<'EOF'
+import json, sys
+from pathlib import Path
+from btc_frontend.params import load_train_params
+from btc_frontend.train_decision import train_decision
+import dataclasses
+p = dataclasses.replace(load_train_params(), outputs=2)
+m = train_decision(sys.argv[1], sys.argv[2], p, command="make results")
+Path(sys.argv[3]).write_text(json.dumps(m, indent=1, default=float))
+EOF
+
+echo "== 3/6 the advantage rule's margin / floor / hold on validation, and the test split"
+choose_decision_threshold --data "$DATA" --model "$MODEL" --split val --json "$RES/decision_threshold_val.json"
+choose_decision_threshold --data "$DATA" --model "$MODEL" --split test --json "$RES/decision_threshold_test.json"
+
+echo "== 4/6 Exp 1 / Exp 2: the decision variable on the paper's experiments"
+python - "$MODEL" "$RES/experiments_decision.json" <<'EOF'
+import json, sys
+from pathlib import Path
+from btc_controller.params import load_controller_params
+from btc_evaluation.experiments import run_decision_experiments
+from btc_frontend.fast import FastRiskPredictor
+from btc_frontend.model_file import load_model_file
+lm = load_model_file(sys.argv[1])
+sup = load_controller_params().supervisor
+tr = run_decision_experiments(FastRiskPredictor(lm), lm.config.window_steps, lm.config.stride)
+out = {k: t.summary(sup.flip_margin, sup.advantage_risk_floor) for k, t in tr.items()}
+Path(sys.argv[2]).write_text(json.dumps(out, indent=1))
+print(json.dumps(out, indent=1))
+EOF
+
+echo "== 5/6 safety sweep (default design, gusts + sensor noise, every controller)"
+safety_sweep --out out/results/sweep --gusts --sensor-noise ${SWEEP_EPISODES:+--episodes $SWEEP_EPISODES}
+mkdir -p "$RES/sweep" && cp out/results/sweep/summary.md out/results/sweep/sweep.json "$RES/sweep/"
+cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
+for dt in 0.0 0.025 0.05 0.1; do
+  safety_sweep --out "out/results/deadtime_$dt" --episodes "$DEADTIME_EPISODES" --gusts --sensor-noise \
+    --reversal-dead-time "$dt" --controllers mpc_adrc_signed btc_decision btc_oracle --no-figures
+  mkdir -p "$RES/deadtime" && cp "out/results/deadtime_$dt/summary.md" "$RES/deadtime/summary_$dt.md"
+done
+
+echo "== 6/6 impulse-free flight: false flips per hour"
+python bench/bench_false_flips.py --hours "$FALSE_FLIP_HOURS"
+cp bench/out/bench_false_flips.json "$RES/false_flips.json"
+echo "results in $RES"
