@@ -18,7 +18,8 @@ Controllers (btc_controller.baselines): mpc_adrc_uni, se3_uni, mpc_adrc_signed, 
 btc_oracle, btc_rule. Risk input: the learned frontend (btc_frontend RiskPipeline + ONNX fast path) gets tick
 k's row after the tick and its probability is read at tick k+1 (btc_learned: the 1-output model and the paper's
 thresholds; btc_decision: the 2-output model and supervisor.decision = advantage); btc_oracle flips at the
-counterfactual oracle's tick (below); btc_rule gets no risk stream (DEGRADED: the supervisor's rule on tilt and tilt rate).
+counterfactual oracle's tick (below); btc_rule gets no risk stream (DEGRADED: the supervisor's rule on tilt and
+tilt rate).
 
 Counterfactual truth (btc_evaluation.counterfactual), once per episode and shared by every row: the BTC
 flight held NOMINAL is the no-flip reference; where it fails, flips are tried at the impulse start and
