@@ -6,7 +6,9 @@
 Each script runs in its own process with --json (its own printout goes to bench/out/<script>.log) and
 the table is built from those files: controller tick p50/p99 per part and total, predictor tick p50/p99,
 plant steps/s single and batched, closed-loop core sim real-time factor, node-graph lockstep real-time
-factor, real-time-mode latency /btc/odom -> /btc/motor_cmd over DDS, Monte Carlo throughput, and the soak
+factor and its ratio to the core of the same run (both executors), real-time-mode latency odom -> motor_cmd
+beside a bare rclpy echo on the same odometry stream, the core against RotorPy (when installed), Monte Carlo
+throughput, the sweep worker against commit f4bc047 side by side, and the soak
 (the real-time graph under 2x CPU load: spurious FAILSAFE / DEGRADED, tick jitter, RSS growth; a 2-min soak
 here, `python bench/bench_soak.py` alone runs the 10 min of issue 12).
 Benchmarks never fail on timing; the exit status is 1 only if a script itself failed.
@@ -74,12 +76,47 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
         for k, r in d.items():
             out.append((f"closed-loop core sim RTF: {labels.get(k, k)}", f"{r['real_time_factor']:.1f} x", ""))
     elif name == "bench_graph":
-        ls, rt = d.get("lockstep", {}), d.get("realtime", {})
-        out.append(("node graph lockstep RTF (sim + risk + controller)",
-                    f"{ls['real_time_factor']:.2f} x" if "real_time_factor" in ls else ls.get("error", "-"), ""))
-        out.append(("real-time latency /btc/odom -> /btc/motor_cmd (DDS)",
-                    f"{rt['p50_ms']:.3f} ms" if "p50_ms" in rt else rt.get("error", "-"),
-                    f"{rt['p99_ms']:.3f} ms" if "p99_ms" in rt else ""))
+        if "core" in d:
+            out.append(("graph bench: closed-loop core RTF (plant + BTC + frontend), same run",
+                        f"{d['core']['real_time_factor']:.2f} x", f"load {d['core']['load']:.2f}"))
+        for ex, label in (("single", "SingleThreadedExecutor"), ("events", "EventsExecutor")):
+            if ex not in d:
+                continue
+            ls, rt = d[ex]["lockstep"], d[ex]["realtime"]
+            out.append((f"node graph lockstep RTF, {label}",
+                        f"{ls['real_time_factor']:.2f} x" if "real_time_factor" in ls else ls.get("error", "-"),
+                        f"load {ls['load']:.2f}" if "load" in ls else ""))
+            if "graph_over_core" in ls:
+                out.append((f"  RATIO graph / core ({label}; target >= 0.5)", f"{ls['graph_over_core']:.2f}",
+                            f"core {ls['core_rtf']:.1f} x"))
+            if "p50_ms" not in rt:
+                out.append((f"real-time latency odom -> motor_cmd, {label}", rt.get("error", "-"), ""))
+                continue
+            out.append((f"real-time latency odom -> motor_cmd, {label}", f"{rt['p50_ms']:.3f} ms",
+                        f"{rt['p99_ms']:.3f} ms"))
+            out.append((f"  bare rclpy echo odom -> odom_echo, {label}", f"{rt['echo_p50_ms']:.3f} ms",
+                        f"{rt['echo_p99_ms']:.3f} ms"))
+            out.append((f"  controller tick (controller_state.step_time_s), {label}", f"{rt['tick_p50_ms']:.3f} ms",
+                        f"{rt['tick_p99_ms']:.3f} ms"))
+            met = "met" if rt["p99_ms"] <= rt["latency_budget_p99_ms"] else "NOT met"
+            out.append((f"  RATIO p99 latency / (echo p99 + tick p99), {label}; target <= 1",
+                        f"{rt['p99_ms'] / rt['latency_budget_p99_ms']:.2f} ({met})", f"load {rt['load']:.2f}"))
+    elif name == "bench_rotorpy":
+        out.append(("hover RTF: core closed loop MPC + ADRC", f"{d['rtf']['mpc_adrc_uni']:.1f} x", ""))
+        out.append(("hover RTF: core closed loop BTC + frontend", f"{d['rtf']['btc_learned']:.1f} x", ""))
+        if d.get("rotorpy_installed"):
+            out.append(("hover RTF: RotorPy 3.0 SE3Control, 100 Hz", f"{d['rtf']['rotorpy_se3']:.2f} x", ""))
+            out.append(("  RATIO core / RotorPy (target >= 10)", f"{d['ratio']:.1f}", f"load {d['load_average']:.2f}"))
+        else:
+            out.append(("  RATIO core / RotorPy", "RotorPy not installed", ""))
+    elif name == "bench_sweep_compare":
+        b, c, r = d["baseline"], d["current"], d["ratio"]
+        out.append((f"sweep worker: controller-episodes/s, {d['baseline_commit']}", f"{b['runs_per_wall_s']:.2f} /s",
+                    f"{b['runs_per_cpu_s']:.2f} /CPU-s"))
+        out.append(("sweep worker: controller-episodes/s, this checkout", f"{c['runs_per_wall_s']:.2f} /s",
+                    f"{c['runs_per_cpu_s']:.2f} /CPU-s"))
+        out.append((f"  RATIO this / {d['baseline_commit']} (target >= 2; wall, per CPU s)",
+                    f"{r['runs_per_wall_s']:.2f}", f"{r['runs_per_cpu_s']:.2f}"))
     elif name == "bench_monte_carlo":
         out.append((f"Monte Carlo: controller-episodes/s ({d['workers']} workers, {d['mean_episode_s']:.1f} s "
                     "episodes)", f"{d['runs_per_s']:.2f} /s", ""))
@@ -113,8 +150,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only", nargs="+", help="run only these scripts (e.g. controller graph)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per script before it is stopped")
     args = ap.parse_args(argv)
-    order = ["bench_controller", "bench_predictor", "bench_plant", "bench_closed_loop", "bench_graph",
-             "bench_monte_carlo", "bench_soak"]  # the table's order; scripts added later follow alphabetically
+    # the table's order; scripts added later follow alphabetically
+    order = ["bench_controller", "bench_predictor", "bench_plant", "bench_closed_loop", "bench_rotorpy",
+             "bench_graph", "bench_monte_carlo", "bench_sweep_compare", "bench_soak"]
     scripts = sorted(BENCH.glob("bench_*.py"), key=lambda p: (order.index(p.stem) if p.stem in order else 99, p.stem))
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in args.only or s.stem in args.only]

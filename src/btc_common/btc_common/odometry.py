@@ -49,17 +49,21 @@ def ns_to_stamp(t_ns: int) -> TimeMsg:
 # -------------------------------------------------------------------------------------- odometry
 def estimate_to_odometry(est: StateEstimate, frame_world: str = FRAME_WORLD, frame_body: str = FRAME_BODY,
                          pose_covariance: Sequence[float] | None = None,
-                         twist_covariance: Sequence[float] | None = None) -> Odometry:
+                         twist_covariance: Sequence[float] | None = None, out: Odometry | None = None) -> Odometry:
     """nav_msgs/Odometry of ``est``: header.stamp = est.stamp_s, pose in ``frame_world``, twist in ``frame_body``.
 
     The world-frame velocity of the estimate is expressed in the body frame (v_body = R^T v_world, R the
     body->world rotation of est.q_wxyz); body rates are already body-frame. Covariances are row-major 6x6
     (36 values); unset ones stay zero ("unknown" by nav_msgs convention is left to the caller).
+    ``out``: a message this function filled before (with the same covariance arguments), filled again in
+    place instead of a new one (a publisher's per-tick message: constructing an Odometry costs more than
+    filling it); every field it sets is set again, the others keep what the first call left.
     """
     q = np.asarray(est.q_wxyz, dtype=float)
     v_body = quat_to_rot(q).T @ np.asarray(est.v_world_m_s, dtype=float)
-    msg = Odometry()
-    msg.header.stamp = s_to_stamp(est.stamp_s)
+    msg = Odometry() if out is None else out
+    sec, nanosec = divmod(int(round(est.stamp_s * 1e9)), _NS_PER_S)  # s_to_stamp, into the message's stamp
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
     msg.header.frame_id = frame_world
     msg.child_frame_id = frame_body
     pose = msg.pose.pose

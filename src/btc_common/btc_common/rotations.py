@@ -70,6 +70,11 @@ def quat_from_yaw(yaw_rad: float) -> np.ndarray:
 def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrix R (body -> world) of a unit quaternion; shape (..., 3, 3)."""
     q = np.asarray(q_wxyz, dtype=float)
+    if q.shape == (4,):  # one quaternion: the same float operations on Python floats (no 0-d arrays)
+        w, x, y, z = q.tolist()
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     r = np.empty(q.shape[:-1] + (3, 3))
     r[..., 0, 0] = 1 - 2 * (y * y + z * z)

@@ -103,6 +103,7 @@ class ControllerNode(Node):
         self.steady_failsafe_ticks = 0
         self.steady_active = False  # the steady-clock watchdog is publishing FAILSAFE
         self.restart_state()
+        self._msgs: tuple | None = None  # (MotorCommands, ControllerState), filled in place by publish()
 
         cq = control_qos(self.np.best_effort)
         self.pub_cmd = self.create_publisher(MotorCommands, "motor_cmd", cq)
@@ -351,8 +352,13 @@ class ControllerNode(Node):
         super().destroy_node()
 
     def publish(self, now_s: float, out: ControllerOutput) -> None:
+        """Motor command and controller state of a tick. Both messages are built once and filled in place (a
+        ControllerState costs more to construct than to fill; publishing converts it at once): every field
+        is set on every tick."""
         stamp = s_to_stamp(now_s)
-        cmd = MotorCommands()
+        if self._msgs is None:
+            self._msgs = (MotorCommands(), ControllerState())
+        cmd, st = self._msgs
         cmd.header.stamp = stamp
         cmd.header.frame_id = self.np.frame_body
         cmd.rotor_speed_rad_s = [float(x) for x in out.rotor_speed_rad_s]
@@ -361,7 +367,6 @@ class ControllerNode(Node):
         cmd.mode = int(out.mode)
         self.pub_cmd.publish(cmd)
 
-        st = ControllerState()
         st.header.stamp = stamp
         st.header.frame_id = self.np.frame_world
         st.mode = int(out.mode)

@@ -132,6 +132,12 @@ def _solver_options(name: str, max_iter: int) -> dict:
     return opts
 
 
+# (MpcParams, cone coefficient) -> (solver, H, G, A, C, number of cone rows): the QP of a stateless solver is
+# built once per process (a build is ~40 ms: six controllers per sweep chunk paid it for every chunk).
+_QP_CACHE: dict = {}
+_STATELESS_SOLVERS = ("daqp",)
+
+
 class PositionMpc:
     """Condensed 3-axis QP (3N accelerations), built once; ``solve`` is one warm-started evaluation."""
 
@@ -155,6 +161,24 @@ class PositionMpc:
     # ---- construction (once) -------------------------------------------------------------------------
 
     def _build(self) -> None:
+        """The QP and its numeric data; with a stateless solver (daqp) shared by every PositionMpc of the same
+        QP in this process (_QP_CACHE), each instance evaluating it through its own buffer. qpOASES keeps its
+        hot start in state that instances sharing one solver would share (measured: interleaved solves then
+        differ from solves alone by round-off), so the other solvers are built per instance as before."""
+        key = (self.params, self.kappa)
+        if self.params.solver not in _STATELESS_SOLVERS:
+            qp = self._build_qp()
+        elif key in _QP_CACHE:
+            qp = _QP_CACHE[key]
+        else:
+            qp = _QP_CACHE[key] = self._build_qp()
+        solver, h, gp, am, cp, n_cone = qp
+        self._solver = solver
+        self._h, self._gp, self._am, self._cp = h, gp, am, cp
+        self._setup_buffers(n_cone)
+
+    def _build_qp(self) -> tuple:
+        """casadi qpsol of the condensed QP, and its numeric data for the success check."""
         n, dt, prm = self.n, self.dt, self.params
         a = ca.SX.sym("a", 3 * n)
         par = ca.SX.sym("p", 6)  # position error (3), velocity (3)
@@ -181,13 +205,18 @@ class PositionMpc:
         with _quiet_stdout():
             solver = ca.qpsol("mpc_qp", prm.solver, {"x": a, "p": par, "f": cost, "g": g},
                               _solver_options(prm.solver, prm.max_iterations))
-        self._solver = solver
         # Numeric QP data for the independent success check: f = 1/2 a'Ha + (G p)'a + c, g = A a + C p.
         grad = ca.gradient(cost, a)
         data = ca.Function("qp_data", [a, par], [ca.hessian(cost, a)[0], ca.jacobian(grad, par),
                                                  ca.jacobian(g, a), ca.jacobian(g, par)])
         h, gp, am, cp = (np.array(m) for m in data(np.zeros(3 * n), np.zeros(6)))
-        self._h, self._gp, self._am, self._cp = h, gp, am, cp
+        for arr in (h, gp, am, cp):
+            arr.setflags(write=False)  # shared between instances
+        return solver, h, gp, am, cp, len(cone)
+
+    def _setup_buffers(self, n_cone: int) -> None:
+        """This instance's zero-copy evaluation buffers and bound vectors."""
+        n, dt, solver, h, am = self.n, self.dt, self._solver, self._h, self._am
         # Velocity-bound pieces: v_max per axis and full-braking offsets a k dt, k = 1..N.
         k_dt = np.arange(1, n + 1) * dt
         self._vmax_col = self.v_max[:, None] * np.ones((1, n))
@@ -195,7 +224,7 @@ class PositionMpc:
         self._brake_hi = self.a_hi[:, None] * k_dt[None, :]
         # Zero-copy evaluation buffers. Pairs the check uses together share one array:
         # z = [x; g], lam = [lam_x; lam_g], lb = [lbx; lbg], ub = [ubx; ubg], lam0 = [lam_x0; lam_g0].
-        m, ng = 3 * n, 3 * n + len(cone)
+        m, ng = 3 * n, 3 * n + n_cone
         self._z, self._lam = np.zeros(m + ng), np.zeros(m + ng)
         self._lb, self._ub, self._lam0 = np.zeros(m + ng), np.zeros(m + ng), np.zeros(m + ng)
         self._x0, self._par, self._f = np.zeros(m), np.zeros(6), np.zeros(1)

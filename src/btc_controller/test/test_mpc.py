@@ -176,3 +176,31 @@ def test_cone_braking_fraction_hand_computed():
     beta = cone_braking_fraction(np.array([6.71, 0.0, -6.87]), G, kappa)
     assert beta == pytest.approx(G * kappa / (6.71 + 6.87 * kappa))
     assert beta == pytest.approx(0.5610, abs=1e-4)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "qpoases"])
+def test_instances_of_one_qp_solve_as_if_alone_bit_for_bit(solver):
+    """daqp's QP is built once per process (mpc._QP_CACHE) and shared; each instance has its own buffers and
+    bounds (another mass: other thrust limits), so interleaved solves equal solves alone (qpOASES, whose hot
+    start lives in the solver, gets a solver per instance)."""
+    heavy = dataclasses.replace(VP, mass_kg=1.8)
+    prm = dataclasses.replace(CP.mpc, solver=solver)
+    rng = np.random.default_rng(3)
+    problems = [(rng.normal(0, 1.5, 3), rng.normal(0, 1.0, 3)) for _ in range(20)]
+
+    def solve_all(mpc, vp_mass_problems):
+        return [mpc.solve(e, v, np.zeros(3)) for e, v in vp_mass_problems]
+
+    alone_a = solve_all(PositionMpc(prm, VP.mass_kg, G, VP.max_total_thrust_n), problems)
+    alone_b = solve_all(PositionMpc(prm, heavy.mass_kg, G, heavy.max_total_thrust_n), problems[::-1])
+    a = PositionMpc(prm, VP.mass_kg, G, VP.max_total_thrust_n)
+    b = PositionMpc(prm, heavy.mass_kg, G, heavy.max_total_thrust_n)
+    shared = a._solver is b._solver
+    assert shared is (solver == "daqp")
+    inter_a, inter_b = [], []
+    for (ea, va), (eb, vb) in zip(problems, problems[::-1], strict=True):
+        inter_a.append(a.solve(ea, va, np.zeros(3)))
+        inter_b.append(b.solve(eb, vb, np.zeros(3)))
+    for x, y in zip(alone_a + alone_b, inter_a + inter_b, strict=True):
+        assert np.array_equal(x.u, y.u) and x.ok == y.ok and x.status == y.status
+    assert not np.array_equal(a.accel_bounds[1], b.accel_bounds[1])

@@ -203,6 +203,85 @@ class ScalarModel:
         self.inv_tau_band = 1.0 / (vc.tau_m_s * vc.spin_through_lag_factor)
         self.k1, self.k2, self.k3 = (float(k) for k in vc.k_lin_n_s_m)
         self.k4, self.k5, self.k6 = (float(k) for k in vc.k_ang_nm_s_rad)
+        self._stage = self._stage_derivative()
+
+    def _stage_derivative(self):
+        """:meth:`derivative` without the position part, on scalars, the constants bound once (a closure):
+        (v, q, w, O, cmd, forces) -> the 14 derivatives of v, q, w, O. The same expressions, in the same
+        order, as :meth:`derivative` (bit for bit; test_plant checks rk4_step against rk4_step_lists)."""
+        inv_tau, jr = self.inv_tau, self.jr
+        s1, s2, s3, s4 = self.s
+        band, ib = self.band, self.inv_tau_band
+        kfp, kfn, kmp, kmn = self.kfp, self.kfn, self.kmp, self.kmn
+        rx0, rx1, rx2, rx3 = self.rx
+        ry0, ry1, ry2, ry3 = self.ry
+        k1, k2, k3, k4, k5, k6 = self.k1, self.k2, self.k3, self.k4, self.k5, self.k6
+        m, g = self.m, self.g
+        ixx, iyy, izz = self.ixx, self.iyy, self.izz
+
+        def stage(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, o1, o2, o3, o4, c1, c2, c3, c4, forces):
+            if band > 0.0:
+                d1 = (c1 - o1) * (ib if abs(o1) < band else inv_tau)
+                d2 = (c2 - o2) * (ib if abs(o2) < band else inv_tau)
+                d3 = (c3 - o3) * (ib if abs(o3) < band else inv_tau)
+                d4 = (c4 - o4) * (ib if abs(o4) < band else inv_tau)
+            else:
+                d1 = (c1 - o1) * inv_tau
+                d2 = (c2 - o2) * inv_tau
+                d3 = (c3 - o3) * inv_tau
+                d4 = (c4 - o4) * inv_tau
+            a1, a2, a3, a4 = o1 * abs(o1), o2 * abs(o2), o3 * abs(o3), o4 * abs(o4)
+            f1 = (kfp if o1 >= 0.0 else kfn) * a1
+            f2 = (kfp if o2 >= 0.0 else kfn) * a2
+            f3 = (kfp if o3 >= 0.0 else kfn) * a3
+            f4 = (kfp if o4 >= 0.0 else kfn) * a4
+            thrust = f1 + f2 + f3 + f4
+            mx = ry0 * f1 + ry1 * f2 + ry2 * f3 + ry3 * f4
+            my = -(rx0 * f1 + rx1 * f2 + rx2 * f3 + rx3 * f4)
+            mz = -(
+                s1 * ((kmp if o1 >= 0.0 else kmn) * a1 + jr * d1)
+                + s2 * ((kmp if o2 >= 0.0 else kmn) * a2 + jr * d2)
+                + s3 * ((kmp if o3 >= 0.0 else kmn) * a3 + jr * d3)
+                + s4 * ((kmp if o4 >= 0.0 else kmn) * a4 + jr * d4)
+            )
+            r02 = 2.0 * (qx * qz + qw * qy)
+            r12 = 2.0 * (qy * qz - qw * qx)
+            r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+            fx = thrust * r02 - k1 * vx
+            fy = thrust * r12 - k2 * vy
+            fz = thrust * r22 - k3 * vz - m * g
+            if forces:
+                r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+                r01 = 2.0 * (qx * qy - qw * qz)
+                r10 = 2.0 * (qx * qy + qw * qz)
+                r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+                r20 = 2.0 * (qx * qz - qw * qy)
+                r21 = 2.0 * (qy * qz + qw * qx)
+                for ex, ey, ez, px, py, pz in forces:
+                    fx += ex
+                    fy += ey
+                    fz += ez
+                    bx = r00 * ex + r10 * ey + r20 * ez
+                    by = r01 * ex + r11 * ey + r21 * ez
+                    bz = r02 * ex + r12 * ey + r22 * ez
+                    mx += py * bz - pz * by
+                    my += pz * bx - px * bz
+                    mz += px * by - py * bx
+            inv_m = 1.0 / m
+            h = jr * (s1 * o1 + s2 * o2 + s3 * o3 + s4 * o4)
+            return (
+                fx * inv_m, fy * inv_m, fz * inv_m,
+                0.5 * (-qx * wx - qy * wy - qz * wz),
+                0.5 * (qw * wx + qy * wz - qz * wy),
+                0.5 * (qw * wy - qx * wz + qz * wx),
+                0.5 * (qw * wz + qx * wy - qy * wx),
+                (mx - (izz - iyy) * wy * wz - h * wy - k4 * wx) / ixx,
+                (my - (ixx - izz) * wz * wx + h * wx - k5 * wy) / iyy,
+                (mz - (iyy - ixx) * wx * wy - k6 * wz) / izz,
+                d1, d2, d3, d4,
+            )  # fmt: skip
+
+        return stage
 
     def derivative(self, x: Sequence[float], cmd: Sequence[float], forces: Sequence[Sequence[float]]) -> list:
         _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, o1, o2, o3, o4 = x
@@ -278,8 +357,49 @@ class ScalarModel:
             d1, d2, d3, d4,
         ]  # fmt: skip
 
-    def rk4_step(self, x: list, cmd: Sequence[float], forces: Sequence[Sequence[float]], h: float) -> list:
-        """RK4 with inputs held, then q renormalised (same as rk4_step + normalize_state_quaternion)."""
+    def rk4_step(self, x: Sequence[float], cmd: Sequence[float], forces: Sequence[Sequence[float]], h: float) -> list:
+        """RK4 with inputs held, then q renormalised: :meth:`rk4_step_lists` bit for bit, ~2x faster.
+
+        The same float operations in the same order, with the stages in local scalars instead of lists:
+        the position derivative of a stage is its velocity, so stage positions are never formed.
+        """
+        d = self._stage
+        _, _, _, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, o1, o2, o3, o4 = x
+        c1, c2, c3, c4 = cmd
+        hh = 0.5 * h
+        # k1 (the derivative of a stage is (v, dv, dq, dw, dO); the stage state is x + c h k)
+        a1 = d(vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, o1, o2, o3, o4, c1, c2, c3, c4, forces)
+        b1 = d(vx + hh * a1[0], vy + hh * a1[1], vz + hh * a1[2], qw + hh * a1[3], qx + hh * a1[4],
+               qy + hh * a1[5], qz + hh * a1[6], wx + hh * a1[7], wy + hh * a1[8], wz + hh * a1[9],
+               o1 + hh * a1[10], o2 + hh * a1[11], o3 + hh * a1[12], o4 + hh * a1[13], c1, c2, c3, c4, forces)
+        e1 = d(vx + hh * b1[0], vy + hh * b1[1], vz + hh * b1[2], qw + hh * b1[3], qx + hh * b1[4],
+               qy + hh * b1[5], qz + hh * b1[6], wx + hh * b1[7], wy + hh * b1[8], wz + hh * b1[9],
+               o1 + hh * b1[10], o2 + hh * b1[11], o3 + hh * b1[12], o4 + hh * b1[13], c1, c2, c3, c4, forces)
+        g1 = d(vx + h * e1[0], vy + h * e1[1], vz + h * e1[2], qw + h * e1[3], qx + h * e1[4],
+               qy + h * e1[5], qz + h * e1[6], wx + h * e1[7], wy + h * e1[8], wz + h * e1[9],
+               o1 + h * e1[10], o2 + h * e1[11], o3 + h * e1[12], o4 + h * e1[13], c1, c2, c3, c4, forces)
+        h6 = h / 6.0
+        # Position: the stage velocities are the stage states' v = x_v + c h k_v (recomputed: same floats).
+        vx2, vy2, vz2 = vx + hh * a1[0], vy + hh * a1[1], vz + hh * a1[2]
+        vx3, vy3, vz3 = vx + hh * b1[0], vy + hh * b1[1], vz + hh * b1[2]
+        vx4, vy4, vz4 = vx + h * e1[0], vy + h * e1[1], vz + h * e1[2]
+        out = [x[0] + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4),
+               x[1] + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
+               x[2] + h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4)]
+        rest = (vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, o1, o2, o3, o4)
+        out += [xi + h6 * (p + 2.0 * q + 2.0 * r + s) for xi, p, q, r, s in zip(rest, a1, b1, e1, g1, strict=True)]
+        n = 1.0 / math.sqrt(out[6] * out[6] + out[7] * out[7] + out[8] * out[8] + out[9] * out[9])
+        out[6] *= n
+        out[7] *= n
+        out[8] *= n
+        out[9] *= n
+        return out
+
+    def rk4_step_lists(self, x: list, cmd: Sequence[float], forces: Sequence[Sequence[float]], h: float) -> list:
+        """RK4 with inputs held, then q renormalised (same as rk4_step + normalize_state_quaternion).
+
+        The plain transcription of :meth:`rk4_step` (lists of stages through :meth:`derivative`); the fast
+        one must equal it bit for bit (test_plant)."""
         f = self.derivative
         hh = 0.5 * h
         k1 = f(x, cmd, forces)

@@ -38,6 +38,7 @@ from btc_common.rotations import quat_from_axis_angle, quat_from_yaw, quat_multi
 from btc_common.vehicle import VehicleParams
 
 from .dynamics import ScalarModel, VehicleConstants, external_wrench
+from .dynamics_tick import MAX_SUBSTEPS, TickIntegrator, casadi_available
 from .outcome import (
     CRASH_INVERTED,
     CRASH_SPEED_M_S,
@@ -77,7 +78,14 @@ class PlantSnapshot:
 
 
 class Plant:
-    """Single-episode plant with fixed-step RK4 (the hand-expanded ScalarModel; see dynamics.py)."""
+    """Single-episode plant with fixed-step RK4 (the hand-expanded ScalarModel; see dynamics.py).
+
+    A step whose substeps are all airborne, force-free and without the ESC reversal model runs its RK4
+    substeps in one compiled call (dynamics_tick.TickIntegrator: ScalarModel's operations bit for bit);
+    ``compiled_tick = False`` (class or instance) keeps every step on ScalarModel.
+    """
+
+    compiled_tick = True
 
     def __init__(
         self,
@@ -193,9 +201,20 @@ class Plant:
             raise ValueError(f"omega_cmd_rad_s must be 4 finite rotor speeds, got {omega_cmd_rad_s!r}")
         return effective_rotor_command(cmd, self.vp.omega_max_rad_s, self.vp.esc_dead_band_rad_s)
 
+    def _effective_floats(self, omega_cmd_rad_s) -> tuple[float, float, float, float]:
+        """``effective_command`` as a tuple of floats; four finite numbers skip numpy (same values: the dead
+        band, then min(max(c, -omega_max), omega_max) is np.clip of a finite value)."""
+        if isinstance(omega_cmd_rad_s, np.ndarray) and omega_cmd_rad_s.shape == (4,) \
+                and omega_cmd_rad_s.dtype == np.float64:
+            c1, c2, c3, c4 = omega_cmd_rad_s.tolist()
+            if math.isfinite(c1) and math.isfinite(c2) and math.isfinite(c3) and math.isfinite(c4):
+                lim, band = self.vp.omega_max_rad_s, self.vp.esc_dead_band_rad_s
+                return tuple(min(max(0.0 if abs(c) < band else c, -lim), lim) for c in (c1, c2, c3, c4))
+        return tuple(float(c) for c in self.effective_command(omega_cmd_rad_s))
+
     def step(self, omega_cmd_rad_s: Sequence[float], duration_s: float) -> PlantState:
         """Hold ``omega_cmd_rad_s`` (signed rad/s) for ``duration_s`` and return the new state."""
-        cmd = tuple(float(c) for c in self.effective_command(omega_cmd_rad_s))
+        cmd = self._effective_floats(omega_cmd_rad_s)
         n = self.substeps_for(duration_s)
         self._cmd_eff = cmd
         if self._esc:
@@ -203,8 +222,11 @@ class Plant:
             self._state_cache = None
             return self.state
         h = self.h_s
-        rk4 = self._fast.rk4_step
         x = self._x
+        if n and not self._crashed and self.compiled_tick and self._compiled_substeps(x, cmd, n):
+            self._state_cache = None
+            return self.state
+        rk4 = self._fast.rk4_step
         for _ in range(n):
             if self._crashed:
                 decay = self._rotor_decay
@@ -246,6 +268,47 @@ class Plant:
                 self._after_substep(x)
         self._hold = tuple(hold)
         return x
+
+    def _compiled_substeps(self, x: list, cmd: tuple, n: int) -> bool:
+        """The n substeps of ``step`` in one compiled call, when none of them needs Python: no force acts,
+        every substep ends airborne (z > 0: no ground contact, so no crash). False: nothing was changed."""
+        if self._impulses and self._force_in_next(n):
+            return False
+        ti = self._tick_integrator(n)
+        if ti is None:
+            return False
+        states = ti.run(x, cmd)
+        if not states[:, 2].min() > 0.0:  # a contact (or NaN): ScalarModel's loop handles it
+            return False
+        rows = states.tolist()
+        after = self._after_substep
+        for row in rows:
+            self._k += 1
+            after(row)  # airborne: outcome bookkeeping only
+        self._x = rows[-1]
+        return True
+
+    def _force_in_next(self, n: int) -> bool:
+        """Whether an impulse acts on any of the next n substeps (Impulse.acts_on_substep, per substep)."""
+        h, t0, k = self.h_s, self._t0, self._k
+        first, last = t0 + k * h, t0 + (k + n) * h
+        for imp in self._impulses:
+            if imp.start_s > last + h or imp.start_s + imp.duration_s < first - h:
+                continue  # far outside this step's substeps
+            for i in range(n):
+                if imp.acts_on_substep(t0 + (k + i) * h, h):
+                    return True
+        return False
+
+    def _tick_integrator(self, n: int) -> TickIntegrator | None:
+        """The compiled n-substep integrator of the model in force (cached on its ScalarModel), or None."""
+        fast = self._fast
+        cache = fast.__dict__.setdefault("_tick_integrators", {})
+        key = (n, self.h_s)
+        if key not in cache:
+            usable = (fast.band == 0.0 and 1 <= n <= MAX_SUBSTEPS and casadi_available())
+            cache[key] = TickIntegrator(fast, self.h_s, n) if usable else None
+        return cache[key]
 
     def _forces_on_substep(self, t_s: float) -> list:
         return [imp.force_world_n + imp.point_body_m for imp in self._impulses if imp.acts_on_substep(t_s, self.h_s)]
@@ -329,8 +392,7 @@ class Plant:
     @property
     def state(self) -> PlantState:
         if self._state_cache is None:
-            x = self._x
-            self._state_cache = PlantState(self.t_s, x[0:3], x[3:6], x[6:10], x[10:13], x[13:17])
+            self._state_cache = PlantState.from_floats(self.t_s, self._x)
         return self._state_cache
 
     @property

@@ -52,6 +52,24 @@ class PlantState:
         object.__setattr__(self, "w_body_rad_s", _vec(self.w_body_rad_s, 3, "w_body_rad_s"))
         object.__setattr__(self, "omega_rad_s", _vec(self.omega_rad_s, 4, "omega_rad_s"))
 
+    @classmethod
+    def from_floats(cls, t_s: float, x: Sequence[float]) -> PlantState:
+        """The state of a 17-vector of floats the plant produced: the same object as ``from_vector``, built
+        from one read-only array (its fields are views) instead of five validated copies. Anything the
+        checks of ``__post_init__`` could refuse (or nearly) goes through them, so errors are unchanged."""
+        arr = np.array(x, dtype=float)
+        if arr.shape == (STATE_SIZE,) and math.isfinite(t_s) and np.isfinite(arr).all():
+            qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+            if abs(math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz) - 1.0) < 1e-7:
+                arr.setflags(write=False)
+                st = object.__new__(cls)
+                for name, value in (("t_s", float(t_s)), ("p_world_m", arr[0:3]), ("v_world_m_s", arr[3:6]),
+                                    ("q_wxyz", arr[6:10]), ("w_body_rad_s", arr[10:13]),
+                                    ("omega_rad_s", arr[13:17])):
+                    object.__setattr__(st, name, value)
+                return st
+        return cls.from_vector(t_s, x)
+
     def to_vector(self) -> np.ndarray:
         """The 17-state of dynamics.py: [p, v, q, w, omega]."""
         return np.concatenate([self.p_world_m, self.v_world_m_s, self.q_wxyz, self.w_body_rad_s, self.omega_rad_s])

@@ -27,7 +27,7 @@ import math
 import sys
 
 import numpy as np
-from geometry_msgs.msg import Point, Vector3, WrenchStamped
+from geometry_msgs.msg import Point, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -109,6 +109,8 @@ class SimNode(Node):
         self.timed_out = False
         self.status_events: tuple | None = None  # (crashed, loss of control, ground contact) last published
         self.status_time_s = -math.inf
+        self._markers: MarkerArray | None = None  # built on first use, then updated in place (markers())
+        self._msgs: tuple | None = None  # clock, odometry, rotor state, wrench: filled in place (publish_state)
 
         cq = control_qos()
         self.pub_clock = self.create_publisher(Clock, "/clock", cq)
@@ -221,34 +223,47 @@ class SimNode(Node):
 
     # ---------------------------------------------------------------- output
     def publish_state(self) -> None:
+        """The state of the plant on every output topic. The per-tick messages are built once and filled in
+        place (_msgs): constructing an Odometry or a RotorState costs more than filling it, and publishing
+        converts the message at once, so reusing it is safe."""
         st = self.plant.state
         stamp = s_to_stamp(st.t_s)
-        self.pub_clock.publish(Clock(clock=stamp))
+        if self._msgs is None:
+            self._msgs = (Clock(), Odometry(), RotorState(), WrenchStamped())
+        clock, odom, rs, w = self._msgs
+        clock.clock = stamp
+        self.pub_clock.publish(clock)
 
         R = quat_to_rot(st.q_wxyz)
         est = StateEstimate(st.t_s, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s)
-        self.pub_odom.publish(estimate_to_odometry(est, self.p.frame_world, self.p.frame_body))
+        self.pub_odom.publish(estimate_to_odometry(est, self.p.frame_world, self.p.frame_body, out=odom))
 
-        rs = RotorState()
-        rs.header.stamp = stamp
-        rs.header.frame_id = self.p.frame_body
+        # Ground truth and visualisation only for whoever listens: with no matched subscription a message
+        # reaches no one (the QoS is volatile: a later subscriber never gets old samples either), so it is
+        # neither built nor published (a recorder, RViz or a test subscribes and gets every tick as before).
         omega = np.asarray(st.omega_rad_s, dtype=float)
-        rs.rotor_speed_rad_s = omega.tolist()
-        rs.commanded_rad_s = self.command.tolist()
-        rs.thrust_n = np.asarray(self.plant.rotor_thrusts_n(omega), dtype=float).tolist()
-        rs.reaction_torque_nm = np.asarray(self.plant.rotor_reaction_torques_nm(omega), dtype=float).tolist()
-        self.pub_rotor.publish(rs)
+        if self.pub_rotor.get_subscription_count():
+            rs.header.stamp = stamp
+            rs.header.frame_id = self.p.frame_body
+            rs.rotor_speed_rad_s = omega.tolist()
+            rs.commanded_rad_s = self.command.tolist()
+            rs.thrust_n = np.asarray(self.plant.rotor_thrusts_n(omega), dtype=float).tolist()
+            rs.reaction_torque_nm = np.asarray(self.plant.rotor_reaction_torques_nm(omega), dtype=float).tolist()
+            self.pub_rotor.publish(rs)
 
-        f_world, m_body = self.plant.ext_wrench()
-        f_body = R.T @ np.asarray(f_world)
-        w = WrenchStamped()
-        w.header.stamp = stamp
-        w.header.frame_id = self.p.frame_body
-        w.wrench.force = Vector3(x=float(f_body[0]), y=float(f_body[1]), z=float(f_body[2]))
-        w.wrench.torque = Vector3(x=float(m_body[0]), y=float(m_body[1]), z=float(m_body[2]))
-        self.pub_wrench.publish(w)
-
-        if self.p.publish_markers:
+        want_markers = self.p.publish_markers and self.pub_markers.get_subscription_count() > 0
+        want_wrench = self.pub_wrench.get_subscription_count() > 0
+        if want_markers or want_wrench:
+            f_world, m_body = self.plant.ext_wrench()
+        if want_wrench:
+            f_body = R.T @ np.asarray(f_world)
+            w.header.stamp = stamp
+            w.header.frame_id = self.p.frame_body
+            force, torque = w.wrench.force, w.wrench.torque
+            force.x, force.y, force.z = float(f_body[0]), float(f_body[1]), float(f_body[2])
+            torque.x, torque.y, torque.z = float(m_body[0]), float(m_body[1]), float(m_body[2])
+            self.pub_wrench.publish(w)
+        if want_markers:
             self.pub_markers.publish(self.markers(stamp, R, omega, f_world))
         self.publish_status(stamp)
 
@@ -262,50 +277,38 @@ class SimNode(Node):
         self.pub_status.publish(sim_status_message(out, stamp, self.p.frame_world))
 
     def markers(self, stamp, R: np.ndarray, omega: np.ndarray, f_world: np.ndarray) -> MarkerArray:
-        """Airframe in the map frame: arms, rotors coloured by signed speed, body z axis, impulse arrow."""
+        """Airframe in the map frame: arms, rotors coloured by signed speed, body z axis, impulse arrow.
+
+        One MarkerArray is built once and updated in place every tick (building seven markers anew cost
+        ~0.3 ms a tick, more than the plant); the impulse arrow, whose fields depend on whether an impulse
+        acts, is made anew. Publishing converts the message at once, so reusing it is safe.
+        """
         st = self.plant.state
         p = np.asarray(st.p_world_m, dtype=float)
-        rotors_world = p + (R @ self.vehicle.rotor_positions_body_m.T).T
-        arr = MarkerArray()
-
-        def base(mid: int, mtype: int) -> Marker:
-            m = Marker()
+        rotors_world = (p + (R @ self.vehicle.rotor_positions_body_m.T).T).tolist()
+        px, py, pz = p.tolist()
+        if self._markers is None:
+            self._markers = self._marker_template()
+        arr = self._markers
+        arms, cylinders, zb = arr.markers[0], arr.markers[1:5], arr.markers[5]
+        for m in arr.markers[:6]:
             m.header.stamp = stamp
-            m.header.frame_id = self.p.frame_world
-            m.ns = "btc_airframe"
-            m.id = mid
-            m.type = mtype
-            m.action = Marker.ADD
-            m.pose.orientation.w = 1.0
-            return m
-
-        arms = base(0, Marker.LINE_LIST)
-        arms.scale.x = 0.02
-        arms.color = ColorRGBA(r=0.2, g=0.2, b=0.2, a=1.0)
-        for rw in rotors_world:
-            arms.points += [Point(x=p[0], y=p[1], z=p[2]), Point(x=rw[0], y=rw[1], z=rw[2])]
-        arr.markers.append(arms)
-
-        qw, qx, qy, qz = (float(x) for x in st.q_wxyz)
         for i, rw in enumerate(rotors_world):
-            m = base(1 + i, Marker.CYLINDER)
-            m.pose.position = Point(x=rw[0], y=rw[1], z=rw[2])
-            m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = qw, qx, qy, qz
-            m.scale.x = m.scale.y = self.vehicle.prop_diameter_m
-            m.scale.z = 0.01
-            m.color = speed_color(omega[i] / self.vehicle.omega_max_rad_s)
-            arr.markers.append(m)
-
-        zb = base(5, Marker.ARROW)
+            centre, tip = arms.points[2 * i], arms.points[2 * i + 1]
+            centre.x, centre.y, centre.z = px, py, pz
+            tip.x, tip.y, tip.z = rw
+        qw, qx, qy, qz = (float(x) for x in st.q_wxyz)
+        for i, (m, rw) in enumerate(zip(cylinders, rotors_world, strict=True)):
+            pos, ori, col = m.pose.position, m.pose.orientation, m.color
+            pos.x, pos.y, pos.z = rw
+            ori.w, ori.x, ori.y, ori.z = qw, qx, qy, qz
+            col.r, col.g, col.b, col.a = speed_rgba(omega[i] / self.vehicle.omega_max_rad_s)
         tip = p + 0.3 * R[:, 2]
-        zb.points = [Point(x=p[0], y=p[1], z=p[2]), Point(x=tip[0], y=tip[1], z=tip[2])]
-        zb.scale.x, zb.scale.y, zb.scale.z = 0.015, 0.03, 0.05
-        zb.color = ColorRGBA(r=0.0, g=0.8, b=0.0, a=1.0)
-        arr.markers.append(zb)
-
-        imp = base(6, Marker.ARROW)
+        zb.points[0].x, zb.points[0].y, zb.points[0].z = px, py, pz
+        zb.points[1].x, zb.points[1].y, zb.points[1].z = (float(v) for v in tip)
         fn = float(np.linalg.norm(f_world))
         if fn > 0:
+            imp = self._marker(stamp, 6, Marker.ARROW)
             # Arrow ends at the application point, length 1 cm per N (capped), pointing along F.
             r_body = self.plant.active_impulse_point_body_m()
             at = p + R @ np.asarray(r_body)
@@ -313,9 +316,45 @@ class SimNode(Node):
             imp.points = [Point(x=tail[0], y=tail[1], z=tail[2]), Point(x=at[0], y=at[1], z=at[2])]
             imp.scale.x, imp.scale.y, imp.scale.z = 0.02, 0.04, 0.06
             imp.color = ColorRGBA(r=1.0, g=0.5, b=0.0, a=1.0)
-        else:
-            imp.action = Marker.DELETE
-        arr.markers.append(imp)
+        else:  # no impulse acts (most ticks): the one DELETE marker, restamped
+            imp = self._marker_delete
+            imp.header.stamp = stamp
+        arr.markers[6] = imp
+        return arr
+
+    def _marker(self, stamp, mid: int, mtype: int) -> Marker:
+        m = Marker()
+        if stamp is not None:
+            m.header.stamp = stamp
+        m.header.frame_id = self.p.frame_world
+        m.ns = "btc_airframe"
+        m.id = mid
+        m.type = mtype
+        m.action = Marker.ADD
+        m.pose.orientation.w = 1.0
+        return m
+
+    def _marker_template(self) -> MarkerArray:
+        """The fields of the airframe markers that never change (positions, stamps and colours are per tick)."""
+        arr = MarkerArray()
+        arms = self._marker(None, 0, Marker.LINE_LIST)
+        arms.scale.x = 0.02
+        arms.color = ColorRGBA(r=0.2, g=0.2, b=0.2, a=1.0)
+        arms.points = [Point() for _ in range(2 * len(self.vehicle.rotor_positions_body_m))]
+        arr.markers.append(arms)
+        for i in range(len(self.vehicle.rotor_positions_body_m)):
+            m = self._marker(None, 1 + i, Marker.CYLINDER)
+            m.scale.x = m.scale.y = self.vehicle.prop_diameter_m
+            m.scale.z = 0.01
+            arr.markers.append(m)
+        zb = self._marker(None, 5, Marker.ARROW)
+        zb.points = [Point(), Point()]
+        zb.scale.x, zb.scale.y, zb.scale.z = 0.015, 0.03, 0.05
+        zb.color = ColorRGBA(r=0.0, g=0.8, b=0.0, a=1.0)
+        arr.markers.append(zb)
+        arr.markers.append(Marker())  # the impulse arrow: set every tick
+        self._marker_delete = self._marker(None, 6, Marker.ARROW)
+        self._marker_delete.action = Marker.DELETE
         return arr
 
 
@@ -343,10 +382,16 @@ def sim_status_message(out: EpisodeOutcome, stamp, frame_world: str) -> SimStatu
 
 def speed_color(x: float) -> ColorRGBA:
     """Red for forward rotation, blue for reversed, white at rest; saturation by |normalized speed|."""
-    x = float(np.clip(x, -1.0, 1.0))
+    r, g, b, a = speed_rgba(x)
+    return ColorRGBA(r=r, g=g, b=b, a=a)
+
+
+def speed_rgba(x: float) -> tuple[float, float, float, float]:
+    """The (r, g, b, a) of :func:`speed_color` (min/max is np.clip of one float, NaN included)."""
+    x = min(max(float(x), -1.0), 1.0)
     if x >= 0:
-        return ColorRGBA(r=1.0, g=1.0 - x, b=1.0 - x, a=1.0)
-    return ColorRGBA(r=1.0 + x, g=1.0 + x, b=1.0, a=1.0)
+        return 1.0, 1.0 - x, 1.0 - x, 1.0
+    return 1.0 + x, 1.0 + x, 1.0, 1.0
 
 
 def main(args=None):

@@ -82,6 +82,7 @@ class RiskNode(Node):
         self.window_length_s = float(cfg.window_length_s)
         self.window_samples = int(cfg.window_steps)
         self.published = 0
+        self._out: RiskEstimate | None = None  # the published message, reused (on_result)
 
         # Inputs keep a queue (1 s), not "latest wins": the window needs every sample, and one dropped by a
         # scheduling hiccup would restart it (1 s without risk). Depth is not part of QoS matching.
@@ -151,7 +152,9 @@ class RiskNode(Node):
                 self.get_logger().warn(result.reason, throttle_duration_sec=1.0)
         if result.probability is None:
             return
-        out = RiskEstimate()
+        if self._out is None:  # one message, filled in place every time (every field is set)
+            self._out = RiskEstimate()
+        out = self._out
         out.header.stamp.sec, out.header.stamp.nanosec = divmod(result.stamp_ns, 1_000_000_000)
         out.header.frame_id = self.p.frame_id
         out.probability = float(result.probability)

@@ -82,8 +82,18 @@ def test_the_start_up_check_sees_a_wrong_second_head(tmp_path):
         FastRiskPredictor(loaded)
 
 
+def test_shipped_decision_model_loads_as_two_outputs():
+    loaded = load_model_file(MODELS / "gru_decision.pt")
+    assert loaded.config.outputs == 2
+    fast = FastRiskPredictor(loaded)  # its start-up check covers both heads
+    p, p_flip = fast.predict(windows(loaded.model, 1)[0])
+    assert 0.0 <= p <= 1.0 and 0.0 <= p_flip <= 1.0
+
+
 def test_shipped_files_have_no_outputs_key_and_load_as_one_output():
     for path in sorted(MODELS.glob("*.pt")):
+        if path.name == "gru_decision.pt":  # the 2-output decision model (above)
+            continue
         payload = torch.load(path, map_location="cpu", weights_only=True)
         assert "outputs" not in payload["config"], path  # written before the key existed
         loaded = load_model_file(path)
