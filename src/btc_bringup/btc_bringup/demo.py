@@ -43,18 +43,19 @@ def graph_with_recorder(graph: GraphSpec, bag: Path, topics: list[str] | None = 
         params["topics"] = list(topics)
     recorder = NodeSpec(name="recorder", package="btc_bringup", executable="recorder",
                         params_files=("btc_bringup:config/btc_bringup.yaml",), parameters=params)
-    graph = graph.with_node(recorder, first=True)  # in the graph's namespace: it records /<ns>/... topics
-    names = {n.name for n in graph.nodes}
-    if "sim_node" in names and graph.node("sim_node").parameters.get("lockstep"):
-        # A lockstep sim starts when the controller answers; publisher-side DDS matching of the recorder
-        # can take longer (the replay fixture once lost odometry 0.0-0.19 s and commands up to 1.09 s, and
-        # a replay from 0.2 s then diverged from it). So the first state waits for every odometry subscriber
-        # of the graph (risk, controller, recorder) and RECORDER_SETTLE_S more for the outputs to match.
-        records_odom = topics is None or any(graph.resolve(t) == graph.resolve("odom") for t in topics)
-        odom_subscribers = len(names & {"risk_node", "controller_node"}) + int(records_odom)
-        graph = graph.with_parameters({"sim_node": {"lockstep_min_subscribers": odom_subscribers,
-                                                    "lockstep_start_delay_s": RECORDER_SETTLE_S}})
-    return graph
+    names = {n.name for n in graph.nodes} | {"recorder"}
+    lockstep = "sim_node" in names and bool(graph.node("sim_node").parameters.get("lockstep"))
+    records_odom = topics is None or any(graph.resolve(t) == graph.resolve("odom") for t in topics)
+    if not (lockstep and records_odom):  # a free-running sim: the recorder must listen before it starts
+        return graph.with_node(recorder, first=True)  # in the graph's namespace: it records /<ns>/... topics
+    # A lockstep sim starts when the controller answers. Started first, the recorder subscribed to each output
+    # only once it appeared, and the outputs' DDS matching could then lose the first second under load (the
+    # replay fixture once began 0.2 s of odometry and ~1 s of outputs late; a CI run lost the first
+    # DEGRADED). Started last, it subscribes to every topic of the graph at once, and the sim's first state
+    # waits for every odometry subscriber (risk, controller, recorder) and RECORDER_SETTLE_S more.
+    odom_subscribers = len(names & {"risk_node", "controller_node", "recorder"})
+    return graph.with_node(recorder).with_parameters(
+        {"sim_node": {"lockstep_min_subscribers": odom_subscribers, "lockstep_start_delay_s": RECORDER_SETTLE_S}})
 
 
 def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: float, wall_timeout_s: float,
