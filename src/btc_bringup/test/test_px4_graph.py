@@ -69,6 +69,15 @@ def fly_exp2_px4(graph: GraphSpec, out_dir: Path) -> Path:
             clock = {"t": 0.0}
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
             node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__("t", stamp_to_s(m.clock)), qos)
+            # The stand-in's t0 goes out once the bridge reads PX4's odometry, before the recorder (started last)
+            # may listen; time moves only after arming: arm once the recorder has every output (under load a
+            # run lost the first DEGRADED ticks otherwise).
+            topics = [graph.resolve(t) for t in ("odom", "risk", "controller_state", "motor_cmd")]
+            deadline = time.monotonic() + 60.0
+            while not all(any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(t))
+                          for t in topics):
+                assert time.monotonic() < deadline, "the recorder did not subscribe to " + ", ".join(topics)
+                rclpy.spin_once(node, timeout_sec=0.05)
             deadline = time.monotonic() + 60.0
             arm = node.create_client(Trigger, "px4_bridge/arm")
             while True:  # refused until the bridge has PX4's odometry and the controller's answer to t0
@@ -114,7 +123,15 @@ def test_exp2_through_px4_has_the_outcome_of_the_sim_graph(tmp_path):
     # The same outcome: flipped, no ground contact, the same mode sequence, inverted hover on reversed rotors.
     assert sim.flipped and px4.flipped
     assert not sim.ground_contact and not px4.ground_contact
-    assert [m for _, m, _ in px4.modes] == [m for _, m, _ in sim.modes], (px4.modes, sim.modes)
+    # The same flight from the first NOMINAL on. Before it the PX4 graph waits disarmed for the arming handshake
+    # (sim time held at t0: the controller's steady-clock watchdog may say FAILSAFE) and both warm the risk
+    # window up (DEGRADED): nothing else may come before it.
+    def from_nominal(modes):
+        names = [m for _, m, _ in modes]
+        assert "NOMINAL" in names and set(names[:names.index("NOMINAL")]) <= {"FAILSAFE", "DEGRADED"}, modes
+        return [(round(t, 2), m) for t, m, _ in modes[names.index("NOMINAL"):]]
+
+    assert from_nominal(px4.modes) == from_nominal(sim.modes), (px4.modes, sim.modes)
     assert [m for _, m, _ in px4.modes][-2:] == ["FLIP", "INVERTED"]
     assert abs(px4.flip_time_s - sim.flip_time_s) < 0.05, (px4.flip_time_s, sim.flip_time_s)
     assert px4.altitude_loss_m < 0.05 and abs(px4.altitude_loss_m - sim.altitude_loss_m) < 0.05

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -127,9 +128,15 @@ def test_mocap_node_estimates_velocity_and_flags_drops(ros, launch_node):
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p
         yaw = yaw_rate * (t - 1.0)
         msg.pose.orientation.w, msg.pose.orientation.z = math.cos(yaw / 2), math.sin(yaw / 2)
+        n_before = len(odoms)
         pub.publish(msg)
         sent += 1
-        ros.spin_for(0.008)
+        # Paced by the node's answers, not by wall time: a starved node drops a best-effort stream fed at
+        # 125 Hz (a loaded CI run lost 35 of 147). A frame that yields no odometry (the first, the frames
+        # re-acquiring after the gap, one lost in transport) waits at most 0.5 s.
+        end = time.monotonic() + 0.5
+        while len(odoms) == n_before and time.monotonic() < end:
+            ros.executor.spin_once(timeout_sec=0.005)
     nan = PoseStamped()
     nan.header.stamp = s_to_stamp(3.0)
     nan.header.frame_id = "map"
