@@ -120,18 +120,19 @@ def test_exp2_through_px4_has_the_outcome_of_the_sim_graph(tmp_path):
     sim = summarize(load_run(sim_bag, ns), "Exp 2 sim", exp.force_n, exp.start_s, hover_point)
     px4 = summarize(load_run(px4_bag, ns), "Exp 2 PX4", exp.force_n, exp.start_s, hover_point)
     print("\n".join(sim.lines() + px4.lines()))
-    # The same outcome: flipped, no ground contact, the same mode sequence, inverted hover on reversed rotors.
+    # The same outcome: flipped, no ground contact, the same modes from the hit on, inverted hover on reversed rotors.
     assert sim.flipped and px4.flipped
     assert not sim.ground_contact and not px4.ground_contact
-    # The same flight from the first NOMINAL on. Before it the PX4 graph waits disarmed for the arming handshake
-    # (sim time held at t0: the controller's steady-clock watchdog may say FAILSAFE) and both warm the risk
-    # window up (DEGRADED): nothing else may come before it.
-    def from_nominal(modes):
-        names = [m for _, m, _ in modes]
-        assert "NOMINAL" in names and set(names[:names.index("NOMINAL")]) <= {"FAILSAFE", "DEGRADED"}, modes
-        return [(round(t, 2), m) for t, m, _ in modes[names.index("NOMINAL"):]]
+    # The same flight from the hit on: NOMINAL before it, then FLIP and INVERTED at the same ticks. Before the hit
+    # the two graphs legitimately differ: the PX4 graph waits disarmed for the arming handshake (sim time held at
+    # t0, FAILSAFE from the steady-clock watchdog) and its risk window warms up later (NOMINAL at 1.50 s in the
+    # sim graph, 1.5-2.2 s through PX4 in CI runs), and the recorder may join the PX4 graph after t0.
+    def from_hit(modes):
+        before = [m for t, m, _ in modes if t < exp.start_s]
+        assert before and before[-1] == "NOMINAL" and set(before) <= {"FAILSAFE", "DEGRADED", "NOMINAL"}, modes
+        return [(round(t, 2), m) for t, m, _ in modes if t >= exp.start_s]
 
-    assert from_nominal(px4.modes) == from_nominal(sim.modes), (px4.modes, sim.modes)
+    assert from_hit(px4.modes) == from_hit(sim.modes), (px4.modes, sim.modes)
     assert [m for _, m, _ in px4.modes][-2:] == ["FLIP", "INVERTED"]
     assert abs(px4.flip_time_s - sim.flip_time_s) < 0.05, (px4.flip_time_s, sim.flip_time_s)
     assert px4.altitude_loss_m < 0.05 and abs(px4.altitude_loss_m - sim.altitude_loss_m) < 0.05
