@@ -26,7 +26,7 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from btc_common.node_common import control_qos, run_node, wall_time_s
+from btc_common.node_common import control_qos, run_node
 from btc_common.rotations import quat_to_rot, rot_to_quat
 from px4_msgs.msg import (
     ActuatorMotors,
@@ -186,18 +186,10 @@ class Px4StandinNode(SimNode):
         self.command = self.px4.rotor_speeds_rad_s(self.plant.state.t_s)
         return self.command
 
-    def on_lockstep_start(self) -> None:
-        """The first state goes out once PX4's odometry has its reader (the bridge; the BTC nodes behind it are
-        not visible from here, and time only moves once the bridge has armed us), then the settling delay."""
-        if self.pub_px4_odom.get_subscription_count() < min(1, self.p.lockstep_min_subscribers):
-            return
-        now = wall_time_s()
-        if self.ready_since is None:
-            self.ready_since = now
-        if now - self.ready_since >= self.p.lockstep_start_delay_s:
-            self.start_timer.cancel()
-            self.started = True
-            self.publish_state()
+    def lockstep_listeners_ready(self) -> bool:
+        """PX4's odometry has its reader (the bridge; the BTC nodes behind it are not visible from here, and time
+        only moves once the bridge has armed us); SimNode.on_lockstep_start adds the settling delay."""
+        return self.pub_px4_odom.get_subscription_count() >= min(1, self.p.lockstep_min_subscribers)
 
     def on_lockstep_timeout(self) -> None:
         if self.started and not self.answered and self.px4.armed_once:

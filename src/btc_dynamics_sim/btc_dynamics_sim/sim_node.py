@@ -203,9 +203,12 @@ class SimNode(Node):
     def on_realtime_tick(self) -> None:
         self.advance()
 
+    def lockstep_listeners_ready(self) -> bool:
+        return self.pub_odom.get_subscription_count() >= self.p.lockstep_min_subscribers
+
     def on_lockstep_start(self) -> None:
         """The first state goes out once the graph listens (subscribers, then a settling delay)."""
-        if self.pub_odom.get_subscription_count() < self.p.lockstep_min_subscribers:
+        if not self.lockstep_listeners_ready():
             return
         now = wall_time_s()
         if self.ready_since is None:
