@@ -123,14 +123,14 @@ def test_exp2_through_px4_has_the_outcome_of_the_sim_graph(tmp_path):
     # The same outcome: flipped, no ground contact, the same modes from the hit on, inverted hover on reversed rotors.
     assert sim.flipped and px4.flipped
     assert not sim.ground_contact and not px4.ground_contact
-    # The same flight from the hit on: NOMINAL before it, then FLIP and INVERTED at the same ticks. Before the hit
+    # The same flight from the hit on: NOMINAL before it, then FLIP and INVERTED. Before the hit
     # the two graphs legitimately differ: the PX4 graph waits disarmed for the arming handshake (sim time held at
     # t0, FAILSAFE from the steady-clock watchdog) and its risk window warms up later (NOMINAL at 1.50 s in the
     # sim graph, 1.5-2.2 s through PX4 in CI runs), and the recorder may join the PX4 graph after t0.
     def from_hit(modes):
         before = [m for t, m, _ in modes if t < exp.start_s]
         assert before and before[-1] == "NOMINAL" and set(before) <= {"FAILSAFE", "DEGRADED", "NOMINAL"}, modes
-        return [(round(t, 2), m) for t, m, _ in modes if t >= exp.start_s]
+        return [m for t, m, _ in modes if t >= exp.start_s]  # the flip's timing: flip_time_s below
 
     assert from_hit(px4.modes) == from_hit(sim.modes), (px4.modes, sim.modes)
     assert [m for _, m, _ in px4.modes][-2:] == ["FLIP", "INVERTED"]

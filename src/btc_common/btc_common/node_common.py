@@ -268,6 +268,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         return _fatal(f"invalid parameters: {exc}")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # rclpy's signal handler shuts the context down while the executor may be taking a ready message: the
+        # take then fails in pybind ("Unable to convert call argument"). After that shutdown it is the shutdown.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
