@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# `make results`: regenerate the flip decision's model, thresholds, sweep tables and figures (hours on 2 cores).
+# `make results`: regenerate the frontend's data set, models and metrics, the flip decision's data set, model and
+# thresholds, the sweep tables and figures (hours on 2 cores). Tools run as `python -m` modules: their console
+# scripts live in the colcon install's lib/<package>/ (for `ros2 run`), not on PATH.
 #
 #   make results                                   # the whole chain, full sizes
 #   SWEEP_EPISODES=360 FALSE_FLIP_HOURS=0.5 make results   # smaller (say so when you quote the numbers)
@@ -9,15 +11,26 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RES=docs/results
-DATA=${DECISION_DATA:-data/frontend/decision_v1}
+FRONTEND_DATA=${FRONTEND_DATA:-data/frontend/v3}
+DATA=${DECISION_DATA:-data/frontend/decision_v2}
 MODEL=src/btc_frontend/models/gru_decision.pt
 SWEEP_EPISODES=${SWEEP_EPISODES:-}
 DEADTIME_EPISODES=${DEADTIME_EPISODES:-240}
 FALSE_FLIP_HOURS=${FALSE_FLIP_HOURS:-1}
 mkdir -p "$RES" out/results
 
+echo "== 0/6 the frontend: data set (seed 0, sensor noise in half the episodes), both models, test-split metrics"
+python -m btc_evaluation.generate_dataset --out "$FRONTEND_DATA" --episodes 1500 --seed 0
+python -m btc_frontend.train --data "$FRONTEND_DATA" --out src/btc_frontend/models/gru_attention.pt
+python -m btc_frontend.train --data "$FRONTEND_DATA" --architecture cnn_lstm_attention \
+  --out src/btc_frontend/models/cnn_lstm_attention.pt
+python -m btc_evaluation.evaluate_frontend --data "$FRONTEND_DATA" --split test --experiments --out out/frontend_eval \
+  --models src/btc_frontend/models/gru_attention.pt src/btc_frontend/models/cnn_lstm_attention.pt
+mkdir -p "$RES/frontend" && cp out/frontend_eval/metrics.md out/frontend_eval/*.json "$RES/frontend/" 2>/dev/null || true
+cp out/frontend_eval/*.png "$RES/frontend/" 2>/dev/null || true
+
 echo "== 1/6 decision data set (sweep design, seed 1, gusts + sensor noise, counterfactual labels)"
-generate_decision_dataset --out "$DATA" --seed 1
+python -m btc_evaluation.decision_dataset --out "$DATA" --seed 1
 python - "$DATA" "$RES/decision_dataset.json" <<'EOF'
 import hashlib, json, sys
 from pathlib import Path
@@ -46,8 +59,8 @@ Path(sys.argv[3]).write_text(json.dumps(m, indent=1, default=float))
 EOF
 
 echo "== 3/6 the advantage rule's margin / floor / hold on validation, and the test split"
-choose_decision_threshold --data "$DATA" --model "$MODEL" --split val --json "$RES/decision_threshold_val.json"
-choose_decision_threshold --data "$DATA" --model "$MODEL" --split test --json "$RES/decision_threshold_test.json"
+python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split val --json "$RES/decision_threshold_val.json"
+python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split test --json "$RES/decision_threshold_test.json"
 
 echo "== 4/6 Exp 1 / Exp 2: the decision variable on the paper's experiments"
 python - "$MODEL" "$RES/experiments_decision.json" <<'EOF'
@@ -66,12 +79,12 @@ print(json.dumps(out, indent=1))
 EOF
 
 echo "== 5/6 safety sweep (default design, gusts + sensor noise, every controller)"
-safety_sweep --out out/results/sweep --gusts --sensor-noise ${SWEEP_EPISODES:+--episodes $SWEEP_EPISODES}
+python -m btc_evaluation.sweep --out out/results/sweep --gusts --sensor-noise ${SWEEP_EPISODES:+--episodes $SWEEP_EPISODES}
 mkdir -p "$RES/sweep" && cp out/results/sweep/summary.md out/results/sweep/sweep.json "$RES/sweep/"
 cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
 for dt in 0.0 0.025 0.05 0.1; do
-  safety_sweep --out "out/results/deadtime_$dt" --episodes "$DEADTIME_EPISODES" --gusts --sensor-noise \
-    --reversal-dead-time "$dt" --controllers mpc_adrc_signed btc_decision btc_oracle --no-figures
+  python -m btc_evaluation.sweep --out "out/results/deadtime_$dt" --episodes "$DEADTIME_EPISODES" --gusts --sensor-noise \
+    --reversal-dead-time "$dt" --controllers mpc_adrc_uni mpc_adrc_signed btc_decision btc_oracle --no-figures
   mkdir -p "$RES/deadtime" && cp "out/results/deadtime_$dt/summary.md" "$RES/deadtime/summary_$dt.md"
 done
 

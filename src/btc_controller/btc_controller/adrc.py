@@ -4,6 +4,11 @@ One attitude channel (roll, pitch or yaw) is modelled as y'' = b0 u + f, with y 
 body moment about that axis, b0 = 1/I and f the total disturbance (coupling, drag, rotor reaction,
 impacts). The third-order extended state observer estimates z1 ~ y, z2 ~ y', z3 ~ f; z3 of the three
 channels are the disturbance estimates d_x, d_y, d_z read by the risk frontend (rad/s^2).
+Two measurement models: ``angle`` (Han's ESO on the angle alone, DESIGN.md section 5) and ``angle_and_rate``
+(the gyro's rate corrects z2 and z3, the angle only z1: :func:`eso_step_rate_aided`). On the angle alone a
+100 Hz observer at w_o = 60 rad/s differentiates the attitude noise twice: with the sweep's 0.005 rad / 0.05
+rad/s sensor noise its z3 is 14.6 rad/s^2 rms (z2 0.67 rad/s, 13x the gyro's own noise) and the moments it
+commands swing the rotors by +-400 rad/s in hover; rate-aided at the same bandwidth, 2.0 rad/s^2 and 0.06 rad/s.
 Scalar Python floats throughout: three channels at 100 Hz, where numpy's per-call overhead would dominate.
 """
 
@@ -104,6 +109,34 @@ def eso_step(
     return z
 
 
+def rate_aided_eso_gains(bandwidth_rad_s: float) -> tuple[float, float, float]:
+    """Gains of :func:`eso_step_rate_aided` by bandwidth w_o: z1's angle correction w_o (one pole at -w_o);
+    the (z2, z3) rate observer 2 w_o, w_o^2 (a double pole at -w_o)."""
+    w = bandwidth_rad_s
+    return w, 2.0 * w, w * w
+
+
+def eso_step_rate_aided(z: EsoState, y: float, dy: float, b0_u: float, h: float,
+                        gains: tuple[float, float, float]) -> EsoState:
+    """One forward-Euler step of the rate-aided ESO: the measured rate ``dy`` drives z2 and z3, the angle z1.
+
+    e1 = z1 - y, e2 = z2 - dy;  z1 += h (z2 - l1 e1);  z2 += h (z3 - l2 e2 + b0 u);  z3 += -h l3 e2.
+    Same states and causal ordering as :func:`eso_step` (z3 is still the total disturbance f of
+    y'' = b0 u + f); the rate is measured, not differentiated from the angle. Updates ``z`` in place.
+    """
+    l1, l2, l3 = gains
+    e1 = z.z1 - y
+    e2 = z.z2 - dy
+    z1 = z.z1 + h * (z.z2 - l1 * e1)
+    z2 = z.z2 + h * (z.z3 - l2 * e2 + b0_u)
+    z3 = z.z3 - h * l3 * e2
+    z.z1, z.z2, z.z3 = z1, z2, z3
+    return z
+
+
+ESO_MEASUREMENTS = ("angle", "angle_and_rate")
+
+
 def nlsef(
     e1: float, e2: float, z3: float, b0: float, beta4: float, beta5: float, a1: float, a2: float, delta: float
 ) -> float:
@@ -169,10 +202,18 @@ class AdrcChannel:
         eso_fal_alpha: tuple[float, float] = (0.5, 0.25),
         eso_fal_delta: float = 0.05,
         reseed_jump_rad: float = 1.0,
+        eso_measurement: str = "angle",
     ):
+        if eso_measurement not in ESO_MEASUREMENTS:
+            raise ValueError(f"eso_measurement must be one of {ESO_MEASUREMENTS}, got {eso_measurement!r}")
+        if eso_measurement == "angle_and_rate" and eso_nonlinear:
+            raise ValueError("the rate-aided ESO is linear: eso_nonlinear must be false with angle_and_rate")
+        self.rate_aided = eso_measurement == "angle_and_rate"
         self.b0 = 1.0 / float(inertia_kg_m2)
         self.h = float(h)
-        if eso_nonlinear:
+        if self.rate_aided:
+            self.betas = rate_aided_eso_gains(bandwidth_rad_s)
+        elif eso_nonlinear:
             self.betas = nonlinear_eso_gains(bandwidth_rad_s, eso_fal_alpha, eso_fal_delta)
         else:
             self.betas = eso_gains(bandwidth_rad_s)
@@ -207,6 +248,9 @@ class AdrcChannel:
         if abs(y - self.eso.z1) > self.reseed_jump_rad:
             self.eso.z1 = y
             self.eso.z2 = dy_measured
+        if self.rate_aided:
+            eso_step_rate_aided(self.eso, y, dy_measured, b0_u, self.h, self.betas)
+            return self.eso
         eso_step(self.eso, y, b0_u, self.h, self.betas, self.eso_nonlinear, self.eso_fal_alpha,
                  self.eso_fal_delta)
         return self.eso

@@ -10,14 +10,15 @@ them; where a variant is only a different setting of the BTC core, it is that co
 | mpc_adrc_uni    | MPC + ADRC, rotors clamped >= 0        | [f_min, F_max]              | no    | fresh 0 (NOMINAL)  |
 | se3_uni         | geometric SE(3), Lee et al. 2010       | [0, F_max]                  | no    | ignored            |
 | mpc_adrc_signed | MPC + ADRC, recovery thrust            | [f_min, F_max], signed (*)  | no    | fresh 0 (NOMINAL)  |
-| btc_learned     | BTC (MPC + ADRC, flip law, supervisor) | as mpc_adrc_signed; flip: ± | yes   | learned frontend   |
-| btc_decision    | BTC, supervisor.decision = advantage   | as mpc_adrc_signed; flip: ± | yes   | 2-output frontend  |
-| btc_oracle      | BTC                                    | as mpc_adrc_signed; flip: ± | yes   | true future LOC    |
-| btc_rule        | BTC                                    | as mpc_adrc_signed; flip: ± | yes   | none: rule trigger |
+| btc_learned     | BTC (MPC + ADRC, flip law, supervisor) | as mpc_adrc_uni; flip: ±    | yes   | learned frontend   |
+| btc_decision    | BTC, supervisor.decision = advantage   | as mpc_adrc_uni; flip: ±    | yes   | 2-output frontend  |
+| btc_oracle      | BTC                                    | as mpc_adrc_uni; flip: ±    | yes   | true future LOC    |
+| btc_rule        | BTC                                    | as mpc_adrc_uni; flip: ±    | yes   | none: rule trigger |
 
 (*) [-eta_rev F_max, F_max] where the forward range cannot deliver the roll/pitch moment and the collective
-(allocation.nominal_allows_reversal, Allocator.mix_forward_first). BTC's NOMINAL phase is exactly the
-signed no-flip controller, so on an episode it does not flip BTC flies mpc_adrc_signed's flight.
+(allocation.nominal_allows_reversal, Allocator.mix_forward_first). BTC's NOMINAL phase follows the parameter
+file's allocation.nominal_allows_reversal: off by default (measured better, see btc_controller.yaml), so on an
+episode it does not flip BTC flies mpc_adrc_uni's flight; with it on, mpc_adrc_signed's.
 
 ``risk input`` says what the evaluation feeds the supervisor (the risk source of the closed loop):
 the learned frontend's probability of the previous tick's window, the oracle's 0/1 from a no-flip

@@ -46,6 +46,17 @@ from .supervisor import Supervisor, SupervisorInput, SupervisorOutput, odometry_
 from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 
 
+def acting_accel_world(q_wxyz, thrust_n: float, mass_kg: float, g_m_s2: float) -> np.ndarray:
+    """Acceleration (world, gravity excluded as in U) of collective ``thrust_n`` along the body z of ``q_wxyz``:
+    a = T/m R e3 - g e3. The delay compensation's prediction: with the last *commanded* U instead, a velocity
+    bound active at the first MPC step feeds u_k = -(tau / dt_mpc) u_k-1 + ..., a period-2 oscillation at
+    tau = dt_mpc (measured: U_x alternating +3 / -2.4 m/s^2 every tick flying back at v_max after a hit, roll rates
+    of 5 rad/s); the acting acceleration reaches the command only through the attitude and rotor lags."""
+    w, x, y, z = (float(c) for c in q_wxyz)
+    s = thrust_n / mass_kg
+    return np.array([2.0 * (x * z + w * y) * s, 2.0 * (y * z - w * x) * s, (1.0 - 2.0 * (x * x + y * y)) * s - g_m_s2])
+
+
 class BtcController:
     """The composite controller core. ``step(now_s, estimate, risk, setpoint)`` once per control period."""
 
@@ -66,7 +77,7 @@ class BtcController:
         self.channels = [
             AdrcChannel(self.inertia[i], self.dt, a.observer_bandwidth_rad_s[i], a.td_speed[i], a.td_filter_factor,
                         a.nlsef_gain_p[i], a.nlsef_gain_d[i], a.nlsef_alpha, a.nlsef_delta, a.eso_nonlinear,
-                        a.eso_fal_alpha, a.eso_fal_delta)
+                        a.eso_fal_alpha, a.eso_fal_delta, eso_measurement=a.eso_measurement)
             for i in range(3)
         ]
         self.rotor_model = RotorLagModel(vp, self.dt) if a.eso_motor_lag_model else None
@@ -220,8 +231,11 @@ class BtcController:
         t0 = time.perf_counter()
         tau = self.cp.mpc.delay_compensation_s
         if tau > 0.0:  # plan from where the vehicle will be when this command takes effect
-            u_prev = self._last_accel_cmd
-            res = self.mpc.solve(p + tau * v + 0.5 * tau * tau * u_prev, v + tau * u_prev, p_ref)
+            if self.cp.mpc.delay_compensation_accel == "acting":
+                a_pred = acting_accel_world(meas.q, self._applied_thrust_n, self.m, self.g)
+            else:
+                a_pred = self._last_accel_cmd
+            res = self.mpc.solve(p + tau * v + 0.5 * tau * tau * a_pred, v + tau * a_pred, p_ref)
         else:
             res = self.mpc.solve(p, v, p_ref)
         t_mpc = time.perf_counter() - t0

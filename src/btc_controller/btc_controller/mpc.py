@@ -89,6 +89,21 @@ def reachable_velocity_bounds(
     return lb, ub
 
 
+def capped_position_error(err_m: np.ndarray, cap_m) -> np.ndarray:
+    """``err_m`` with its horizontal norm capped at cap_m[0] and |z| at cap_m[2] (direction kept).
+
+    Far from the setpoint the plan then tracks a reference at most this far ahead: its fly-back speed is
+    ~(k_p / k_v) x cap of the weights' LQR gains, a smooth velocity loop, instead of the hard velocity bound
+    at v_1 acting as a velocity loop of gain 1 / dt."""
+    e = err_m.copy()
+    n_xy = math.hypot(e[0], e[1])
+    if n_xy > cap_m[0]:
+        e[:2] *= cap_m[0] / n_xy
+    if abs(e[2]) > cap_m[2]:
+        e[2] = math.copysign(cap_m[2], e[2])
+    return e
+
+
 @dataclass(frozen=True)
 class MpcResult:
     """First input of the plan (world m/s^2), whether the QP succeeded, why not, and the solve time."""
@@ -274,7 +289,8 @@ class PositionMpc:
     def solve(self, p_world_m, v_world_m_s, p_ref_m) -> MpcResult:
         """Plan from (p, v) toward p_ref; returns the first acceleration or the PD fallback."""
         n = self.n
-        err = np.asarray(p_world_m, dtype=float) - np.asarray(p_ref_m, dtype=float)
+        err = capped_position_error(np.asarray(p_world_m, dtype=float) - np.asarray(p_ref_m, dtype=float),
+                                    self.params.position_error_max_m)
         vel = np.asarray(v_world_m_s, dtype=float)
         self._par[:3] = err
         self._par[3:] = vel

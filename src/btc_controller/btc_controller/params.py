@@ -33,6 +33,8 @@ ONE = DIMENSIONLESS
 class AdrcParams:
     """Three ADRC attitude channels (roll, pitch, yaw), DESIGN.md section 5."""
 
+    eso_measurement: str = param("what the ESO measures: angle (Han's ESO, DESIGN.md) or angle_and_rate (the gyro "
+                                 "corrects z2, z3)", choices=("angle", "angle_and_rate"))
     eso_nonlinear: bool = param("true: Han's fal-based nonlinear ESO; false: linear ESO with gains by bandwidth")
     observer_bandwidth_rad_s: Vec3 = param("ESO bandwidth w_o per channel (beta1 = 3 w_o, beta2 = 3 w_o^2, beta3 = "
                                            "w_o^3), roll, pitch, yaw", "rad/s", gt=0)
@@ -49,6 +51,8 @@ class AdrcParams:
     def __post_init__(self):
         a1, a2 = self.nlsef_alpha
         require(a1 < 1 < a2, "nlsef_alpha", "must satisfy 0 < a1 < 1 < a2")
+        require(not (self.eso_nonlinear and self.eso_measurement == "angle_and_rate"), "eso_nonlinear",
+                "must be false with eso_measurement angle_and_rate (the rate-aided ESO is linear)")
 
 
 @params_dataclass
@@ -73,11 +77,15 @@ class MpcParams:
     attitude_from_acting_thrust: bool = param("thrust map: tilt for the collective that acts (rotor-lag model, incl. "
                                               "the allocator's raise for roll/pitch room) when above the command")
     velocity_max_m_s: Vec3 = param("velocity box limit, x y z", "m/s", gt=0)
+    position_error_max_m: Vec3 = param("the plan's position error is capped at this per axis (x y as one horizontal "
+                                       "norm, z): the reference a fly-back tracks", "m", gt=0)
     kkt_tolerance: float = param("accept a QP solution below this KKT residual and bound violation", ONE, gt=0)
     fallback_kp: Vec3 = param("saturated-PD fallback position gain when the solver fails, x y z", "1/s^2", ge=0)
     fallback_kd: Vec3 = param("saturated-PD fallback velocity gain, x y z", "1/s", ge=0)
-    delay_compensation_s: float = param("plan from the state predicted this far ahead with the last command", "s",
-                                        ge=0, le=0.2)
+    delay_compensation_s: float = param("plan from the state predicted this far ahead", "s", ge=0, le=0.2)
+    delay_compensation_accel: str = param("the acceleration of that prediction: acting (thrust of the rotor-lag model "
+                                          "along the measured body z) or commanded (the last U)",
+                                          choices=("acting", "commanded"))
 
     def __post_init__(self):
         require(self.dt_s * self.horizon_steps >= 0.5 - 1e-9, "horizon_steps", "horizon dt_s * steps must be >= 0.5 s")

@@ -35,6 +35,11 @@ controller_node:
     rate_hz: 100.0
 
     adrc:
+      # What the ESO measures. angle: Han's third-order ESO on the Euler angle alone (DESIGN.md section 5);
+      # angle_and_rate: the gyro's (Euler) rate corrects z2 and z3, the angle z1 (adrc.eso_step_rate_aided).
+      # On the angle alone the 60 rad/s observer differentiates the attitude noise twice: with the sweep's
+      # sensor noise its disturbance estimate is 14.6 rad/s^2 rms in hover and the rotors swing +-400 rad/s.
+      eso_measurement: angle_and_rate
       # Linear ESO by default (gains by bandwidth); true: Han's fal-based nonlinear ESO.
       eso_nonlinear: false
       # Observer bandwidth w_o per channel: beta1 = 3 w_o, beta2 = 3 w_o^2, beta3 = w_o^3.
@@ -84,6 +89,13 @@ controller_node:
       # for 2 m/s^2 at the raised (max) collective: 5x the planned acceleration, a tilt limit cycle and a climb.
       attitude_from_acting_thrust: true
       velocity_max_m_s: [2.0, 2.0, 1.5]
+      # The plan's position error is capped (horizontal norm at [0], z at [2]): far from the setpoint after a hit
+      # the plan tracks a reference this far ahead, and flies back at 1.2 x the cap drag-free (1.45 m/s: the ratio
+      # K_p / K_v of the weights' discrete LQR gains, test_mpc; 1.25 m/s on the plant with its drag), a smooth
+      # velocity loop below velocity_max. Uncapped, the hard velocity
+      # bound at v_1 is the velocity loop: gain 1/dt_s = 20 1/s, which the attitude lag turned into a 3 Hz roll
+      # oscillation of 4-5 rad/s flying back at v_max after a 150 N hit (U swinging +6.7 / -3 m/s^2).
+      position_error_max_m: [1.2, 1.2, 0.8]
       # A solution is accepted when its KKT residual and bound violation are below this.
       kkt_tolerance: 1.0e-5
       # Saturated PD used for a tick when the solver fails: U = clip(-kp e_p - kd v).
@@ -91,6 +103,10 @@ controller_node:
       fallback_kd: [3.0, 3.0, 4.0]
       # Plan from the state predicted this far ahead with the last command (attitude and motor lag).
       delay_compensation_s: 0.05
+      # The acceleration of that prediction. acting: the rotor-lag model's collective along the measured body
+      # z. commanded: the last U; with a velocity bound active at the first step this closes u_k = -u_k-1 + ...
+      # (tau = dt_s): U alternating +3 / -2.4 m/s^2 every tick flying back at v_max after a hit, 5 rad/s roll.
+      delay_compensation_accel: acting
 
     flip:
       # Algorithm 1: a_des = -Kp e_p - Kv e_v + g e3; M = -K_R e_R - K_w e_w + w x I w.
@@ -123,9 +139,12 @@ controller_node:
       f_min_nominal_n: 0.0
       # Recovery thrust on reversible rotors: NOMINAL uses [-eta_rev F_max, F_max] where the forward range cannot
       # deliver the roll/pitch moment and the collective (a rotor reverses instead of the collective rising to
-      # make room); yaw alone never reverses a rotor. BTC and mpc_adrc_signed share it, so BTC flies exactly the
-      # signed no-flip controller until it flips; the unidirectional baselines set it false.
-      nominal_allows_reversal: true
+      # make room); yaw alone never reverses a rotor. mpc_adrc_signed sets it true. Off by default (BTC's NOMINAL is
+      # then the forward-only MPC + ADRC): on the first 360 episodes of the default sweep with gusts and noise,
+      # after the rate-aided ESO and the capped plan error, forward-only survived 98.6 %, with it 97.2 %: it lost 5
+      # episodes forward-only survives (oblique / lateral 60-150 N at 1-2 m: a reversed rotor's moment costs
+      # collective, touchdowns at 4-12 m/s) and won none; at a 100 ms ESC reversal dead time it crashed 58 %.
+      nominal_allows_reversal: false
       # Desaturation in NOMINAL: the allocator raises the collective above the command to make room for roll/pitch
       # moments (forward rotors cannot pull) only up to the collective acting now, so a decrease request (braking a
       # climb at minimum thrust) never turns into a climb: beyond that the moment is scaled (or, with reversal, a

@@ -13,10 +13,12 @@ from btc_controller.adrc import (
     TrackingDifferentiator,
     eso_gains,
     eso_step,
+    eso_step_rate_aided,
     fal,
     fhan,
     nlsef,
     nonlinear_eso_gains,
+    rate_aided_eso_gains,
     unwrap_near,
     wrap_to_pi,
 )
@@ -159,6 +161,44 @@ def test_eso_estimates_a_constant_injected_disturbance_within_5_percent(nonlinea
     z3 = _double_integrator_with_eso(nonlinear, d)
     settled = z3[100:]  # after 1 s
     assert np.abs(settled - d).max() <= 0.05 * d
+
+
+def test_rate_aided_eso_gains_put_the_angle_pole_and_the_rate_observer_poles_at_minus_bandwidth():
+    l1, l2, l3 = rate_aided_eso_gains(40.0)
+    assert (l1, l2, l3) == (40.0, 80.0, 1600.0)
+    # error dynamics: e1' = e2 - l1 e1 (z1 from the angle), (e2, e3)' = [[-l2, 1], [-l3, 0]] (e2, e3) (the rate)
+    np.testing.assert_allclose(np.linalg.eigvals(np.array([[-l2, 1.0], [-l3, 0.0]])).real, -40.0, atol=0.05)
+    assert -l1 == -40.0
+
+
+def test_rate_aided_eso_step_hand_computed():
+    z = eso_step_rate_aided(EsoState(0.1, 0.2, 0.3), y=0.0, dy=0.1, b0_u=1.0, h=0.01, gains=(3.0, 2.0, 1.0))
+    # e1 = 0.1, e2 = 0.1: z1 = 0.1 + 0.01 (0.2 - 0.3); z2 = 0.2 + 0.01 (0.3 - 0.2 + 1); z3 = 0.3 - 0.01 * 0.1
+    assert (z.z1, z.z2, z.z3) == pytest.approx((0.099, 0.211, 0.299), abs=1e-15)
+
+
+def test_rate_aided_eso_estimates_a_constant_disturbance_and_filters_sensor_noise_better():
+    # y'' = b0 u + d sampled at 100 Hz, measured with the sweep's noise (0.005 rad, 0.05 rad/s); w_o = 60 rad/s.
+    h, b0, w_o, d = 0.01, 1.0 / 0.0211, 60.0, 0.1 / 0.0211
+    rng = np.random.default_rng(0)
+    out = {}
+    for rate_aided in (False, True):
+        y, dy, z, z3 = 0.0, 0.0, EsoState(), []
+        for k in range(3000):
+            u = 0.05 * math.sin(2.0 * math.pi * 0.7 * k * h)
+            ym, dym = y + 0.005 * rng.standard_normal(), dy + 0.05 * rng.standard_normal()
+            if rate_aided:
+                eso_step_rate_aided(z, ym, dym, b0 * u, h, rate_aided_eso_gains(w_o))
+            else:
+                eso_step(z, ym, b0 * u, h, eso_gains(w_o))
+            acc = b0 * u + d
+            y, dy = y + h * dy + 0.5 * h * h * acc, dy + h * acc
+            z3.append(z.z3)
+        settled = np.array(z3[100:])
+        out[rate_aided] = (settled.mean(), settled.std())
+    print(f"\nz3 rms noise: angle-only {out[False][1]:.2f}, rate-aided {out[True][1]:.2f} rad/s^2 (d = {d:.2f})")
+    assert out[True][0] == pytest.approx(d, rel=0.05)
+    assert out[True][1] < 0.2 * out[False][1]
 
 
 def test_nlsef_cancels_the_estimated_disturbance():

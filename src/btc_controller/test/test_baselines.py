@@ -162,7 +162,8 @@ def test_variant_parameters_differ_only_where_the_variant_does():
     uni, signed, btc = unidirectional_params(CP), signed_nominal_params(CP), btc_params(CP)
     assert not uni.supervisor.flip_enabled and not uni.allocation.nominal_allows_reversal
     assert not signed.supervisor.flip_enabled and signed.allocation.nominal_allows_reversal
-    assert btc.supervisor.flip_enabled and btc.allocation.nominal_allows_reversal  # recovery thrust, by default
+    # BTC's NOMINAL follows the parameter file (forward-only by default, measured better than recovery thrust)
+    assert btc.supervisor.flip_enabled and btc.allocation == CP.allocation
     for p in (uni, signed, btc):
         assert (p.adrc, p.mpc, p.flip) == (CP.adrc, CP.mpc, CP.flip)
     assert set(CONTROLLER_NAMES) == {"mpc_adrc_uni", "se3_uni", "mpc_adrc_signed", "btc_learned", "btc_decision",
@@ -201,10 +202,18 @@ def test_on_a_50N_hit_the_unidirectional_core_never_reverses_and_the_signed_one_
     assert all(o.mode == Mode.NOMINAL for o in uni_outs + sig_outs)
 
 
-def test_btc_in_nominal_flies_the_signed_no_flip_controller_and_reverses_only_where_forward_saturates():
-    # Until it flips, BTC is the signed no-flip controller (same NOMINAL law, same recovery thrust), so it
-    # cannot do worse than mpc_adrc_signed on an episode it does not flip. The 50 N hit, risk held at 0:
-    btc = build_controller("btc_rule", CP, VP, SE3)
+def test_btc_in_nominal_flies_the_no_flip_controller_of_its_allocation_and_reverses_only_where_forward_saturates():
+    # Until it flips, BTC is the no-flip controller of its NOMINAL rotor range: by default forward-only
+    # (mpc_adrc_uni), with allocation.nominal_allows_reversal the signed one (same law, same recovery thrust).
+    # The 50 N hit, risk held at 0:
+    hit = [EXP2.impulse(VP, start_s=1.0)]
+    _, cmd_default, outs, _ = fly(build_controller("btc_rule", CP, VP, SE3), 3.0, hit)
+    _, cmd_uni, _, _ = fly(build_controller("mpc_adrc_uni", CP, VP, SE3), 3.0, hit)
+    assert all(o.mode == Mode.NOMINAL for o in outs)
+    np.testing.assert_array_equal(cmd_default, cmd_uni)
+    assert cmd_default.min() >= 0.0
+    reversing = dataclasses.replace(CP, allocation=dataclasses.replace(CP.allocation, nominal_allows_reversal=True))
+    btc = build_controller("btc_rule", reversing, VP, SE3)
     requests = []
     mix = btc.allocator.mix_forward_first
 
@@ -214,7 +223,6 @@ def test_btc_in_nominal_flies_the_signed_no_flip_controller_and_reverses_only_wh
         return out
 
     btc.allocator.mix_forward_first = recording
-    hit = [EXP2.impulse(VP, start_s=1.0)]
     p_btc, cmd_btc, outs, _ = fly(btc, 3.0, hit)
     p_sig, cmd_sig, _, _ = fly(build_controller("mpc_adrc_signed", CP, VP, SE3), 3.0, hit)
     assert all(o.mode == Mode.NOMINAL for o in outs)

@@ -11,6 +11,7 @@ import pytest
 from btc_common.vehicle import load_vehicle_params
 from btc_controller.mpc import (
     PositionMpc,
+    capped_position_error,
     discrete_double_integrator,
     reachable_velocity_bounds,
     riccati_terminal_weight,
@@ -77,13 +78,38 @@ def test_acceleration_bounds_are_the_tilt_and_thrust_limits():
     np.testing.assert_allclose(lo, [-a_xy, -a_xy, CP.mpc.thrust_min_fraction_of_hover * G - G])
     a_z_hi = CP.mpc.thrust_max_fraction_of_max * VP.max_total_thrust_n / VP.mass_kg - G
     np.testing.assert_allclose(hi, [a_xy, a_xy, a_z_hi])
-    res = mpc.solve([10.0, -10.0, -10.0], np.zeros(3), [0.0, 0.0, 0.0])  # far away: all saturate
+    # far away (the error capped) and moving away at just under v_max: every axis saturates
+    res = mpc.solve([10.0, -10.0, -10.0], [1.9, -1.9, -3.0], [0.0, 0.0, 0.0])
     assert res.ok, res.status
     np.testing.assert_allclose(res.u, [-a_xy, a_xy, hi[2]], atol=1e-9)
 
 
-def test_closed_loop_double_integrator_respects_velocity_and_acceleration_bounds():
+def test_capped_position_error_hand_computed():
+    e = capped_position_error(np.array([3.0, -4.0, -2.0]), (1.0, 1.0, 0.5))  # |e_xy| = 5 -> 1, z -> -0.5
+    np.testing.assert_allclose(e, [0.6, -0.8, -0.5])
+    e = capped_position_error(np.array([0.3, 0.4, 0.2]), (1.0, 1.0, 0.5))  # inside: unchanged
+    np.testing.assert_allclose(e, [0.3, 0.4, 0.2])
+
+
+def test_far_from_the_setpoint_the_plan_flies_back_at_the_lqr_speed_of_the_capped_error():
+    # 10 m away, within the velocity bound: the plan's first step is the LQR law on the capped error, so the
+    # double integrator settles where K_p e_cap + K_v v = 0, v = -(K_p / K_v) e_cap (well below v_max here).
     mpc = make_mpc()
+    cap = CP.mpc.position_error_max_m[0]
+    k, _ = lqr_gain(CP.mpc.dt_s, CP.mpc.weight_position[0], CP.mpc.weight_velocity[0], CP.mpc.weight_accel[0])
+    v_cruise = k[0] / k[1] * cap
+    assert v_cruise < CP.mpc.velocity_max_m_s[0]
+    p, v, dt = np.array([-10.0, 0.0, 2.0]), np.zeros(3), 0.01
+    for _ in range(300):
+        res = mpc.solve(p, v, [0.0, 0.0, 2.0])
+        assert res.ok, res.status
+        p, v = p + dt * v + 0.5 * dt * dt * res.u, v + dt * res.u
+    print(f"\ncruise {v[0]:.4f} m/s, LQR ratio x cap {v_cruise:.4f} m/s")
+    assert v[0] == pytest.approx(v_cruise, rel=1e-3)
+
+
+def test_closed_loop_double_integrator_respects_velocity_and_acceleration_bounds():
+    mpc = make_mpc(position_error_max_m=(100.0, 100.0, 100.0))  # uncapped: the velocity bound is what limits
     lo, hi = mpc.accel_bounds
     v_max = np.asarray(CP.mpc.velocity_max_m_s)
     p, v, ref = np.zeros(3), np.zeros(3), np.array([6.0, -6.0, 5.0])
@@ -124,7 +150,8 @@ def test_solver_failure_falls_back_to_saturated_pd_and_reports_it():
     res = mpc.solve(err, vel, np.zeros(3))
     assert not res.ok and res.status != "ok"
     lo, hi = mpc.accel_bounds
-    expected = np.clip(-np.asarray(CP.mpc.fallback_kp) * err - np.asarray(CP.mpc.fallback_kd) * vel, lo, hi)
+    e_cap = capped_position_error(err, CP.mpc.position_error_max_m)  # the fallback flies the capped error too
+    expected = np.clip(-np.asarray(CP.mpc.fallback_kp) * e_cap - np.asarray(CP.mpc.fallback_kd) * vel, lo, hi)
     np.testing.assert_allclose(res.u, expected)
     assert np.all(np.isfinite(res.u))
 

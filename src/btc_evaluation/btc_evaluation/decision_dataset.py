@@ -38,14 +38,12 @@ import numpy as np
 from tqdm import tqdm
 
 from btc_common.params_io import dataclass_from_dict, dataclass_to_dict
-from btc_dynamics_sim.impacts import noisy_estimate
-from btc_dynamics_sim.plant import PlantState
 from btc_frontend.dataset import FORMAT, VERSION, episode_files, load_episodes, save_episodes
 from btc_frontend.features import TICK_PERIOD_S
 from btc_frontend.labels import decision_columns
 
 from .counterfactual import Counterfactual, training_labels
-from .generate_dataset import episodes_to_set
+from .generate_dataset import episodes_to_set, measured_rows
 from .params import SweepParams, load_sweep_params
 from .sweep.design import make_episode
 
@@ -64,18 +62,6 @@ class LabelPlan:
     def __post_init__(self):
         if not (self.window_s >= 0 and self.stride_ticks >= 1 and self.free_stride_ticks >= 1):
             raise ValueError("window_s >= 0, stride_ticks >= 1 and free_stride_ticks >= 1 needed")
-
-
-def measured_rows(log, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """(p_world_m, q_wxyz) (n, 3), (n, 4): what the controller saw at each row of ``log`` (state + noise row)."""
-    n = log.n_rows
-    p, q = np.empty((n, 3)), np.empty((n, 4))
-    for k in range(n):
-        st = PlantState(float(log.t_s[k]), log.p_world_m[k], log.v_world_m_s[k], log.q_wxyz[k],
-                        log.w_body_rad_s[k], log.omega_rad_s[k])
-        est = noisy_estimate(st, None if noise is None else noise[k])
-        p[k], q[k] = est.p_world_m, est.q_wxyz
-    return p, q
 
 
 def decision_episode(sp: SweepParams, ep, controller, plant, plan: LabelPlan) -> tuple[dict, dict]:

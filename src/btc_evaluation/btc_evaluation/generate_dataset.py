@@ -45,7 +45,16 @@ from btc_common.rotations import quat_from_euler_zyx, wrap_to_pi
 from btc_common.types import Mode, Setpoint
 from btc_common.vehicle import VehicleParams, load_vehicle_params
 from btc_dynamics_sim.closed_loop import ConstantRisk, FlightSpec, fly, stop_at_loss_of_control
-from btc_dynamics_sim.impacts import DIRECTIONS, arm_point, disc_point, impact_direction, sample_gusts, uniform
+from btc_dynamics_sim.impacts import (
+    DIRECTIONS,
+    arm_point,
+    disc_point,
+    impact_direction,
+    noisy_estimate,
+    sample_gusts,
+    sensor_noise,
+    uniform,
+)
 from btc_dynamics_sim.plant import Impulse, Plant, PlantState
 from btc_frontend.dataset import FORMAT, VERSION, EpisodeSet, empty_meta, episode_files, load_episodes, save_episodes
 from btc_frontend.features import TICK_PERIOD_S
@@ -70,13 +79,15 @@ class EpisodeSpec:
     impulse_direction: str = ""
     impulse_point_kind: str = ""
     gusts: tuple[Impulse, ...] = field(default_factory=tuple)
+    noise: np.ndarray | None = None  # (rows, 12) sensor noise of what the controller sees, None: exact
 
     def flight(self) -> FlightSpec:
         """The closed-loop flight of this episode (the impulse first, then the gusts, as scheduled)."""
         return FlightSpec(self.initial_state, self.duration_s,
                           tuple((t, Setpoint(pos, yaw)) for t, pos, yaw in self.setpoints),
                           ((self.impulse,) if self.impulse else ()) + self.gusts,
-                          reference_altitude_m=self.hover_position_m[2], tick_s=TICK_PERIOD_S)
+                          reference_altitude_m=self.hover_position_m[2], sensor_noise=self.noise,
+                          tick_s=TICK_PERIOD_S)
 
 
 def sample_episode(gp: GeneratorParams, vp: VehicleParams, base_seed: int, episode_id: int,
@@ -129,8 +140,25 @@ def sample_episode(gp: GeneratorParams, vp: VehicleParams, base_seed: int, episo
     hs = plant.hover_state(position_m=p0, yaw_rad=yaw0)
     s0 = PlantState(0.0, p0, gp.velocity_noise_m_s * rng.standard_normal(3), quat_from_euler_zyx(roll0, pitch0, yaw0),
                     gp.rate_noise_rad_s * rng.standard_normal(3), hs.omega_rad_s)
+    noise = None  # drawn last: the draws above (and so the episodes of older data sets) are unchanged
+    if rng.uniform() < gp.sensor_noise_probability:
+        noise = sensor_noise(ip, int(rng.integers(1, 2**31 - 1)), int(round(duration / TICK_PERIOD_S)) + 1)
     return EpisodeSpec(episode_id, int(base_seed), kind, float(duration), hover, s0, tuple(setpoints), impulse,
-                       direction, point_kind, gusts)
+                       direction, point_kind, gusts, noise)
+
+
+def measured_rows(log, noise: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(p_world_m, q_wxyz) (n, 3), (n, 4): what the controller saw at each row of ``log`` (state + noise row)."""
+    n = log.n_rows
+    if noise is None:
+        return log.p_world_m, log.q_wxyz
+    p, q = np.empty((n, 3)), np.empty((n, 4))
+    for k in range(n):
+        st = PlantState(float(log.t_s[k]), log.p_world_m[k], log.v_world_m_s[k], log.q_wxyz[k],
+                        log.w_body_rad_s[k], log.omega_rad_s[k])
+        est = noisy_estimate(st, noise[k])
+        p[k], q[k] = est.p_world_m, est.q_wxyz
+    return p, q
 
 
 def flipping_disabled(cp):
@@ -159,8 +187,9 @@ def run_episode(spec: EpisodeSpec, plant: Plant, controller) -> tuple[dict[str, 
         "loc_time_s": o.loc_time_s if o.loc_time_s is not None else np.nan, "loc_reason": o.loc_reason,
         "crashed": o.crashed, "peak_tilt_rad": o.peak_tilt_rad, "max_altitude_loss_m": o.max_altitude_loss_m,
     }
-    ticks = {"t_s": log.t_s, "p_world_m": log.p_world_m, "q_wxyz": log.q_wxyz, "d_rad_s2": log.disturbance,
-             "eta": log.eta}
+    # Rows are what the controller and the frontend saw: with sensor noise, the noisy estimate.
+    p_seen, q_seen = measured_rows(log, spec.noise)
+    ticks = {"t_s": log.t_s, "p_world_m": p_seen, "q_wxyz": q_seen, "d_rad_s2": log.disturbance, "eta": log.eta}
     meta["_not_nominal_ticks"] = int(np.count_nonzero(log.mode != Mode.NOMINAL))
     return ticks, meta
 

@@ -53,6 +53,8 @@ class GeneratorParams:
     arm_fraction: Range = param("along an arm: distance from the centre as a fraction of the arm length, uniform",
                                 ONE, ge=0, le=1.5, ordered=True)
     impulse_episode_gust_probability: float = param("probability of gusts in an impulse episode", ONE, ge=0, le=1)
+    sensor_noise_probability: float = param("probability of an episode with the impacts section's sensor noise on "
+                                            "what the controller and the frontend see", ONE, ge=0, le=1)
     manoeuvre_probability_free: float = param("probability of setpoint manoeuvres in an impulse-free flight", ONE,
                                               ge=0, le=1)
     manoeuvre_probability_impulse: float = param("probability of setpoint manoeuvres in an impulse episode", ONE,

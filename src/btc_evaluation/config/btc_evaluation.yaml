@@ -49,6 +49,10 @@ generate_dataset:
     arm_fraction: [0.2, 1.0]
     # Impulse-free flights always have gusts (impacts section); impulse episodes with this probability.
     impulse_episode_gust_probability: 0.5
+    # Sensor noise (impacts section) on what the controller and the frontend see, in this share of the episodes:
+    # the rows are then the noisy estimate. Without it the frontend never saw noise in training and the paper
+    # decision flipped 26 times in 0.5 h of impulse-free noisy flight.
+    sensor_noise_probability: 0.5
     manoeuvre_probability_free: 0.6
     manoeuvre_probability_impulse: 0.2
     manoeuvre_interval_s: [1.0, 3.0]

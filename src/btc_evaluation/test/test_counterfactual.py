@@ -26,12 +26,13 @@ from btc_evaluation.counterfactual import (
 )
 from btc_evaluation.sweep.outcomes import FlagsObserver, flight_outcome
 
-# Pinned by a quick search (80 N oblique hits at the rotor hub from 1 m, 8 draws): in episode 3 not
-# flipping fails, flipping at the onset and for the next 190 ms fails too, and flipping later survives,
-# so the oracle is neither "never" nor the onset tick.
-DESIGN = dict(magnitudes_n=(80.0,), point_fractions=(1.0,), directions=("oblique",), durations_s=(0.15,),
+# Pinned by a quick search (80-150 N at the rotor hub from 1-2 m, 8 draws each; re-pinned when the nominal loop
+# was fixed: 80 N oblique hits no longer separate the choices): in episode 7 of 150 N from below at the hub from
+# 1 m not flipping fails, flipping at the onset fails too, and flipping one tick later survives, so the oracle
+# is neither "never" nor the onset tick.
+DESIGN = dict(magnitudes_n=(150.0,), point_fractions=(1.0,), directions=("below",), durations_s=(0.15,),
               start_times_s=(1.5,), hover_altitudes_m=(1.0,), replicates=8, time_after_impulse_s=2.0)
-EPISODE = 3
+EPISODE = 7
 BRUTE_TICKS = 25  # onset .. onset + 24
 
 

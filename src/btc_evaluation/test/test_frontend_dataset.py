@@ -3,6 +3,7 @@ plant's own outcome, determinism and resuming (btc_evaluation.generate_dataset).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,9 +11,10 @@ import pytest
 import yaml
 
 from btc_common.rotations import tilt_angle_rad
+from btc_dynamics_sim.closed_loop import ConstantRisk, fly, stop_at_loss_of_control
 from btc_dynamics_sim.experiments import EXP2
 from btc_evaluation.experiments import experiment_spec, make_cores
-from btc_evaluation.generate_dataset import generate, run_episode, sample_episode
+from btc_evaluation.generate_dataset import generate, measured_rows, run_episode, sample_episode
 from btc_evaluation.params import config_path, load_generator_params
 from btc_frontend.dataset import load_episodes
 
@@ -27,7 +29,8 @@ def short_config(tmp_path):
     doc = yaml.safe_load(config_path().read_text())
     g = doc["generate_dataset"]["ros__parameters"]
     g.update(episode_duration_s=[2.0, 2.0], impulse_start_s=[1.2, 1.4], min_time_after_impulse_s=0.8,
-             impulse_magnitude_n=[40.0, 80.0], direction_weights=[1.0, 0.0, 0.0], free_fraction=0.0)
+             impulse_magnitude_n=[40.0, 80.0], direction_weights=[1.0, 0.0, 0.0], free_fraction=0.0,
+             sensor_noise_probability=0.0)
     path = tmp_path / "frontend.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
@@ -81,3 +84,24 @@ def test_generator_is_deterministic_resumable_and_records_outcomes(tmp_path, cor
         if not lost[e]:
             assert np.max(tilt_angle_rad(q)) < math.pi / 2
             assert len(q) == int(round(eps.meta["planned_duration_s"][e] / 0.01)) + 1
+
+
+def test_with_sensor_noise_the_rows_are_the_estimate_the_controller_saw(tmp_path, cores):
+    plant, ctrl = cores
+    gp = load_generator_params(short_config(tmp_path))
+    noisy = sample_episode(dataclasses.replace(gp, sensor_noise_probability=1.0), plant.vp, 11, 2, plant)
+    exact = sample_episode(gp, plant.vp, 11, 2, plant)
+    # the noise is drawn after everything else: the episode itself is the one without noise
+    assert exact.noise is None and noisy.noise is not None and noisy.noise.shape[1] == 12
+    assert (noisy.impulse, noisy.setpoints, noisy.gusts) == (exact.impulse, exact.setpoints, exact.gusts)
+    ticks, _ = run_episode(noisy, plant, ctrl)
+    log = fly(plant, ctrl, noisy.flight(), ConstantRisk(0.0), stop=stop_at_loss_of_control, answer_final=True)
+    p_seen, q_seen = measured_rows(log, noisy.noise)
+    np.testing.assert_array_equal(ticks["q_wxyz"], q_seen)
+    np.testing.assert_array_equal(ticks["p_world_m"], p_seen)
+    # ... which differ from the true state by the configured noise (0.005 m, 0.005 rad rms per axis)
+    err_p = ticks["p_world_m"] - log.p_world_m
+    assert 0.003 < float(np.std(err_p)) < 0.007
+    dot = np.abs(np.sum(ticks["q_wxyz"] * log.q_wxyz, axis=1)).clip(max=1.0)
+    angle = 2.0 * np.arccos(dot)  # rotation between seen and true attitude: |3-axis noise| ~ 0.005 sqrt(3)
+    assert 0.005 < float(np.sqrt(np.mean(angle**2))) < 0.012

@@ -184,13 +184,14 @@ def test_gusts_and_sensor_noise_are_part_of_the_episode_and_reproducible():
         assert r["survived"] == 1 and r["flips"] == 0 and r["crashed"] == 0
 
 
-def _digest(items) -> str:
-    """A short hash of dataclasses / arrays / floats by their exact repr (bit-identity of sampled episodes)."""
+def _digest(items, exclude: tuple[str, ...] = ()) -> str:
+    """A short hash of dataclasses / arrays / floats by their exact repr (bit-identity of sampled episodes);
+    dataclass fields named in ``exclude`` are left out."""
     import numpy as np
 
     def norm(x):
         if dataclasses.is_dataclass(x):
-            return tuple((f.name, norm(getattr(x, f.name))) for f in dataclasses.fields(x))
+            return tuple((f.name, norm(getattr(x, f.name))) for f in dataclasses.fields(x) if f.name not in exclude)
         if isinstance(x, np.ndarray):
             return tuple(norm(v) for v in x.tolist())
         if isinstance(x, (tuple, list)):
@@ -221,8 +222,10 @@ def test_episodes_keep_their_draws_and_the_design_hash_across_the_shared_impacts
     assert dataclasses.replace(sp, reversal_dead_time_s=0.05).design_hash() != sp.design_hash()  # other flights
     assert dataclasses.replace(sp, gusts=True).design_hash() != "190e303daed31599"  # the old gusts
     plant = Plant(vp)
-    assert _digest(sample_episode(load_generator_params(), vp, 1000, i, plant) for i in range(20)) == \
-        "9a49283b5448f5c8"
+    # The generator's sensor noise is drawn after every other draw: with it, each episode is the same flight
+    # as before (its noise rows aside).
+    assert _digest((sample_episode(load_generator_params(), vp, 1000, i, plant) for i in range(20)),
+                   exclude=("noise",)) == "9a49283b5448f5c8"
 
 
 def test_inline_executor_gives_the_process_pool_results(tmp_path):

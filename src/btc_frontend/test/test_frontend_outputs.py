@@ -90,12 +90,17 @@ def test_shipped_decision_model_loads_as_two_outputs():
     assert 0.0 <= p <= 1.0 and 0.0 <= p_flip <= 1.0
 
 
-def test_shipped_files_have_no_outputs_key_and_load_as_one_output():
+def test_shipped_1_output_files_and_their_copies_without_the_outputs_key_load_as_one_output(tmp_path):
     for path in sorted(MODELS.glob("*.pt")):
         if path.name == "gru_decision.pt":  # the 2-output decision model (above)
             continue
         payload = torch.load(path, map_location="cpu", weights_only=True)
-        assert "outputs" not in payload["config"], path  # written before the key existed
+        assert payload["config"].get("outputs", 1) == 1, path
+        # a file written before the key existed (the shipped models until the nominal loop was fixed)
+        payload["config"].pop("outputs", None)
+        old = tmp_path / path.name
+        torch.save(payload, old)
+        assert load_model_file(old).config.outputs == 1
         loaded = load_model_file(path)
         assert loaded.config.outputs == 1
         fast = FastRiskPredictor(loaded)

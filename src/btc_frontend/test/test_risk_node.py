@@ -35,18 +35,22 @@ BAD_TICK = 120  # odometry of this tick carries a NaN
 
 
 def pick_stream():
-    """The fixture's longest loss-of-control episode (the hit is inside the stream), as plain arrays."""
+    """The fixture's longest loss-of-control episode on which the shipped model alarms (offline peak >= 0.8;
+    the hit is inside the stream), as plain arrays with one NaN odometry row at BAD_TICK."""
     eps = load_episodes(FIXTURE)
     loc = np.flatnonzero(np.isfinite(eps.meta["loc_time_s"]))
-    e = int(max(loc, key=lambda i: eps.offsets[i + 1] - eps.offsets[i]))
-    s = eps.episode_slice(e)
+    reference = ReferencePredictor(load_model_file(MODEL))
     t = eps.ticks
-    # Shift the clock so stamps are far from zero (sec and nanosec both used).
-    stamps = np.round((t["t_s"][s] + 100.0) * NS).astype(np.int64)
-    p = t["p_world_m"][s].astype(np.float64)
-    p[BAD_TICK, 1] = math.nan
-    return (stamps, p, t["q_wxyz"][s].astype(np.float64), t["d_rad_s2"][s].astype(np.float64),
-            t["eta"][s].astype(int))
+    for e in sorted(loc, key=lambda i: eps.offsets[i] - eps.offsets[i + 1]):  # longest first
+        s = eps.episode_slice(int(e))
+        # Shift the clock so stamps are far from zero (sec and nanosec both used).
+        stamps = np.round((t["t_s"][s] + 100.0) * NS).astype(np.int64)
+        stream = (stamps, t["p_world_m"][s].astype(np.float64), t["q_wxyz"][s].astype(np.float64),
+                  t["d_rad_s2"][s].astype(np.float64), t["eta"][s].astype(int))
+        if max(v for _, v in offline_risk_trace(reference, 100, 1, *stream)) >= 0.8:
+            stream[1][BAD_TICK, 1] = math.nan
+            return stream
+    raise AssertionError("no loss-of-control episode of the fixture makes the shipped model alarm")
 
 
 class ReferencePredictor:
