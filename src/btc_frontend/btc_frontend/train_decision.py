@@ -107,9 +107,15 @@ def fit_platt(logit: np.ndarray, y: np.ndarray, weight: np.ndarray | None = None
 
 
 def calibrate(raw: np.ndarray, y: np.ndarray, method: str, pos_weight: float) -> dict:
-    """(prior_offset, temperature) of one head from validation raw logits and labels (module docstring)."""
+    """(prior_offset, temperature) of one head from validation raw logits and labels (module docstring).
+
+    Labels of one class only (e.g. not flipping survives every validation window) say nothing about the
+    scale: the NLL then falls without bound toward the temperature search's edge (T = 0.05 sharpened every
+    logit twentyfold). Such a head keeps T = 1 and the training prior offset, marked degenerate."""
     if method == "temperature":
         offset = math.log(pos_weight)
+        if len(y) == 0 or np.all(y == y[0]):
+            return {"prior_offset": offset, "temperature": 1.0, "degenerate": True}
         return {"prior_offset": offset, "temperature": fit_temperature(raw - offset, y, np.ones_like(raw))}
     a, b = fit_platt(raw, y)
     if not a > 1e-6:  # the head ranks the wrong way round on validation: the best monotone map is a constant

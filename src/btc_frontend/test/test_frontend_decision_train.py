@@ -25,7 +25,7 @@ from btc_frontend.labels import decision_columns
 from btc_frontend.model_file import load_model_file
 from btc_frontend.params import load_train_params
 from btc_frontend.train import train
-from btc_frontend.train_decision import fit_platt, masked_bce
+from btc_frontend.train_decision import calibrate, fit_platt, masked_bce
 
 W = 20  # window steps of the tiny test model (stride 1)
 
@@ -174,3 +174,14 @@ def test_two_output_training_needs_decision_labels(tmp_path, tiny):
         train(tmp_path / "plain.npz", tmp_path / "m.pt", tiny, quiet=True)
     with pytest.raises(ValueError, match="platt"):
         replace(load_train_params(), calibration="platt")  # 1 output keeps its recipe
+
+
+def test_a_head_whose_validation_labels_are_one_class_keeps_temperature_1():
+    # not flipping survives every validation window: nothing fixes the scale, the NLL minimiser would run to
+    # its edge (T = 0.05, every logit x 20)
+    raw = np.linspace(-6.0, 2.0, 200)
+    c = calibrate(raw, np.zeros(200), "temperature", pos_weight=4.0)
+    assert c == {"prior_offset": math.log(4.0), "temperature": 1.0, "degenerate": True}
+    y = (raw > 0.0).astype(float)  # both classes: a fitted temperature, not the flag
+    c = calibrate(raw, y, "temperature", pos_weight=4.0)
+    assert "degenerate" not in c and 0.05 < c["temperature"] < 20.0
