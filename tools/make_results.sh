@@ -5,6 +5,8 @@
 #
 #   make results                                   # the whole chain, full sizes
 #   SWEEP_EPISODES=360 FALSE_FLIP_HOURS=0.5 make results   # smaller (say so when you quote the numbers)
+#   FRONTEND_EPISODES=40 DECISION_EPISODES=20 TRAIN_EPOCHS=1 SWEEP_EPISODES=8 DEADTIME_EPISODES=4 \
+#     FALSE_FLIP_HOURS=0.01 make results                   # a smoke run of the whole chain (minutes)
 #
 # Writes the small outputs under docs/results/ (committed: metrics JSON, summary tables, the data set's seed
 # and hash) and the large ones under data/ and out/ (git-ignored). Every step resumes or is idempotent.
@@ -15,14 +17,18 @@ FRONTEND_DATA=${FRONTEND_DATA:-data/frontend/v3}
 DATA=${DECISION_DATA:-data/frontend/decision_v2}
 MODEL=src/btc_frontend/models/gru_decision.pt
 SWEEP_EPISODES=${SWEEP_EPISODES:-}
+FRONTEND_EPISODES=${FRONTEND_EPISODES:-1500}
+DECISION_EPISODES=${DECISION_EPISODES:-}
+TRAIN_EPOCHS=${TRAIN_EPOCHS:-}
 DEADTIME_EPISODES=${DEADTIME_EPISODES:-240}
 FALSE_FLIP_HOURS=${FALSE_FLIP_HOURS:-1}
 mkdir -p "$RES" out/results
 
 echo "== 0/6 the frontend: data set (seed 0, sensor noise in half the episodes), both models, test-split metrics"
-python -m btc_evaluation.generate_dataset --out "$FRONTEND_DATA" --episodes 1500 --seed 0
-python -m btc_frontend.train --data "$FRONTEND_DATA" --out src/btc_frontend/models/gru_attention.pt
-python -m btc_frontend.train --data "$FRONTEND_DATA" --architecture cnn_lstm_attention \
+python -m btc_evaluation.generate_dataset --out "$FRONTEND_DATA" --episodes "$FRONTEND_EPISODES" --seed 0
+python -m btc_frontend.train --data "$FRONTEND_DATA" --out src/btc_frontend/models/gru_attention.pt \
+  ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS}
+python -m btc_frontend.train --data "$FRONTEND_DATA" --architecture cnn_lstm_attention ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS} \
   --out src/btc_frontend/models/cnn_lstm_attention.pt
 python -m btc_evaluation.evaluate_frontend --data "$FRONTEND_DATA" --split test --experiments --out out/frontend_eval \
   --models src/btc_frontend/models/gru_attention.pt src/btc_frontend/models/cnn_lstm_attention.pt
@@ -30,7 +36,7 @@ mkdir -p "$RES/frontend" && cp out/frontend_eval/metrics.md out/frontend_eval/*.
 cp out/frontend_eval/*.png "$RES/frontend/" 2>/dev/null || true
 
 echo "== 1/6 decision data set (sweep design, seed 1, gusts + sensor noise, counterfactual labels)"
-python -m btc_evaluation.decision_dataset --out "$DATA" --seed 1
+python -m btc_evaluation.decision_dataset --out "$DATA" --seed 1 ${DECISION_EPISODES:+--episodes $DECISION_EPISODES}
 python - "$DATA" "$RES/decision_dataset.json" <<'EOF'
 import hashlib, json, sys
 from pathlib import Path
@@ -47,13 +53,15 @@ print(json.dumps(d, default=str))
 EOF
 
 echo "== 2/6 train the 2-output model (GRU + attention)"
-python - "$DATA" "$MODEL" "$RES/gru_decision_metrics.json" <<'EOF'
+python - "$DATA" "$MODEL" "$RES/gru_decision_metrics.json" "$TRAIN_EPOCHS" <<'EOF'
 import json, sys
 from pathlib import Path
 from btc_frontend.params import load_train_params
 from btc_frontend.train_decision import train_decision
 import dataclasses
 p = dataclasses.replace(load_train_params(), outputs=2)
+if sys.argv[4]:
+    p = dataclasses.replace(p, max_epochs=int(sys.argv[4]))
 m = train_decision(sys.argv[1], sys.argv[2], p, command="make results")
 Path(sys.argv[3]).write_text(json.dumps(m, indent=1, default=float))
 EOF
@@ -84,7 +92,7 @@ mkdir -p "$RES/sweep" && cp out/results/sweep/summary.md out/results/sweep/sweep
 cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
 for dt in 0.0 0.025 0.05 0.1; do
   python -m btc_evaluation.sweep --out "out/results/deadtime_$dt" --episodes "$DEADTIME_EPISODES" --gusts --sensor-noise \
-    --reversal-dead-time "$dt" --controllers mpc_adrc_uni mpc_adrc_signed btc_decision btc_oracle --no-figures
+    --reversal-dead-time "$dt" --controllers mpc_adrc_uni mpc_adrc_signed btc_decision btc_oracle
   mkdir -p "$RES/deadtime" && cp "out/results/deadtime_$dt/summary.md" "$RES/deadtime/summary_$dt.md"
 done
 

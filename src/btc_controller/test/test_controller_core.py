@@ -14,7 +14,7 @@ from btc_common.params_io import ParameterError, package_config_path
 from btc_common.rotations import euler_zyx_from_quat, quat_from_axis_angle, quat_from_euler_zyx, quat_to_rot
 from btc_common.types import RiskSample, Setpoint, StateEstimate
 from btc_common.vehicle import load_vehicle_params
-from btc_controller.controller import BtcController
+from btc_controller.controller import BtcController, acting_accel_world
 from btc_controller.euler import euler_input_matrix, euler_rates_from_body_rates, euler_zyx_scalar
 from btc_controller.params import ControllerParams, load_controller_params
 from btc_controller.rotor_lag import RotorLagModel
@@ -222,3 +222,12 @@ def test_wild_inputs_never_produce_an_invalid_command():
         assert np.all(np.abs(out.normalized) <= 1.0) and np.all(np.isfinite(out.normalized))
         assert np.all(np.isfinite(out.disturbance))
     assert set(Mode).issubset(modes), modes
+
+
+def test_acting_accel_world_is_thrust_along_body_z_minus_gravity():
+    m, g = 1.4, 9.81
+    np.testing.assert_allclose(acting_accel_world([1.0, 0.0, 0.0, 0.0], m * g, m, g), [0.0, 0.0, 0.0], atol=1e-12)
+    # rolled +30 deg: body z = (0, -sin 30, cos 30); the collective that holds altitude, m g / cos 30
+    q = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), math.radians(30.0))
+    a = acting_accel_world(q, m * g / math.cos(math.radians(30.0)), m, g)
+    np.testing.assert_allclose(a, [0.0, -g * math.tan(math.radians(30.0)), 0.0], atol=1e-12)

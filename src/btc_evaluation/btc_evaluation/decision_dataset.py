@@ -1,6 +1,6 @@
 """The flip decision's data set: sweep-design episodes, their BTC flight held NOMINAL, counterfactual labels (CLI).
 
-    generate_decision_dataset --out data/frontend/decision_v1 --seed 1 --replicates 1
+    generate_decision_dataset --out data/frontend/decision_v2 --seed 1 --replicates 1
     generate_decision_dataset --out /tmp/d.npz --episodes 24 --single-file
 
 Episodes come from the safety sweep's factorial design (sweep.design.make_episode) with gusts and sensor

@@ -1,6 +1,6 @@
 """Choose the advantage decision's flip_margin, advantage_risk_floor and decision_hold_s on validation (CLI).
 
-    choose_decision_threshold --data data/frontend/decision_v1 --model src/btc_frontend/models/gru_decision.pt
+    choose_decision_threshold --data data/frontend/decision_v2 --model src/btc_frontend/models/gru_decision.pt
 
 On the decision data set's validation (or test) episodes (btc_evaluation.decision_dataset: BTC flights held
 NOMINAL with gusts and sensor noise, counterfactual labels every few ticks after each impact), the 2-output
