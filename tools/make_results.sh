@@ -5,8 +5,10 @@
 #
 #   make results                                   # the whole chain, full sizes
 #   SWEEP_EPISODES=360 FALSE_FLIP_HOURS=0.5 make results   # smaller (say so when you quote the numbers)
-#   FRONTEND_EPISODES=40 DECISION_EPISODES=20 TRAIN_EPOCHS=1 SWEEP_EPISODES=8 DEADTIME_EPISODES=4 \
-#     FALSE_FLIP_HOURS=0.01 make results                   # a smoke run of the whole chain (minutes)
+#   FRONTEND_EPISODES=40 TRAIN_EPOCHS=1 SWEEP_EPISODES=8 DEADTIME_EPISODES=4 FALSE_FLIP_HOURS=0.01 make results
+#     # a quick run of the whole chain (~20 min). DECISION_EPISODES=N shortens the decision data set too, but its
+#     # P(LOC | no flip) head needs no-flip failures to train on: the first 300 episodes of the design have none
+#     # (the full 1440: 55 windows), and step 2 stops with that message.
 #
 # Writes the small outputs under docs/results/ (committed: metrics JSON, summary tables, the data set's seed
 # and hash) and the large ones under data/ and out/ (git-ignored). Every step resumes or is idempotent.
