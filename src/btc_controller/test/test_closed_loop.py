@@ -75,23 +75,14 @@ class Flight:
         return int(round(t_s / DT))
 
 
-# The safety sweep's sensor noise (btc_evaluation impacts section), std per axis of [p, v, attitude, w].
-SWEEP_NOISE_STD = np.repeat([0.005, 0.02, 0.005, 0.05], 3)
-
-
-def fly(seconds, impulses=(), risk=None, setpoints=None, estimate=None, cp=CP, flip_commands=(), noise_seed=None):
+def fly(seconds, impulses=(), risk=None, setpoints=None, estimate=None, cp=CP, flip_commands=()):
     """Fly BtcController on the plant from hover at HOVER. ``risk``: a closed-loop risk source (default a
     fresh 0 every tick); ``setpoints``: (from t, position) pairs; ``estimate(t, est)`` may corrupt or
-    freeze the true-state estimate; ``flip_commands``: (t, eta) pairs, command_flip before the tick at t;
-    ``noise_seed``: white sensor noise of the sweep's size on what the controller sees."""
+    freeze the true-state estimate; ``flip_commands``: (t, eta) pairs, command_flip before the tick at t."""
     plant = Plant(VP)
     ctl = BtcController(cp, VP)
     sps = None if setpoints is None else [(t, Setpoint(tuple(pos), 0.0)) for t, pos in setpoints]
     spec = hover_flight(plant, tuple(HOVER), seconds, impulses=impulses, setpoints=sps)
-    if noise_seed is not None:
-        n = int(round(seconds / DT)) + 1
-        spec = dataclasses.replace(spec, sensor_noise=np.random.default_rng(noise_seed).standard_normal((n, 12))
-                                   * SWEEP_NOISE_STD)
     loop = ClosedLoop(plant, ctl, spec, ConstantRisk(0.0) if risk is None else risk, estimate_hook=estimate)
     replies = []
     for t_cmd, eta in flip_commands:
@@ -162,50 +153,6 @@ def test_mpc_respects_its_bounds_in_closed_loop():
     print(f"\npeak |v| {np.round(v_peak, 3)} m/s against v_max {v_max}")
     assert np.all(v_peak <= v_max)  # the plant itself, thanks to the MPC's delay compensation
     assert all(o.mpc_ok for o in flight.outputs)
-
-
-def hover_rms(cp, seconds=3.0):
-    """rms of the roll/pitch rates (rad/s) and of the rotor commands about their mean (rad/s), noisy hover."""
-    flight = fly(seconds, cp=cp, noise_seed=3)
-    cmd = np.array([o.rotor_speed_rad_s for o in flight.outputs])[50:]
-    return float(np.sqrt(np.mean(flight.log.w_body_rad_s[50:, :2] ** 2))), float(np.std(cmd - cmd.mean(axis=0)))
-
-
-def test_with_the_sweeps_sensor_noise_the_rate_aided_eso_keeps_hover_commands_quiet():
-    # Han's ESO on the angle alone (DESIGN.md) differentiates 0.005 rad of attitude noise twice at w_o = 60 rad/s:
-    # the rotors swing by hundreds of rad/s in hover. Measuring the gyro's rate instead keeps them within tens.
-    angle_only = dataclasses.replace(CP, adrc=dataclasses.replace(CP.adrc, eso_measurement="angle"))
-    w_angle, cmd_angle = hover_rms(angle_only)
-    w_rate, cmd_rate = hover_rms(CP)
-    print(f"\nnoisy hover: rate rms {w_angle:.3f} -> {w_rate:.3f} rad/s, command rms {cmd_angle:.0f} -> {cmd_rate:.0f} "
-          "rad/s (angle-only -> rate-aided ESO)")
-    assert CP.adrc.eso_measurement == "angle_and_rate"
-    assert cmd_rate < 40.0 < 150.0 < cmd_angle
-    assert w_rate < 0.5 * w_angle
-
-
-def test_after_a_150N_lateral_hit_with_sensor_noise_the_mpc_flies_back_without_a_roll_oscillation():
-    # 150 N x 0.15 s sideways at the centre of mass: 16 m/s. Braking done, the capped plan error flies back at
-    # 1.2 x the cap; with the error uncapped the velocity bound at v_1 was the velocity loop (gain 1 / dt) and
-    # the attitude lag made it a 3 Hz roll oscillation of 4-5 rad/s (U swinging +6.7 / -3 m/s^2).
-    hit = [Impulse((150.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0, 0.15)]
-    uncapped = dataclasses.replace(CP, mpc=dataclasses.replace(CP.mpc, position_error_max_m=(100.0, 100.0, 100.0)))
-    out = {}
-    for name, cp in (("capped", CP), ("uncapped", uncapped)):
-        flight = fly(6.0, hit, cp=cp, noise_seed=5)
-        assert flight.plant.outcome.loc_time_s is None and not flight.plant.outcome.crashed
-        back = flight.t >= 4.0  # flying back: the braking is over (speed < 2 m/s from ~3.3 s)
-        w_xy = np.abs(flight.log.w_body_rad_s[back, :2]).max()
-        to_setpoint = (HOVER - flight.p[-50:]) / np.linalg.norm(HOVER - flight.p[-50:], axis=1, keepdims=True)
-        out[name] = (w_xy, float(np.mean(np.sum(flight.v[-50:] * to_setpoint, axis=1))))
-    print(f"\nflying back from t = 4 s: peak roll/pitch rate {out['capped'][0]:.2f} rad/s (uncapped "
-          f"{out['uncapped'][0]:.2f}), speed toward the setpoint over the last 0.5 s {out['capped'][1]:.2f} m/s, "
-          f"{np.linalg.norm(flight.p[-1] - HOVER):.1f} m away")
-    assert out["capped"][0] < 1.5 < 3.0 < out["uncapped"][0]
-    # toward the setpoint at most the drag-free cruise of the capped plan (1.2 x cap, test_mpc); the plant's drag
-    # asks for a little tilt at speed, so the loop settles somewhat below it
-    cap = CP.mpc.position_error_max_m[0]
-    assert 0.7 * 1.2 * cap < out["capped"][1] < 1.2 * cap
 
 
 # ---- paper experiments -------------------------------------------------------------------------------

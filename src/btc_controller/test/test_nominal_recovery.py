@@ -9,6 +9,7 @@ Euler-angle ADRC flew it into the ground.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -18,6 +19,7 @@ from btc_common.types import Setpoint
 from btc_common.vehicle import load_vehicle_params
 from btc_controller.allocation import Allocator, thrust_limits_n
 from btc_controller.baselines import build_controller
+from btc_controller.controller import BtcController
 from btc_controller.geometric_se3 import load_se3_params
 from btc_controller.params import load_controller_params
 from btc_controller.thrust_map import thrust_attitude_from_accel
@@ -29,6 +31,9 @@ CP = load_controller_params()
 SE3 = load_se3_params()
 M, G = VP.mass_kg, VP.gravity_m_s2
 DT = 0.01
+# The safety sweep's sensor noise (btc_evaluation impacts section), std per axis of [p, v, attitude, w].
+SWEEP_NOISE_STD = np.repeat([0.005, 0.02, 0.005, 0.05], 3)
+HOVER = np.array([0.0, 0.0, 2.0])
 
 
 def sweep_episode(hover_z_m, yaw_rad, force_n, point_m, start_s, duration_s, seconds, name="mpc_adrc_uni"):
@@ -144,3 +149,58 @@ def test_braking_the_20N_climb_never_runs_the_collective_above_the_acting_one():
     assert len(capped) == len(seen)  # the tilt stayed inside the raise-free tilt: every tick was bounded
     assert all(t_out <= max(t_cmd, cap) + 1e-9 for t_cmd, cap, t_out in capped)
     assert sum(cap > t_cmd + 1.0 for t_cmd, cap, _ in capped) > 20  # decrease requests did occur
+
+
+def noisy_flight(cp, seconds, impulses=(), noise_seed=3):
+    """BtcController (``cp``, risk 0) hovering at HOVER with the sweep's white sensor noise on what it sees."""
+    plant = Plant(VP)
+    n = int(round(seconds / DT)) + 1
+    spec = FlightSpec(plant.hover_state(tuple(HOVER)), seconds, ((0.0, Setpoint(tuple(HOVER), 0.0)),),
+                      tuple(impulses), reference_altitude_m=float(HOVER[2]),
+                      sensor_noise=np.random.default_rng(noise_seed).standard_normal((n, 12)) * SWEEP_NOISE_STD)
+    return fly(plant, BtcController(cp, VP), spec, ConstantRisk(0.0), stop=stop_at_crash)
+
+
+def hover_rms(cp, seconds=3.0):
+    """rms of the roll/pitch rates (rad/s) and of the rotor commands about their mean (rad/s), noisy hover."""
+    log = noisy_flight(cp, seconds)
+    cmd = log.command_rad_s[50:]
+    return float(np.sqrt(np.mean(log.w_body_rad_s[50:, :2] ** 2))), float(np.std(cmd - cmd.mean(axis=0)))
+
+
+def test_with_the_sweeps_sensor_noise_the_rate_aided_eso_keeps_hover_commands_quiet():
+    # Han's ESO on the angle alone (DESIGN.md) differentiates 0.005 rad of attitude noise twice at w_o = 60 rad/s:
+    # the rotors swing by hundreds of rad/s in hover. Measuring the gyro's rate instead keeps them within tens.
+    angle_only = dataclasses.replace(CP, adrc=dataclasses.replace(CP.adrc, eso_measurement="angle"))
+    w_angle, cmd_angle = hover_rms(angle_only)
+    w_rate, cmd_rate = hover_rms(CP)
+    print(f"\nnoisy hover: rate rms {w_angle:.3f} -> {w_rate:.3f} rad/s, command rms {cmd_angle:.0f} -> {cmd_rate:.0f} "
+          "rad/s (angle-only -> rate-aided ESO)")
+    assert CP.adrc.eso_measurement == "angle_and_rate"
+    assert cmd_rate < 40.0 < 150.0 < cmd_angle
+    assert w_rate < 0.5 * w_angle
+
+
+def test_after_a_150N_lateral_hit_with_sensor_noise_the_mpc_flies_back_without_a_roll_oscillation():
+    # 150 N x 0.15 s sideways at the centre of mass: 16 m/s. Braking done, the capped plan error flies back at
+    # 1.2 x the cap; with the error uncapped the velocity bound at v_1 was the velocity loop (gain 1 / dt) and
+    # the attitude lag made it a 3 Hz roll oscillation of 4-5 rad/s (U swinging +6.7 / -3 m/s^2).
+    hit = [Impulse((150.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0, 0.15)]
+    uncapped = dataclasses.replace(CP, mpc=dataclasses.replace(CP.mpc, position_error_max_m=(100.0, 100.0, 100.0)))
+    out = {}
+    for name, cp in (("capped", CP), ("uncapped", uncapped)):
+        log = noisy_flight(cp, 6.0, hit, noise_seed=5)
+        assert log.outcome.loc_time_s is None and not log.outcome.crashed
+        back = log.t_s >= 4.0  # flying back: the braking is over (speed < 2 m/s from ~3.3 s)
+        w_xy = np.abs(log.w_body_rad_s[back, :2]).max()
+        p, v = log.p_world_m[-50:], log.v_world_m_s[-50:]
+        to_setpoint = (HOVER - p) / np.linalg.norm(HOVER - p, axis=1, keepdims=True)
+        out[name] = (w_xy, float(np.mean(np.sum(v * to_setpoint, axis=1))), float(np.linalg.norm(p[-1] - HOVER)))
+    print(f"\nflying back from t = 4 s: peak roll/pitch rate {out['capped'][0]:.2f} rad/s (uncapped "
+          f"{out['uncapped'][0]:.2f}), speed toward the setpoint over the last 0.5 s {out['capped'][1]:.2f} m/s, "
+          f"{out['capped'][2]:.1f} m away")
+    assert out["capped"][0] < 1.5 < 3.0 < out["uncapped"][0]
+    # toward the setpoint at most the drag-free cruise of the capped plan (1.2 x cap, test_mpc); the plant's drag
+    # asks for a little tilt at speed, so the loop settles somewhat below it
+    cap = CP.mpc.position_error_max_m[0]
+    assert 0.7 * 1.2 * cap < out["capped"][1] < 1.2 * cap
