@@ -52,9 +52,7 @@ def acting_accel_world(q_wxyz, thrust_n: float, mass_kg: float, g_m_s2: float) -
     bound active at the first MPC step feeds u_k = -(tau / dt_mpc) u_k-1 + ..., a period-2 oscillation at
     tau = dt_mpc (measured: U_x alternating +3 / -2.4 m/s^2 every tick flying back at v_max after a hit, roll rates
     of 5 rad/s); the acting acceleration reaches the command only through the attitude and rotor lags."""
-    w, x, y, z = (float(c) for c in q_wxyz)
-    s = thrust_n / mass_kg
-    return np.array([2.0 * (x * z + w * y) * s, 2.0 * (y * z - w * x) * s, (1.0 - 2.0 * (x * x + y * y)) * s - g_m_s2])
+    return (thrust_n / mass_kg) * quat_to_rot(q_wxyz)[:, 2] - g_m_s2 * E3
 
 
 class BtcController:
