@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 from btc_common.rotations import wrap_to_pi
 
+from .params import ESO_MEASUREMENTS
+
 
 def _sign(x: float) -> float:
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
@@ -132,9 +134,6 @@ def eso_step_rate_aided(z: EsoState, y: float, dy: float, b0_u: float, h: float,
     z3 = z.z3 - h * l3 * e2
     z.z1, z.z2, z.z3 = z1, z2, z3
     return z
-
-
-ESO_MEASUREMENTS = ("angle", "angle_and_rate")
 
 
 def nlsef(

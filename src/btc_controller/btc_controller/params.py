@@ -25,6 +25,7 @@ NODE_NAME = "controller_node"
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 QP_SOLVERS = ("qpoases", "daqp", "osqp", "proxqp", "qrqp", "piqp")
+ESO_MEASUREMENTS = ("angle", "angle_and_rate")  # adrc.AdrcChannel's measurement models
 HALF_PI = math.pi / 2
 ONE = DIMENSIONLESS
 
@@ -34,7 +35,7 @@ class AdrcParams:
     """Three ADRC attitude channels (roll, pitch, yaw), DESIGN.md section 5."""
 
     eso_measurement: str = param("what the ESO measures: angle (Han's ESO, DESIGN.md) or angle_and_rate (the gyro "
-                                 "corrects z2, z3)", choices=("angle", "angle_and_rate"))
+                                 "corrects z2, z3)", choices=ESO_MEASUREMENTS)
     eso_nonlinear: bool = param("true: Han's fal-based nonlinear ESO; false: linear ESO with gains by bandwidth")
     observer_bandwidth_rad_s: Vec3 = param("ESO bandwidth w_o per channel (beta1 = 3 w_o, beta2 = 3 w_o^2, beta3 = "
                                            "w_o^3), roll, pitch, yaw", "rad/s", gt=0)
