@@ -242,6 +242,19 @@ def _rcl_reason(exc: Exception) -> str:
     return text.split(", at /")[0]
 
 
+SHUTDOWN_RACE_S = 2.0  # the longest a signal's context shutdown may trail a failed take in run_node
+
+
+def _context_shut_down_within(deadline_s: float, context=None) -> bool:
+    """True once the context (rclpy's default: None) is shut down, polling until ``deadline_s`` (steady clock)."""
+    end = time.monotonic() + deadline_s
+    while rclpy.ok(context=context):
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Standard main(): init, build the node, spin a SingleThreadedExecutor, shut down cleanly.
 
@@ -271,7 +284,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except RuntimeError:
         # rclpy's signal handler shuts the context down while the executor may be taking a ready message: the
         # take then fails in pybind ("Unable to convert call argument"). After that shutdown it is the shutdown.
-        if rclpy.ok():
+        # The handler runs in rclpy's deferred signal thread, so the context may still read ok here for a moment
+        # (a CI run: the take failed, rclpy.ok() was still true, the recorder exited 1 after closing its bag):
+        # wait for the shutdown with a deadline; an error with no shutdown behind it is raised after it.
+        if not _context_shut_down_within(SHUTDOWN_RACE_S):
             raise
     finally:
         if node is not None:
