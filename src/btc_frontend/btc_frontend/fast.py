@@ -59,6 +59,8 @@ class FastRiskPredictor:
         self.window_steps = loaded.config.window_steps
         self.outputs = loaded.config.outputs
         self._input = self.session.get_inputs()[0].name
+        self._probability_output = [self.session.get_outputs()[1].name]  # (logit, probability), models.py
+        self._window_shape = (self.window_steps, N_CHANNELS)
         if verify:
             err = self.max_difference_to_reference()
             if not err <= MATCH_TOLERANCE:
@@ -84,8 +86,17 @@ class FastRiskPredictor:
         return float(self.logit_and_probability(window)[1].reshape(-1)[0])
 
     def predict(self, window: np.ndarray) -> tuple[float, float]:
-        """(probability, probability_flip) of one window (W, 9); probability_flip is NaN for a 1-output model."""
-        p = self.logit_and_probability(window)[1].reshape(-1)
+        """(probability, probability_flip) of one window (W, 9); probability_flip is NaN for a 1-output model.
+
+        The risk node's call, once per tick: a (W, 9) window asks ONNX Runtime for the probability output only
+        (the same graph node as in logit_and_probability, so the same numbers); anything else goes through
+        logit_and_probability and its shape check.
+        """
+        x = np.ascontiguousarray(window, dtype=np.float32)
+        if x.shape == self._window_shape:
+            p = self.session.run(self._probability_output, {self._input: x[None]})[0].reshape(-1)
+        else:
+            p = self.logit_and_probability(x)[1].reshape(-1)
         return float(p[0]), (float(p[1]) if self.outputs == 2 else math.nan)
 
     def max_difference_to_reference(self, n_probe: int = 16, seed: int = 0) -> float:

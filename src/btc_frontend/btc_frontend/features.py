@@ -43,6 +43,7 @@ X, Y, Z, ROLL, PITCH, YAW, DX, DY, DZ = range(N_CHANNELS)
 TICK_PERIOD_S = 0.01  # the closed loop's 100 Hz
 # q_x(pi): rotation by 180 deg about body x, the inverted hover attitude relative to upright.
 Q_X_PI = np.array([0.0, 1.0, 0.0, 0.0])
+_Q_X_PI_FLOATS = tuple(Q_X_PI.tolist())
 FEATURE_POSITION_LIMIT_M = 1.0e6
 FEATURE_DISTURBANCE_LIMIT = 1.0e6
 
@@ -65,6 +66,39 @@ def tick_rows(p_world_m: np.ndarray, q_wxyz: np.ndarray, d_rad_s2: np.ndarray, e
     return np.concatenate([p, np.stack([roll, pitch, yaw], axis=-1), d], axis=-1)
 
 
+def tick_row(p_world_m: np.ndarray, q_wxyz: np.ndarray, d_rad_s2: np.ndarray, eta: int) -> np.ndarray:
+    """The row (9,) of one tick: ``tick_rows(p, q, d, [eta])[0]``, bit for bit, at a fraction of its cost.
+
+    The risk node makes one row per tick, where numpy's per-call overhead on (1, 4) arrays dominated. Here the
+    arithmetic of quat_multiply (with q_x(pi)'s 0.0 / 1.0 entries, not simplified: x * 0.0 keeps the signed
+    zeros of the array path) and of euler_zyx_from_quat runs on Python floats in the same order, and the
+    transcendental functions stay numpy ufuncs on scalars: numpy's arctan2 / arcsin (SIMD kernels on AVX-512)
+    differ from libm's (math) in the last bit for 7 to 8 % of random inputs, while a scalar goes through the
+    same ufunc loop as an array element. Shapes other than (3,), (4,), (3,) take tick_rows itself.
+    """
+    p = np.asarray(p_world_m, dtype=float)
+    q = np.asarray(q_wxyz, dtype=float)
+    d = np.asarray(d_rad_s2, dtype=float)
+    if p.shape != (3,) or q.shape != (4,) or d.shape != (3,):
+        return tick_rows(p, q, d, np.array([eta]))[0]
+    w, x, y, z = q.tolist()
+    if eta < 0:  # quat_multiply(q, Q_X_PI), term by term
+        w2, x2, y2, z2 = _Q_X_PI_FLOATS
+        w, x, y, z = (w * w2 - x * x2 - y * y2 - z * z2,
+                      w * x2 + x * w2 + y * z2 - z * y2,
+                      w * y2 - x * z2 + y * w2 + z * x2,
+                      w * z2 + x * y2 - y * x2 + z * w2)
+    sin_pitch = 2 * (w * y - z * x)
+    if sin_pitch < -1.0:  # np.clip(., -1, 1); NaN passes through, as there
+        sin_pitch = -1.0
+    elif sin_pitch > 1.0:
+        sin_pitch = 1.0
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(sin_pitch)
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array((*p.tolist(), roll, pitch, yaw, *d.tolist()))
+
+
 def window_row_indices(newest: int, window_steps: int, stride: int) -> np.ndarray:
     """Row indices of the window ending at row ``newest``: newest - (W-1) stride, ..., newest."""
     return newest - stride * np.arange(window_steps - 1, -1, -1)
@@ -82,6 +116,10 @@ _ROW_LOW = -_ROW_HIGH
 def window_features(rows: np.ndarray) -> np.ndarray:
     """Model input of windows of tick rows: (..., W, 9) -> (..., W, 9) float32 (see the module docstring)."""
     rows = np.clip(np.asarray(rows, dtype=float), _ROW_LOW, _ROW_HIGH)  # NaN passes through np.clip
+    if rows.ndim == 2 and len(rows) > 1:
+        one = _one_window_features(rows)
+        if one is not None:
+            return one
     out = rows.copy()
     yaw = np.unwrap(rows[..., YAW], axis=-1)
     yaw_newest = yaw[..., -1:]
@@ -93,6 +131,32 @@ def window_features(rows: np.ndarray) -> np.ndarray:
     out[..., X] = c * dx + s * dy
     out[..., Y] = -s * dx + c * dy
     return out.astype(np.float32)
+
+
+def _one_window_features(rows: np.ndarray) -> np.ndarray | None:
+    """window_features of one clipped window (W >= 2, 9), bit for bit, with fewer numpy calls; None when the
+    yaw wraps inside the window (or is NaN): then np.unwrap's corrections are needed, and the caller uses it.
+
+    The risk node evaluates one window per tick, where the general path's per-call overhead dominated. Why the
+    results are the same: without a step of pi or more, np.unwrap's correction is +0.0 everywhere, so it
+    returns yaw[0], yaw[1:] + 0.0 (the addition kept: it turns -0.0 into +0.0); float64 -> float32 on
+    assignment rounds as astype does; the rotation multiplies and adds the same operands in the same order,
+    and cos/sin are the same ufuncs on the same (1,) input.
+    """
+    yaw = rows[:, YAW]
+    if not np.abs(yaw[1:] - yaw[:-1]).max() < np.pi:
+        return None
+    out = rows.astype(np.float32)
+    unwrapped = yaw + 0.0
+    unwrapped[0] = yaw[0]
+    newest = unwrapped[-1:]
+    out[:, YAW] = unwrapped - newest
+    c, s = np.cos(newest), np.sin(newest)
+    dx = rows[:, X] - rows[-1, X]
+    dy = rows[:, Y] - rows[-1, Y]
+    out[:, X] = c * dx + s * dy
+    out[:, Y] = -s * dx + c * dy
+    return out
 
 
 def episode_windows(rows: np.ndarray, newest: np.ndarray, window_steps: int, stride: int) -> np.ndarray:

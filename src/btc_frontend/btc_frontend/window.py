@@ -36,7 +36,7 @@ Predictor: a callable window (W, 9) -> probability (float). One that also has ``
 from __future__ import annotations
 
 import math
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -44,7 +44,12 @@ import numpy as np
 
 from btc_common.types import RiskSample
 
-from .features import PITCH, ROLL, TICK_PERIOD_S, YAW, tick_rows, window_features
+from .features import N_CHANNELS, PITCH, ROLL, TICK_PERIOD_S, YAW, tick_row, window_features
+from .inputs import DEFAULT_ENVELOPE, CtrlState, InputEnvelope, Odom, ctrl_problem, odom_problem
+
+__all__ = ["NS", "DEFAULT_ENVELOPE", "CtrlState", "InputEnvelope", "Odom", "ctrl_problem", "odom_problem",
+           "stamp_ns", "StepResult", "bridge_rows", "CausalWindow", "both_probabilities", "RiskPipeline",
+           "offline_risk_trace", "LearnedRiskSource"]
 
 NS = 1_000_000_000
 DEFAULT_MAX_GAP_S = 1.5 * TICK_PERIOD_S
@@ -52,34 +57,8 @@ DEFAULT_MAX_BRIDGE_GAP_S = 0.25  # up to 24 missed ticks are bridged
 _WRAPPED = (ROLL, YAW)
 
 
-@dataclass(frozen=True)
-class InputEnvelope:
-    """Plausible inputs of the risk model: beyond them a sample is refused (not clipped: it is garbage)."""
-
-    position_m: float = 1.0e4  # |x|, |y| in map
-    altitude_m: tuple[float, float] = (-10.0, 1.0e3)  # z in map
-    disturbance_rad_s2: float = 1.0e5  # |d_x|, |d_y|, |d_z| (ESO z3)
-
-
-DEFAULT_ENVELOPE = InputEnvelope()
-
-
 def stamp_ns(sec: int, nanosec: int) -> int:
     return int(sec) * NS + int(nanosec)
-
-
-@dataclass(frozen=True)
-class Odom:
-    stamp_ns: int
-    p_world_m: np.ndarray
-    q_wxyz: np.ndarray
-
-
-@dataclass(frozen=True)
-class CtrlState:
-    stamp_ns: int
-    d_rad_s2: np.ndarray
-    eta: int
 
 
 @dataclass(frozen=True)
@@ -92,32 +71,6 @@ class StepResult:
     restarted: bool = False
     bridged: int = 0  # rows interpolated into the window by this message (a short gap)
     probability_flip: float = math.nan  # P(LOC | flip now) of a 2-output model; NaN: absent
-
-
-def odom_problem(m: Odom, envelope: InputEnvelope = DEFAULT_ENVELOPE) -> str | None:
-    if not (np.all(np.isfinite(m.p_world_m)) and np.all(np.isfinite(m.q_wxyz))):
-        return "non-finite odometry"
-    n = float(np.linalg.norm(m.q_wxyz))
-    if not 0.5 < n < 1.5:
-        return f"odometry quaternion norm {n:.3f} is not ~1"
-    x, y, z = (float(v) for v in m.p_world_m)
-    if max(abs(x), abs(y)) > envelope.position_m:
-        return f"odometry position ({x:.3g}, {y:.3g}) m outside |x|, |y| <= {envelope.position_m:g} m"
-    lo, hi = envelope.altitude_m
-    if not lo <= z <= hi:
-        return f"odometry altitude {z:.3g} m outside [{lo:g}, {hi:g}] m"
-    return None
-
-
-def ctrl_problem(m: CtrlState, envelope: InputEnvelope = DEFAULT_ENVELOPE) -> str | None:
-    if not np.all(np.isfinite(m.d_rad_s2)):
-        return "non-finite controller disturbance estimate"
-    if m.eta not in (-1, 1):
-        return f"controller eta {m.eta} is not +1 or -1"
-    d = float(np.max(np.abs(m.d_rad_s2)))
-    if d > envelope.disturbance_rad_s2:
-        return f"controller disturbance estimate {d:.3g} rad/s^2 above {envelope.disturbance_rad_s2:g}"
-    return None
 
 
 def bridge_rows(last: np.ndarray, new: np.ndarray, missing: int) -> np.ndarray:
@@ -143,6 +96,12 @@ class CausalWindow:
 
     Rows up to ``max_gap_s`` apart are appended; a gap up to ``max_bridge_gap_s`` is bridged with
     interpolated rows (one per missed tick); a longer gap restarts the window.
+
+    Storage: a ring of ``capacity`` slots in a (2 capacity, 9) array, each row written to slot i and to slot
+    i + capacity, so the held rows, oldest first, are always the contiguous slice [start, start + count) and
+    the model window is a view of it (np.asarray of a deque of row arrays, once per tick, cost more than the
+    feature arithmetic). snapshot() copies the held rows out and restore() copies them back in, so a snapshot
+    never aliases the live ring and can be restored any number of times.
     """
 
     def __init__(self, window_steps: int, stride: int, max_gap_s: float = DEFAULT_MAX_GAP_S,
@@ -150,17 +109,40 @@ class CausalWindow:
         self.window_steps, self.stride = window_steps, stride
         self.max_gap_ns = int(round(max_gap_s * NS))
         self.max_bridge_gap_ns = max(self.max_gap_ns, int(round(max_bridge_gap_s * NS)))
-        self.rows: deque[np.ndarray] = deque(maxlen=stride * (window_steps - 1) + 1)
+        self.capacity = stride * (window_steps - 1) + 1
+        self._ring = np.empty((2 * self.capacity, N_CHANNELS))
+        self._count = 0  # rows held, <= capacity
+        self._next = 0  # slot of the next row, in [0, capacity)
         self.last_ns: int | None = None
         self.bridged = 0  # rows interpolated so far
 
     def clear(self) -> None:
-        self.rows.clear()
+        self._count = self._next = 0
         self.last_ns = None
 
     @property
     def full(self) -> bool:
-        return len(self.rows) == self.rows.maxlen
+        return self._count == self.capacity
+
+    def _held(self) -> np.ndarray:
+        """The held rows (count, 9), oldest first: a view of the ring, valid until the next push."""
+        start = self._next - self._count
+        if start < 0:
+            start += self.capacity
+        return self._ring[start:start + self._count]
+
+    @property
+    def rows(self) -> np.ndarray:
+        """A copy of the held rows (count, 9), oldest first."""
+        return self._held().copy()
+
+    def _append(self, row: np.ndarray) -> None:
+        i = self._next
+        self._ring[i] = row
+        self._ring[i + self.capacity] = row
+        self._next = i + 1 if i + 1 < self.capacity else 0
+        if self._count < self.capacity:
+            self._count += 1
 
     def push(self, stamp: int, row: np.ndarray,
              known_pose: Callable[[int], np.ndarray | None] | None = None) -> tuple[str | None, int]:
@@ -173,32 +155,36 @@ class CausalWindow:
         if gap is not None and gap > self.max_bridge_gap_ns:
             reason = (f"gap of {gap / 1e6:.1f} ms between samples > {self.max_bridge_gap_ns / 1e6:.1f} ms "
                       "(too long to bridge)")
-            self.rows.clear()
-        elif gap is not None and gap > self.max_gap_ns and self.rows:
+            self._count = 0
+        elif gap is not None and gap > self.max_gap_ns and self._count:
             bridged = max(1, int(round(gap / (TICK_PERIOD_S * NS))) - 1)
-            rows = bridge_rows(self.rows[-1], row, bridged)
+            rows = bridge_rows(self._ring[self._next - 1 + self.capacity], row, bridged)  # the newest row
             if known_pose is not None:
                 for i in range(bridged):
                     pose = known_pose(self.last_ns + (i + 1) * gap // (bridged + 1))
                     if pose is not None:
                         rows[i, :6] = pose
-            self.rows.extend(rows)
+            for r in rows:
+                self._append(r)
             self.bridged += bridged
-        self.rows.append(row)
+        self._append(row)
         self.last_ns = stamp
         return reason, bridged
 
     def features(self) -> np.ndarray:
-        rows = np.asarray(self.rows)[:: -self.stride][::-1]
+        rows = self._held()[:: -self.stride][::-1]
         return window_features(rows)
 
     def snapshot(self) -> tuple:
-        return tuple(self.rows), self.last_ns, self.bridged  # rows are never written after being pushed
+        return self._held().copy(), self.last_ns, self.bridged
 
     def restore(self, snap: tuple) -> None:
         rows, self.last_ns, self.bridged = snap
-        self.rows.clear()
-        self.rows.extend(rows)
+        n = len(rows)
+        self._ring[:n] = rows
+        self._ring[self.capacity:self.capacity + n] = rows
+        self._count = n
+        self._next = n if n < self.capacity else 0
 
 
 def both_probabilities(predictor) -> Callable[[np.ndarray], tuple[float, float]]:
@@ -212,6 +198,9 @@ def both_probabilities(predictor) -> Callable[[np.ndarray], tuple[float, float]]
         return float(p), float(p_flip)
 
     return both
+
+
+_NOTHING = StepResult()  # what a message that completes no pair produces (immutable, so shared)
 
 
 class RiskPipeline:
@@ -285,21 +274,28 @@ class RiskPipeline:
         return self._pair(m.stamp_ns)
 
     def _pair(self, stamp: int) -> StepResult:
-        for pending in (self.odom, self.ctrl):
-            while len(pending) > self.max_pending:
-                pending.popitem(last=False)
-        if stamp not in self.odom or stamp not in self.ctrl:
-            return StepResult()
-        o, c = self.odom.pop(stamp), self.ctrl.pop(stamp)
+        odom, ctrl = self.odom, self.ctrl
+        while len(odom) > self.max_pending:
+            odom.popitem(last=False)
+        while len(ctrl) > self.max_pending:
+            ctrl.popitem(last=False)
+        if stamp not in odom or stamp not in ctrl:
+            return _NOTHING
+        o, c = odom.pop(stamp), ctrl.pop(stamp)
         # Anything older than a completed pair can never be paired in order: drop it (the odometry of
-        # ticks the controller skipped stays available to bridge the gap, below).
-        unpaired = {s: m for s, m in self.odom.items() if s < stamp}
-        for pending in (self.odom, self.ctrl):
-            for s in [s for s in pending if s < stamp]:
-                del pending[s]
+        # ticks the controller skipped stays available to bridge the gap, below). In a gap-free stream both
+        # are empty by now.
+        unpaired = {}
+        if odom:
+            unpaired = {s: m for s, m in odom.items() if s < stamp}
+            for s in unpaired:
+                del odom[s]
+        if ctrl:
+            for s in [s for s in ctrl if s < stamp]:
+                del ctrl[s]
         if self.window.last_ns is not None and stamp <= self.window.last_ns:
             return self._reject(f"paired sample {stamp / NS:.3f} s not newer than the window's newest")
-        row = tick_rows(o.p_world_m, o.q_wxyz, c.d_rad_s2, np.array([c.eta]))[0]
+        row = tick_row(o.p_world_m, o.q_wxyz, c.d_rad_s2, c.eta)
         eta_before = self.last_eta
         self.last_eta = c.eta
 
@@ -309,7 +305,7 @@ class RiskPipeline:
             if best is None or abs(best - t_ns) > TICK_PERIOD_S * NS // 2:
                 return None
             m = unpaired[best]
-            return tick_rows(m.p_world_m, m.q_wxyz, np.zeros(3), np.array([eta_before]))[0, :6]
+            return tick_row(m.p_world_m, m.q_wxyz, np.zeros(3), eta_before)[:6]
 
         reason, bridged = self.window.push(stamp, row, known_pose)
         if reason:
