@@ -46,13 +46,14 @@ from .supervisor import Supervisor, SupervisorInput, SupervisorOutput, odometry_
 from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 
 
-def acting_accel_world(q_wxyz, thrust_n: float, mass_kg: float, g_m_s2: float) -> np.ndarray:
-    """Acceleration (world, gravity excluded as in U) of collective ``thrust_n`` along the body z of ``q_wxyz``:
-    a = T/m R e3 - g e3. The delay compensation's prediction: with the last *commanded* U instead, a velocity
-    bound active at the first MPC step feeds u_k = -(tau / dt_mpc) u_k-1 + ..., a period-2 oscillation at
-    tau = dt_mpc (measured: U_x alternating +3 / -2.4 m/s^2 every tick flying back at v_max after a hit, roll rates
-    of 5 rad/s); the acting acceleration reaches the command only through the attitude and rotor lags."""
-    return (thrust_n / mass_kg) * quat_to_rot(q_wxyz)[:, 2] - g_m_s2 * E3
+def acting_accel_world(rot_body_to_world: np.ndarray, thrust_n: float, mass_kg: float, g_m_s2: float) -> np.ndarray:
+    """Acceleration (world, gravity excluded as in U) of collective ``thrust_n`` along the body z of the attitude
+    ``rot_body_to_world`` (R): a = T/m R e3 - g e3. The delay compensation's prediction: with the last
+    *commanded* U instead, a velocity bound active at the first MPC step feeds u_k = -(tau / dt_mpc) u_k-1 + ...,
+    a period-2 oscillation at tau = dt_mpc (measured: U_x alternating +3 / -2.4 m/s^2 every tick flying back at
+    v_max after a hit, roll rates of 5 rad/s); the acting acceleration reaches the command only through the
+    attitude and rotor lags."""
+    return (thrust_n / mass_kg) * rot_body_to_world[:, 2] - g_m_s2 * E3
 
 
 class BtcController:
@@ -97,6 +98,7 @@ class BtcController:
         self._applied_thrust_n = self.m * self.g
         self._last_phase: Mode | None = None
         self._setpoint: Setpoint | None = None
+        self._setpoint_in: Setpoint | None = None  # the argument that set it (identity fast path)
         self._last_flip = None
         self._last_accel_cmd = np.zeros(3)
         self._recovering = False
@@ -132,6 +134,7 @@ class BtcController:
             self.rotor_model.restore(snap.rotor_model)
         self._applied_thrust_n, self._last_phase = snap.applied_thrust_n, snap.last_phase
         self._setpoint, self._last_flip = snap.setpoint, snap.last_flip
+        self._setpoint_in = None  # the next tick's setpoint is checked again
         self._last_accel_cmd = snap.last_accel_cmd.copy()
         self._recovering = snap.nominal_recovery
         self._tick_times.clear()
@@ -230,7 +233,7 @@ class BtcController:
         tau = self.cp.mpc.delay_compensation_s
         if tau > 0.0:  # plan from where the vehicle will be when this command takes effect
             if self.cp.mpc.delay_compensation_accel == "acting":
-                a_pred = acting_accel_world(meas.q, self._applied_thrust_n, self.m, self.g)
+                a_pred = acting_accel_world(meas.rot, self._applied_thrust_n, self.m, self.g)
             else:
                 a_pred = self._last_accel_cmd
             res = self.mpc.solve(p + tau * v + 0.5 * tau * tau * a_pred, v + tau * a_pred, p_ref)
@@ -308,6 +311,9 @@ class BtcController:
 
     def _update_setpoint(self, setpoint: Setpoint | None, p: np.ndarray, q: np.ndarray) -> None:
         """Keep the last finite setpoint; before any, hold the first valid position and heading."""
+        if setpoint is not None and setpoint is self._setpoint_in and type(setpoint.position_m) is tuple:
+            return  # the same immutable setpoint as last tick: already checked and kept
+        self._setpoint_in = setpoint
         if setpoint is not None:
             pos = tuple(float(x) for x in setpoint.position_m)
             yaw = float(setpoint.yaw_rad)

@@ -33,6 +33,8 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from btc_common.types import Mode
 
 from .flip_decision import ADVANTAGE, advantage_condition, debounce, held_long_enough
@@ -52,8 +54,13 @@ def odometry_fault(now_s: float, estimate, timeout_s: float, quat_tol: float) ->
     if not math.isfinite(stamp):
         return "odometry stamp not finite"
     for name, limit in _ODOM_LIMITS:
-        for v in getattr(estimate, name):
-            v = float(v)
+        values = getattr(estimate, name)
+        values = values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+        # Every value finite and within the limit (a NaN fails the first test, an inf the second): the
+        # common case in two C-level passes; otherwise the loop below names the first bad value.
+        if values and math.isfinite(sum(values)) and max(map(abs, values)) <= limit:
+            continue
+        for v in values:
             if not math.isfinite(v):
                 return f"odometry {name} not finite"
             if abs(v) > limit:

@@ -226,8 +226,8 @@ def test_wild_inputs_never_produce_an_invalid_command():
 
 def test_acting_accel_world_is_thrust_along_body_z_minus_gravity():
     m, g = 1.4, 9.81
-    np.testing.assert_allclose(acting_accel_world([1.0, 0.0, 0.0, 0.0], m * g, m, g), [0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(acting_accel_world(np.eye(3), m * g, m, g), [0.0, 0.0, 0.0], atol=1e-12)
     # rolled +30 deg: body z = (0, -sin 30, cos 30); the collective that holds altitude, m g / cos 30
     q = quat_from_axis_angle(np.array([1.0, 0.0, 0.0]), math.radians(30.0))
-    a = acting_accel_world(q, m * g / math.cos(math.radians(30.0)), m, g)
+    a = acting_accel_world(quat_to_rot(q), m * g / math.cos(math.radians(30.0)), m, g)
     np.testing.assert_allclose(a, [0.0, -g * math.tan(math.radians(30.0)), 0.0], atol=1e-12)
