@@ -16,6 +16,12 @@ flights), because the graph is the same expression tree evaluated one IEEE doubl
 Scope: no external forces and no spin-through band (the plant uses ScalarModel for a tick with an impulse
 acting or with the ESC reversal model; see Plant.step). casadi is imported lazily: without it the plant
 stays on ScalarModel.
+
+The same call also reduces the tick to a :data:`SUMMARY` the plant's bookkeeping can decide on without
+looking at the substeps (plant_events.EpisodeEvents.tick_is_quiet): whether every substep ends airborne
+(z > 0, NaN is not) and the lowest z, exactly what a Python loop over the substeps would find (a comparison
+and fmin do not round), and the largest hypot(qx, qy), the sine of half the tilt (libm's hypot, within an ulp
+of Python's: the plant only compares it against bounds with a wide margin).
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ _CONSTANTS = ("inv_tau", "jr", "s1", "s2", "s3", "s4", "kfp", "kfn", "kmp", "kmn
               "ry0", "ry1", "ry2", "ry3", "k1", "k2", "k3", "k4", "k5", "k6", "mg", "inv_m", "ixx", "iyy", "izz",
               "izz_iyy", "ixx_izz", "iyy_ixx", "h", "hh", "h6", "one")
 MAX_SUBSTEPS = 100  # a tick of more substeps stays on ScalarModel (the graph grows linearly with n)
+# The tick summary's layout: 1.0 if every substep ends with z > 0 (else 0.0), min z, max hypot(qx, qy).
+SUMMARY = ("all_airborne", "z_min", "tilt_sine_max")
 
 
 def tick_constants(model: ScalarModel, h: float) -> np.ndarray:
@@ -92,9 +100,26 @@ def _rk4_sx(ca, k: dict, x: list, c: list) -> list:
     return out
 
 
+def _summary_sx(ca, states: list) -> list:
+    """The tick's :data:`SUMMARY` of the substeps' states (lists of SX): reductions that do not round.
+
+    all_airborne is the product of the 0/1 comparisons z > 0 (NaN compares false); min and max are fmin/fmax
+    chains (they skip a NaN, but a NaN z already makes all_airborne 0 and a NaN quaternion a NaN tilt, which
+    changes no bookkeeping)."""
+    airborne = states[0][2] > 0.0
+    z_min = states[0][2]
+    tilt_sine = ca.hypot(states[0][7], states[0][8])
+    for x in states[1:]:
+        airborne = airborne * (x[2] > 0.0)
+        z_min = ca.fmin(z_min, x[2])
+        tilt_sine = ca.fmax(tilt_sine, ca.hypot(x[7], x[8]))
+    return [airborne, z_min, tilt_sine]
+
+
 @lru_cache(maxsize=8)
 def _tick_function(n_substeps: int):
-    """casadi Function (x0 (17), cmd (4), constants) -> states after each substep (17 x n); one per n, per process."""
+    """casadi Function (x0 (17), cmd (4), constants) -> (states after each substep (17 x n), summary (3));
+    one per n, per process."""
     import casadi as ca
 
     xs, cs, ks = ca.SX.sym("x", STATE_SIZE), ca.SX.sym("cmd", 4), ca.SX.sym("k", len(_CONSTANTS))
@@ -103,8 +128,9 @@ def _tick_function(n_substeps: int):
     states = []
     for _ in range(n_substeps):
         x = _rk4_sx(ca, k, x, c)
-        states.append(ca.vertcat(*x))
-    return ca.Function(f"rk4_tick_{n_substeps}", [xs, cs, ks], [ca.horzcat(*states)])
+        states.append(x)
+    return ca.Function(f"rk4_tick_{n_substeps}", [xs, cs, ks],
+                       [ca.horzcat(*[ca.vertcat(*x) for x in states]), ca.vertcat(*_summary_sx(ca, states))])
 
 
 def casadi_available() -> bool:
@@ -118,7 +144,8 @@ def casadi_available() -> bool:
 class TickIntegrator:
     """n RK4 substeps of ``model`` (no forces) per call: ``run(x, cmd)`` -> (n, 17) array of the substeps' states.
 
-    The returned array is a buffer reused by the next call (copy what you keep).
+    The returned array is a buffer reused by the next call (copy what you keep); so is ``summary``, the
+    call's (3,) :data:`SUMMARY`.
     """
 
     def __init__(self, model: ScalarModel, h: float, n_substeps: int):
@@ -132,11 +159,13 @@ class TickIntegrator:
         self._x0, self._cmd = np.zeros(STATE_SIZE), np.zeros(4)
         self._k = tick_constants(model, h)
         self.states = np.zeros((n_substeps, STATE_SIZE))  # casadi's column-major 17 x n is row-major n x 17
+        self.summary = np.zeros(len(SUMMARY))
         self._buf, self._eval = fn.buffer()
         self._buf.set_arg(0, memoryview(self._x0))
         self._buf.set_arg(1, memoryview(self._cmd))
         self._buf.set_arg(2, memoryview(self._k))
         self._buf.set_res(0, memoryview(self.states.reshape(-1)))
+        self._buf.set_res(1, memoryview(self.summary))
 
     def run(self, x: list, cmd: tuple) -> np.ndarray:
         self._x0[:] = x

@@ -29,7 +29,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from btc_common.param_spec import param, params_dataclass
-from btc_common.rotations import quat_from_axis_angle, quat_multiply
 from btc_common.types import StateEstimate
 
 from .plant import Impulse, PlantState
@@ -136,6 +135,22 @@ def noisy_estimate(state: PlantState, noise_row: np.ndarray | None = None) -> St
         return StateEstimate(st.t_s, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s)
     dth = noise_row[6:9]
     angle = float(np.linalg.norm(dth))
-    q = st.q_wxyz if angle == 0.0 else quat_multiply(st.q_wxyz, quat_from_axis_angle(dth / angle, angle))
+    q = st.q_wxyz if angle == 0.0 else body_rotated_quat(st.q_wxyz, dth, angle)
     return StateEstimate(st.t_s, st.p_world_m + noise_row[0:3], st.v_world_m_s + noise_row[3:6], q,
                          st.w_body_rad_s + noise_row[9:12])
+
+
+def body_rotated_quat(q_wxyz: np.ndarray, rotation_vector: np.ndarray, angle_rad: float) -> np.ndarray:
+    """quat_multiply(q, quat_from_axis_angle(rotation_vector / angle, angle)) of one (4,) quaternion, where
+    ``angle_rad`` is the vector's norm: the same float operations in the same order (btc_common.rotations),
+    on Python floats for the product instead of numpy scalars and stacked arrays (noisy_estimate runs every
+    tick of a noisy flight; test_plant_quiet_ticks checks it against the two calls bit for bit). The norm,
+    cos and sin stay numpy's own calls, so they round as there."""
+    axis = rotation_vector / angle_rad
+    axis = axis / np.linalg.norm(axis)
+    half = 0.5 * angle_rad
+    sin_half = np.sin(half)
+    w2, (x2, y2, z2) = float(np.cos(half)), (sin_half * axis).tolist()
+    w1, x1, y1, z1 = q_wxyz.tolist()
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])

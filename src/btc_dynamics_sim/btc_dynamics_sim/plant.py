@@ -34,26 +34,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from btc_common.rotations import quat_from_axis_angle, quat_from_yaw, quat_multiply, quat_to_rot, tilt_angle_scalar
+from btc_common.rotations import quat_from_axis_angle, quat_from_yaw, quat_multiply, quat_to_rot
 from btc_common.vehicle import VehicleParams
 
 from .dynamics import ScalarModel, VehicleConstants, external_wrench
 from .dynamics_tick import MAX_SUBSTEPS, TickIntegrator, casadi_available
-from .outcome import (
-    CRASH_INVERTED,
-    CRASH_SPEED_M_S,
-    HALF_PI,
-    LOC_ALTITUDE_LOSS_M,
-    LOC_GROUND,
-    LOC_TILT,
-    EpisodeOutcome,
-    altitude_loss_reason,
-    touchdown_crash_reason,
-)
+from .outcome import CRASH_SPEED_M_S, LOC_ALTITUDE_LOSS_M, EpisodeOutcome
 from .params import IDEAL_PLANT_MODEL, PlantModelParams, validate_plant_model
-from .plant_state import Impulse, PlantState, arm_centre_point_body_m  # noqa: F401 (re-exported)
+from .plant_events import EpisodeEvents, state_tilt_rad
+from .plant_state import (  # noqa: F401 (Impulse, PlantState and arm_centre_point_body_m are re-exported)
+    Impulse,
+    PlantState,
+    arm_centre_point_body_m,
+    impulse_acts_in_substeps,
+    impulse_forces_on_substep,
+)
 from .rotors import (
     effective_rotor_command,
+    effective_rotor_command_floats,
     esc_tracked_command,
     motor_lag_derivative,
     reversal_dead_time_steps,
@@ -62,10 +60,8 @@ from .rotors import (
     spin_through_time_constant_s,
 )
 
-# Plant attributes besides the state vector that a snapshot carries (all immutable values).
-_SNAPSHOT_FIELDS = ("_t0", "_k", "_ref_alt", "_airborne", "_crashed", "_crash_time", "_crash_reason", "_loc_time",
-                    "_loc_reason", "_peak_tilt", "_max_alt_loss", "_ground_contact", "_touchdown_speed", "_cmd_eff",
-                    "_hold", "_plant_model", "vc", "_fast", "_dead_steps", "_esc")
+# Plant attributes besides the state vector and the episode's events that a snapshot carries (immutable values).
+_SNAPSHOT_FIELDS = ("_t0", "_k", "_cmd_eff", "_hold", "_plant_model", "vc", "_fast", "_dead_steps", "_esc")
 
 
 @dataclass(frozen=True)
@@ -75,17 +71,22 @@ class PlantSnapshot:
     x: tuple[float, ...]
     impulses: tuple[Impulse, ...]
     fields: tuple
+    events: EpisodeEvents  # a copy of its own (restore copies it again)
 
 
 class Plant:
     """Single-episode plant with fixed-step RK4 (the hand-expanded ScalarModel; see dynamics.py).
 
-    A step whose substeps are all airborne, force-free and without the ESC reversal model runs its RK4
-    substeps in one compiled call (dynamics_tick.TickIntegrator: ScalarModel's operations bit for bit);
-    ``compiled_tick = False`` (class or instance) keeps every step on ScalarModel.
+    A force-free step without the ESC reversal model that starts airborne runs its RK4 substeps in one
+    compiled call (dynamics_tick.TickIntegrator: ScalarModel's operations bit for bit), those after a
+    ground contact and those on the ground one compiled substep each; ``compiled_tick = False`` (class or
+    instance) keeps every step on ScalarModel. The per-substep bookkeeping of a compiled call is skipped
+    when its summary shows that no rule can fire (plant_events.EpisodeEvents.tick_is_quiet: the same
+    outcome); ``quiet_ticks = False`` keeps the loop.
     """
 
     compiled_tick = True
+    quiet_ticks = True
 
     def __init__(
         self,
@@ -107,6 +108,8 @@ class Plant:
         self._use_model(self.default_model)
         self._rotor_decay = math.exp(-self.h_s / vp.motor_time_constant_s)  # exact lag step when frozen
         self._impulses: list[Impulse] = []
+        self._integrators: dict = {}  # n -> (ScalarModel, its n-substep TickIntegrator or None), last used
+        self._last_duration: tuple[float, int] = (math.nan, 0)  # (duration_s, substeps) of the last step
         self.reset(self.hover_state())
 
     # ---- set-up ------------------------------------------------------------------------------------
@@ -159,17 +162,9 @@ class Plant:
         self._t0 = float(state.t_s if t_s is None else t_s)
         self._k = 0  # substeps since reset: t = t0 + k h, no accumulated round-off
         self._impulses = []
-        self._ref_alt = float(x[2] if reference_altitude_m is None else reference_altitude_m)
-        self._airborne = x[2] > 0.0
-        self._crashed = False
-        self._crash_time = None
-        self._crash_reason = ""
-        self._loc_time = None
-        self._loc_reason = ""
-        self._peak_tilt = self._tilt(self._x)
-        self._max_alt_loss = max(0.0, self._ref_alt - x[2])
-        self._ground_contact = False
-        self._touchdown_speed = None
+        ref_alt = float(x[2] if reference_altitude_m is None else reference_altitude_m)
+        self._events = EpisodeEvents.start(x[2], state_tilt_rad(self._x), ref_alt, self.crash_speed_m_s,
+                                           self.loc_altitude_loss_m)
         self._state_cache: PlantState | None = None
         self._cmd_eff = tuple(float(o) for o in x[13:17])  # until the first step: hold the current speeds
         self._hold = (0, 0, 0, 0)  # 3D ESC: substeps each rotor is still held at zero speed
@@ -202,55 +197,58 @@ class Plant:
         return effective_rotor_command(cmd, self.vp.omega_max_rad_s, self.vp.esc_dead_band_rad_s)
 
     def _effective_floats(self, omega_cmd_rad_s) -> tuple[float, float, float, float]:
-        """``effective_command`` as a tuple of floats; four finite numbers skip numpy (same values: the dead
-        band, then min(max(c, -omega_max), omega_max) is np.clip of a finite value)."""
+        """``effective_command`` as a tuple of floats; four finite numbers skip numpy (the same values). Their
+        sum is finite only if each is (a finite sum that overflows just takes the numpy path)."""
         if isinstance(omega_cmd_rad_s, np.ndarray) and omega_cmd_rad_s.shape == (4,) \
                 and omega_cmd_rad_s.dtype == np.float64:
-            c1, c2, c3, c4 = omega_cmd_rad_s.tolist()
-            if math.isfinite(c1) and math.isfinite(c2) and math.isfinite(c3) and math.isfinite(c4):
-                lim, band = self.vp.omega_max_rad_s, self.vp.esc_dead_band_rad_s
-                return tuple(min(max(0.0 if abs(c) < band else c, -lim), lim) for c in (c1, c2, c3, c4))
+            c = omega_cmd_rad_s.tolist()
+            if math.isfinite(c[0] + c[1] + c[2] + c[3]):
+                return effective_rotor_command_floats(c, self.vp.omega_max_rad_s, self.vp.esc_dead_band_rad_s)
         return tuple(float(c) for c in self.effective_command(omega_cmd_rad_s))
 
     def step(self, omega_cmd_rad_s: Sequence[float], duration_s: float) -> PlantState:
         """Hold ``omega_cmd_rad_s`` (signed rad/s) for ``duration_s`` and return the new state."""
         cmd = self._effective_floats(omega_cmd_rad_s)
-        n = self.substeps_for(duration_s)
+        last_duration, n = self._last_duration
+        if duration_s != last_duration:
+            n = self.substeps_for(duration_s)
+            self._last_duration = (duration_s, n)
         self._cmd_eff = cmd
         if self._esc:
             self._x = self._substeps_with_esc_reversal(self._x, cmd, n)
-            self._state_cache = None
-            return self.state
-        h = self.h_s
-        x = self._x
-        if n and not self._crashed and self.compiled_tick and self._compiled_substeps(x, cmd, n):
-            self._state_cache = None
-            return self.state
-        rk4 = self._fast.rk4_step
+        elif not (n and not self._events.crashed and self.compiled_tick and self._compiled_substeps(self._x, cmd, n)):
+            self._x = self._scalar_substeps(self._x, cmd, n)
+        self._state_cache = None
+        return self.state
+
+    def _scalar_substeps(self, x: list, cmd: tuple, n: int) -> list:
+        """``n`` substeps of step one at a time: RK4 and the bookkeeping of each; frozen rotor lag once crashed.
+
+        A substep without force is one compiled substep (the same bits) when ``compiled_tick`` allows it."""
+        h, rk4, events = self.h_s, self._fast.rk4_step, self._events
+        one = self._tick_integrator(1) if self.compiled_tick else None
         for _ in range(n):
-            if self._crashed:
+            if events.crashed:
                 decay = self._rotor_decay
                 for i in range(4):
                     x[13 + i] = cmd[i] + (x[13 + i] - cmd[i]) * decay
                 self._k += 1
                 continue
             forces = self._forces_on_substep(self._t0 + self._k * h) if self._impulses else ()
-            x = rk4(x, cmd, forces, h)
+            x = rk4(x, cmd, forces, h) if forces or one is None else one.run(x, cmd)[0].tolist()
             self._k += 1
-            self._after_substep(x)
-        self._x = x
-        self._state_cache = None
-        return self.state
+            events.after_substep(x, self._t0 + self._k * h)
+        return x
 
     def _substeps_with_esc_reversal(self, x: list, cmd: tuple, n: int) -> list:
         """``n`` substeps of step's loop with the 3D ESC (rotors.py: esc_tracked_command, rotor_reversal_crossed
         and reversal_hold_update, hand-expanded like ScalarModel)."""
-        h, rk4, dead, decay = self.h_s, self._fast.rk4_step, self._dead_steps, self._rotor_decay
+        h, rk4, dead, decay, events = self.h_s, self._fast.rk4_step, self._dead_steps, self._rotor_decay, self._events
         hold = list(self._hold)
         for _ in range(n):
             tracked = [0.0 if hold[i] > 0 else cmd[i] for i in range(4)]
             before = x[13:17]
-            crashed = self._crashed
+            crashed = events.crashed
             if crashed:
                 for i in range(4):
                     x[13 + i] = tracked[i] + (x[13 + i] - tracked[i]) * decay
@@ -265,105 +263,68 @@ class Plant:
                     x[13 + i] = 0.0
                     hold[i] = dead
             if not crashed:
-                self._after_substep(x)
+                events.after_substep(x, self._t0 + self._k * h)
         self._hold = tuple(hold)
         return x
 
     def _compiled_substeps(self, x: list, cmd: tuple, n: int) -> bool:
-        """The n substeps of ``step`` in one compiled call, when none of them needs Python: no force acts,
-        every substep ends airborne (z > 0: no ground contact, so no crash). False: nothing was changed."""
-        if self._impulses and self._force_in_next(n):
+        """The n substeps of ``step`` in one compiled call, when no force acts on them and the airframe is
+        airborne (on the ground every substep may touch: _scalar_substeps). False: nothing was changed.
+
+        A quiet tick (EpisodeEvents.tick_is_quiet: no rule can fire) does its bookkeeping from the call's
+        summary; any other runs the per-substep bookkeeping on the substeps' states, up to the first that
+        ends in contact (z > 0 fails, NaN too): the bookkeeping changes that state, so the substeps after
+        it go one by one from the changed state, as on ScalarModel."""
+        if self._impulses and impulse_acts_in_substeps(self._impulses, self._t0, self._k, n, self.h_s):
             return False
         ti = self._tick_integrator(n)
-        if ti is None:
+        events = self._events
+        if ti is None or not events.airborne:
             return False
         states = ti.run(x, cmd)
-        if not states[:, 2].min() > 0.0:  # a contact (or NaN): ScalarModel's loop handles it
-            return False
+        all_airborne, z_min, tilt_sine_max = ti.summary.tolist()
+        if self.quiet_ticks and events.tick_is_quiet(all_airborne, z_min, tilt_sine_max):
+            events.note_quiet_tick(z_min)
+            self._k += n
+            self._x = states[-1].tolist()
+            return True
         rows = states.tolist()
-        after = self._after_substep
-        for row in rows:
-            self._k += 1
-            after(row)  # airborne: outcome bookkeeping only
+        t0, h, k, after = self._t0, self.h_s, self._k, events.after_substep
+        for i, row in enumerate(rows):
+            k += 1
+            contact = not row[2] > 0.0
+            after(row, t0 + k * h)
+            if contact:
+                self._k = k
+                self._x = self._scalar_substeps(row, cmd, n - 1 - i)
+                return True
+        self._k = k
         self._x = rows[-1]
         return True
-
-    def _force_in_next(self, n: int) -> bool:
-        """Whether an impulse acts on any of the next n substeps (Impulse.acts_on_substep, per substep)."""
-        h, t0, k = self.h_s, self._t0, self._k
-        first, last = t0 + k * h, t0 + (k + n) * h
-        for imp in self._impulses:
-            if imp.start_s > last + h or imp.start_s + imp.duration_s < first - h:
-                continue  # far outside this step's substeps
-            for i in range(n):
-                if imp.acts_on_substep(t0 + (k + i) * h, h):
-                    return True
-        return False
 
     def _tick_integrator(self, n: int) -> TickIntegrator | None:
         """The compiled n-substep integrator of the model in force (cached on its ScalarModel), or None."""
         fast = self._fast
+        last = self._integrators.get(n)
+        if last is not None and last[0] is fast:
+            return last[1]
         cache = fast.__dict__.setdefault("_tick_integrators", {})
         key = (n, self.h_s)
         if key not in cache:
             usable = (fast.band == 0.0 and 1 <= n <= MAX_SUBSTEPS and casadi_available())
             cache[key] = TickIntegrator(fast, self.h_s, n) if usable else None
+        self._integrators[n] = (fast, cache[key])
         return cache[key]
 
     def _forces_on_substep(self, t_s: float) -> list:
-        return [imp.force_world_n + imp.point_body_m for imp in self._impulses if imp.acts_on_substep(t_s, self.h_s)]
-
-    @staticmethod
-    def _tilt(x: Sequence[float]) -> float:
-        return tilt_angle_scalar(x[6], x[7], x[8], x[9])
-
-    def _after_substep(self, x: list) -> None:
-        """Outcome bookkeeping, ground contact and the crash rule after one substep (mutates x)."""
-        t = self._t0 + self._k * self.h_s
-        z = x[2]
-        tilt = self._tilt(x)
-        if tilt > self._peak_tilt:
-            self._peak_tilt = tilt
-        alt_loss = self._ref_alt - z
-        if alt_loss > self._max_alt_loss:
-            self._max_alt_loss = alt_loss
-        if self._loc_time is None:
-            if tilt > HALF_PI:
-                self._loc_time, self._loc_reason = t, LOC_TILT
-            elif alt_loss > self.loc_altitude_loss_m:
-                self._loc_time, self._loc_reason = t, altitude_loss_reason(self.loc_altitude_loss_m)
-        if z > 0.0:
-            self._airborne = True
-            return
-        speed = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
-        x[2] = 0.0
-        if x[5] < 0.0:
-            x[5] = 0.0
-        if self._airborne:  # touchdown
-            self._airborne = False
-            if not self._ground_contact:
-                self._ground_contact = True
-                self._touchdown_speed = speed
-            if self._loc_time is None:
-                self._loc_time, self._loc_reason = t, LOC_GROUND
-            if speed > self.crash_speed_m_s:
-                self._crash(t, touchdown_crash_reason(speed, self.crash_speed_m_s))
-        if not self._crashed and tilt > HALF_PI:
-            self._crash(t, CRASH_INVERTED)
-        if self._crashed:
-            x[3] = x[4] = x[5] = 0.0
-            x[10] = x[11] = x[12] = 0.0
-
-    def _crash(self, t: float, reason: str) -> None:
-        self._crashed = True
-        self._crash_time = t
-        self._crash_reason = reason
+        return impulse_forces_on_substep(self._impulses, t_s, self.h_s)
 
     # ---- branching ---------------------------------------------------------------------------------
 
     def snapshot(self) -> PlantSnapshot:
         """Everything ``step`` reads or writes: restoring it and stepping again repeats the flight bit for bit."""
-        return PlantSnapshot(tuple(self._x), tuple(self._impulses), tuple(getattr(self, n) for n in _SNAPSHOT_FIELDS))
+        return PlantSnapshot(tuple(self._x), tuple(self._impulses), tuple(getattr(self, n) for n in _SNAPSHOT_FIELDS),
+                             self._events.copy())
 
     def restore(self, snap: PlantSnapshot) -> None:
         """Put the plant back where :meth:`snapshot` found it (the same snapshot may be restored many times)."""
@@ -371,6 +332,7 @@ class Plant:
         self._impulses = list(snap.impulses)
         for name, value in zip(_SNAPSHOT_FIELDS, snap.fields, strict=True):
             setattr(self, name, value)
+        self._events = snap.events.copy()
         self._state_cache = None
 
     # ---- read-out ----------------------------------------------------------------------------------
@@ -382,12 +344,12 @@ class Plant:
 
     @property
     def crashed(self) -> bool:
-        return self._crashed
+        return self._events.crashed
 
     @property
     def loc_time_s(self) -> float | None:
         """Time of the first loss of control, None while there has been none."""
-        return self._loc_time
+        return self._events.loc_time
 
     @property
     def state(self) -> PlantState:
@@ -397,17 +359,7 @@ class Plant:
 
     @property
     def outcome(self) -> EpisodeOutcome:
-        return EpisodeOutcome(
-            crashed=self._crashed,
-            crash_time_s=self._crash_time,
-            loc_time_s=self._loc_time,
-            peak_tilt_rad=self._peak_tilt,
-            max_altitude_loss_m=self._max_alt_loss,
-            ground_contact=self._ground_contact,
-            crash_reason=self._crash_reason,
-            loc_reason=self._loc_reason,
-            touchdown_speed_m_s=self._touchdown_speed,
-        )
+        return self._events.outcome
 
     def ext_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         """(f_world_n, m_body_nm) of the impulses acting on the substep that starts at state.t_s."""

@@ -1,4 +1,4 @@
-"""The plant's value types: PlantState, Impulse and the paper's default impact point (no rclpy).
+"""The plant's value types: PlantState, Impulse (and the substeps it acts on), the impact point (no rclpy).
 
 Split from plant.py (which re-exports them); the semantics are plant.py's module doc.
 """
@@ -56,17 +56,18 @@ class PlantState:
     def from_floats(cls, t_s: float, x: Sequence[float]) -> PlantState:
         """The state of a 17-vector of floats the plant produced: the same object as ``from_vector``, built
         from one read-only array (its fields are views) instead of five validated copies. Anything the
-        checks of ``__post_init__`` could refuse (or nearly) goes through them, so errors are unchanged."""
+        checks of ``__post_init__`` could refuse (or nearly) goes through them, so errors are unchanged.
+        The sum of the 17 values (as Python floats: no numpy warning) is finite only if each one is (a finite
+        sum that overflows just takes the checked path); the fields go into the instance __dict__ directly
+        (the frozen dataclass's __setattr__ refuses; __post_init__ would change nothing that passed)."""
         arr = np.array(x, dtype=float)
-        if arr.shape == (STATE_SIZE,) and math.isfinite(t_s) and np.isfinite(arr).all():
+        if arr.shape == (STATE_SIZE,) and math.isfinite(t_s) and math.isfinite(sum(arr.tolist())):
             qw, qx, qy, qz = x[6], x[7], x[8], x[9]
             if abs(math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz) - 1.0) < 1e-7:
                 arr.setflags(write=False)
                 st = object.__new__(cls)
-                for name, value in (("t_s", float(t_s)), ("p_world_m", arr[0:3]), ("v_world_m_s", arr[3:6]),
-                                    ("q_wxyz", arr[6:10]), ("w_body_rad_s", arr[10:13]),
-                                    ("omega_rad_s", arr[13:17])):
-                    object.__setattr__(st, name, value)
+                st.__dict__.update(t_s=float(t_s), p_world_m=arr[0:3], v_world_m_s=arr[3:6], q_wxyz=arr[6:10],
+                                   w_body_rad_s=arr[10:13], omega_rad_s=arr[13:17])
                 return st
         return cls.from_vector(t_s, x)
 
@@ -113,6 +114,24 @@ class Impulse:
         """The substep [t, t + h) feels this impulse iff its midpoint lies in [start, start + duration)."""
         t_mid = t_start_s + 0.5 * h_s
         return self.start_s <= t_mid < self.start_s + self.duration_s
+
+
+def impulse_forces_on_substep(impulses: Sequence[Impulse], t_s: float, h_s: float) -> list:
+    """(fx, fy, fz, px, py, pz) of each impulse acting on the substep [t_s, t_s + h_s) (ScalarModel's forces)."""
+    return [imp.force_world_n + imp.point_body_m for imp in impulses if imp.acts_on_substep(t_s, h_s)]
+
+
+def impulse_acts_in_substeps(impulses: Sequence[Impulse], t0_s: float, k: int, n: int, h_s: float) -> bool:
+    """Whether an impulse acts on any of the n substeps starting at t0_s + (k + i) h_s (i < n), each
+    decided as the plant does (Impulse.acts_on_substep); impulses far from them are not looked at."""
+    first, last = t0_s + k * h_s, t0_s + (k + n) * h_s
+    for imp in impulses:
+        if imp.start_s > last + h_s or imp.start_s + imp.duration_s < first - h_s:
+            continue  # far outside these substeps
+        for i in range(n):
+            if imp.acts_on_substep(t0_s + (k + i) * h_s, h_s):
+                return True
+    return False
 
 
 def arm_centre_point_body_m(vp: VehicleParams, arm: int = 1) -> tuple[float, float, float]:

@@ -46,6 +46,16 @@ def effective_rotor_command(omega_cmd_rad_s: np.ndarray, omega_max_rad_s: float,
     return saturate_rotor_speed(apply_dead_band(omega_cmd_rad_s, dead_band_rad_s), omega_max_rad_s)
 
 
+def effective_rotor_command_floats(cmd: list[float], omega_max_rad_s: float,
+                                   dead_band_rad_s: float) -> tuple[float, float, float, float]:
+    """:func:`effective_rotor_command` of four finite Python floats, without numpy (the plant's per-tick path):
+    the same values, as the dead band and then np.clip of a finite value are written out here."""
+    lim, band = omega_max_rad_s, dead_band_rad_s
+    c1, c2, c3, c4 = cmd if not band > 0.0 else (0.0 if abs(c) < band else c for c in cmd)
+    return (lim if c1 > lim else -lim if c1 < -lim else c1, lim if c2 > lim else -lim if c2 < -lim else c2,
+            lim if c3 > lim else -lim if c3 < -lim else c3, lim if c4 > lim else -lim if c4 < -lim else c4)
+
+
 def motor_lag_derivative(omega_rad_s: np.ndarray, omega_cmd_eff_rad_s: np.ndarray, tau_m_s: float) -> np.ndarray:
     """First-order motor lag: dOmega/dt = (Omega_cmd - Omega) / tau_m (the command already saturated).
 
