@@ -12,9 +12,11 @@ Velocity bounds are relaxed to what is reachable from the current velocity by br
 feasible after an impact leaves the vehicle faster than v_max; with the cone, the braking rate is the
 largest fraction of the box limits every axis can brake with at once inside the cone.
 
-The QP is a casadi ``qpsol`` built once; it is evaluated through casadi's zero-copy numpy buffer
-(a plain call converts numpy to DM at ~25 us per argument). The previous solution, shifted by one step,
-is passed as x0 and multipliers for solvers that take a primal/dual warm start (osqp, proxqp).
+The QP's numeric data (H, G, A, C of f = 1/2 a'Ha + (G p)'a, g = A a + C p) is derived once from its casadi
+expression and solved by casadi ``conic`` solvers, one per independent block (``qp_blocks``: without the
+thrust cone the three axes are three QPs), each evaluated through casadi's zero-copy numpy buffer (a plain
+call converts numpy to DM at ~25 us per argument). The previous solution, shifted by one step,
+is passed as x0 and multipliers for solvers that take a primal/dual warm start (osqp, proxqp; not daqp).
 Solver choice (default daqp): casadi's daqp interface rebuilds its workspace on every call, so a solve
 is a pure function of the QP data and ``snapshot``/``restore`` branch a flight bit for bit; a cold
 daqp solve is as fast as qpOASES' hot start here (bench/bench_controller.py). qpOASES hot-starts from
@@ -147,8 +149,34 @@ def _solver_options(name: str, max_iter: int) -> dict:
     return opts
 
 
-# (MpcParams, cone coefficient) -> (solver, H, G, A, C, number of cone rows): the QP of a stateless solver is
-# built once per process (a build is ~40 ms: six controllers per sweep chunk paid it for every chunk).
+def qp_blocks(n: int, n_cone: int) -> tuple[tuple[tuple[int, int], tuple[int, int]], ...]:
+    """Independent blocks of the condensed QP: ((first, end) variable, (first, end) constraint row) each.
+
+    Without the thrust cone nothing couples the axes (cost, box and velocity rows are per axis): three QPs
+    of N variables, solved one by one (daqp: ~3 us each against ~31 us for the 3N-variable QP it equals).
+    The cone rows couple x, y and z at every step: then one block of everything."""
+    if n_cone:
+        return (((0, 3 * n), (0, 3 * n + n_cone)),)
+    return tuple(((j * n, (j + 1) * n), (j * n, (j + 1) * n)) for j in range(3))
+
+
+@dataclass(frozen=True, eq=False)
+class _CondensedQp:
+    """The QP's solvers (one casadi conic per block), its blocks and numeric data (see PositionMpc._build_qp)."""
+
+    solvers: tuple
+    blocks: tuple
+    h_nz: tuple  # per block: H's nonzeros in the conic's sparsity order
+    a_nz: tuple  # per block: A's nonzeros
+    h: np.ndarray  # (3N, 3N) Hessian
+    gp: np.ndarray  # (3N, 6) gradient per parameter: the linear cost term is G p
+    am: np.ndarray  # (rows, 3N) constraint matrix A
+    cp: np.ndarray  # (rows, 6) C: g = A a + C p
+    n_cone: int
+
+
+# (MpcParams, cone coefficient) -> _CondensedQp: the QP of a stateless solver is built once per process
+# (a build is ~40 ms: six controllers per sweep chunk paid it for every chunk).
 _QP_CACHE: dict = {}
 _STATELESS_SOLVERS = ("daqp",)
 
@@ -177,7 +205,7 @@ class PositionMpc:
 
     def _build(self) -> None:
         """The QP and its numeric data; with a stateless solver (daqp) shared by every PositionMpc of the same
-        QP in this process (_QP_CACHE), each instance evaluating it through its own buffer. qpOASES keeps its
+        QP in this process (_QP_CACHE), each instance evaluating it through its own buffers. qpOASES keeps its
         hot start in state that instances sharing one solver would share (measured: interleaved solves then
         differ from solves alone by round-off), so the other solvers are built per instance as before."""
         key = (self.params, self.kappa)
@@ -187,13 +215,15 @@ class PositionMpc:
             qp = _QP_CACHE[key]
         else:
             qp = _QP_CACHE[key] = self._build_qp()
-        solver, h, gp, am, cp, n_cone = qp
-        self._solver = solver
-        self._h, self._gp, self._am, self._cp = h, gp, am, cp
-        self._setup_buffers(n_cone)
+        self._qp = qp
+        self._solver = qp.solvers
+        # daqp ignores x0 and the multipliers (measured: random ones give the same solution bit for bit)
+        self._shift_warm_start = self.params.solver not in _STATELESS_SOLVERS
+        self._h, self._gp, self._am, self._cp = qp.h, qp.gp, qp.am, qp.cp
+        self._setup_buffers(qp.n_cone)
 
-    def _build_qp(self) -> tuple:
-        """casadi qpsol of the condensed QP, and its numeric data for the success check."""
+    def _build_qp(self) -> _CondensedQp:
+        """The condensed QP's numeric data from its casadi expression, and one casadi ``conic`` per block."""
         n, dt, prm = self.n, self.dt, self.params
         a = ca.SX.sym("a", 3 * n)
         par = ca.SX.sym("p", 6)  # position error (3), velocity (3)
@@ -217,57 +247,93 @@ class PositionMpc:
                 for nx, ny in OCTAGON_NORMALS:
                     cone.append(nx * a[k] + ny * a[n + k] - self.kappa * a[2 * n + k])
         g = ca.vertcat(*vel, *cone)
-        with _quiet_stdout():
-            solver = ca.qpsol("mpc_qp", prm.solver, {"x": a, "p": par, "f": cost, "g": g},
-                              _solver_options(prm.solver, prm.max_iterations))
-        # Numeric QP data for the independent success check: f = 1/2 a'Ha + (G p)'a + c, g = A a + C p.
+        # f = 1/2 a'Ha + (G p)'a + c and g = A a + C p, exactly (the expression is quadratic / linear).
         grad = ca.gradient(cost, a)
         data = ca.Function("qp_data", [a, par], [ca.hessian(cost, a)[0], ca.jacobian(grad, par),
                                                  ca.jacobian(g, a), ca.jacobian(g, par)])
         h, gp, am, cp = (np.array(m) for m in data(np.zeros(3 * n), np.zeros(6)))
         for arr in (h, gp, am, cp):
             arr.setflags(write=False)  # shared between instances
-        return solver, h, gp, am, cp, len(cone)
+        blocks = qp_blocks(n, len(cone))
+        solvers, h_nz, a_nz = [], [], []
+        for (x0, x1), (r0, r1) in blocks:
+            h_b = ca.sparsify(ca.DM(h[x0:x1, x0:x1]))
+            a_b = ca.sparsify(ca.DM(am[r0:r1, x0:x1]))
+            with _quiet_stdout():
+                solvers.append(ca.conic(f"mpc_qp_{x0}", prm.solver, {"h": h_b.sparsity(), "a": a_b.sparsity()},
+                                        _solver_options(prm.solver, prm.max_iterations)))
+            h_nz.append(np.array(h_b.nonzeros(), dtype=float))
+            a_nz.append(np.array(a_b.nonzeros(), dtype=float))
+        return _CondensedQp(tuple(solvers), blocks, tuple(h_nz), tuple(a_nz), h, gp, am, cp, len(cone))
 
     def _setup_buffers(self, n_cone: int) -> None:
         """This instance's zero-copy evaluation buffers and bound vectors."""
-        n, dt, solver, h, am = self.n, self.dt, self._solver, self._h, self._am
+        n, dt, h, am, qp = self.n, self.dt, self._h, self._am, self._qp
         # Velocity-bound pieces: v_max per axis and full-braking offsets a k dt, k = 1..N.
         k_dt = np.arange(1, n + 1) * dt
         self._vmax_col = self.v_max[:, None] * np.ones((1, n))
         self._brake_lo = self.a_lo[:, None] * k_dt[None, :]
         self._brake_hi = self.a_hi[:, None] * k_dt[None, :]
-        # Zero-copy evaluation buffers. Pairs the check uses together share one array:
+        # Zero-copy evaluation buffers; the pairs the check uses together share one array:
         # z = [x; g], lam = [lam_x; lam_g], lb = [lbx; lbg], ub = [ubx; ubg], lam0 = [lam_x0; lam_g0].
+        # Each block's conic reads and writes its contiguous slices of them; its constraint rows are
+        # A a in [lbg - C p, ubg - C p] (lba, uba).
+        # [z; lam] is one array too (the stationarity residual is one product), and so is [C p; G p].
         m, ng = 3 * n, 3 * n + n_cone
-        self._z, self._lam = np.zeros(m + ng), np.zeros(m + ng)
+        self._zl = np.zeros(2 * (m + ng))
+        self._z, self._lam = self._zl[:m + ng], self._zl[m + ng:]
         self._lb, self._ub, self._lam0 = np.zeros(m + ng), np.zeros(m + ng), np.zeros(m + ng)
-        self._x0, self._par, self._f = np.zeros(m), np.zeros(6), np.zeros(1)
-        self._lam_p = np.zeros(6)
-        ins = {"x0": self._x0, "p": self._par, "lbx": self._lb[:m], "ubx": self._ub[:m], "lbg": self._lb[m:],
-               "ubg": self._ub[m:], "lam_x0": self._lam0[:m], "lam_g0": self._lam0[m:]}
-        outs = {"x": self._z[:m], "f": self._f, "g": self._z[m:], "lam_x": self._lam[:m], "lam_g": self._lam[m:],
-                "lam_p": self._lam_p}
-        with _quiet_stdout():  # qpOASES prints its licence banner from C each time a memory is made
-            self._buf, self._eval = solver.buffer()
-        for i, name in enumerate(solver.name_in()):
-            assert ins[name].size == solver.sparsity_in(name).nnz(), name
-            self._buf.set_arg(i, memoryview(ins[name]))
-        for i, name in enumerate(solver.name_out()):
-            assert outs[name].size == solver.sparsity_out(name).nnz(), name
-            self._buf.set_res(i, memoryview(outs[name]))
+        self._x0, self._par = np.zeros(m), np.zeros(6)
+        self._cg = np.vstack([self._cp, self._gp])
+        self._par_terms = np.zeros(ng + m)
+        self._c_par, self._q = self._par_terms[:ng], self._par_terms[ng:]
+        self._lba, self._uba = np.zeros(ng), np.zeros(ng)
+        self._evals = []
+        self._keep = []  # the buffers and scratch outputs casadi points into
+        for solver, ((x0, x1), (r0, r1)), h_nz, a_nz in zip(qp.solvers, qp.blocks, qp.h_nz, qp.a_nz, strict=True):
+            ins = {"h": h_nz, "g": self._q[x0:x1], "a": a_nz, "lba": self._lba[r0:r1], "uba": self._uba[r0:r1],
+                   "lbx": self._lb[x0:x1], "ubx": self._ub[x0:x1], "x0": self._x0[x0:x1],
+                   "lam_x0": self._lam0[x0:x1], "lam_a0": self._lam0[m + r0:m + r1]}
+            outs = {"x": self._z[x0:x1], "cost": np.zeros(1), "lam_a": self._lam[m + r0:m + r1],
+                    "lam_x": self._lam[x0:x1]}
+            with _quiet_stdout():  # qpOASES prints its licence banner from C each time a memory is made
+                buf, ev = solver.buffer()
+            for i, name in enumerate(solver.name_in()):
+                arr = ins.get(name, np.zeros(0))  # q, p: the conic's unused (empty) inputs
+                assert arr.size == solver.sparsity_in(name).nnz(), name
+                buf.set_arg(i, memoryview(arr))
+            for i, name in enumerate(solver.name_out()):
+                assert outs[name].size == solver.sparsity_out(name).nnz(), name
+                buf.set_res(i, memoryview(outs[name]))
+            self._evals.append(ev)
+            self._keep.append((buf, ins, outs))
         self._lb[:m] = np.repeat(self.a_lo, n)
         self._ub[:m] = np.repeat(self.a_hi, n)
         self._lb[2 * m:] = -np.inf  # thrust cone rows: n_j . a_xy - kappa a_z <= kappa g
         self._ub[2 * m:] = self.kappa * self.g
         self._ubg2d = self._ub[m:2 * m].reshape(3, n)  # views: per-axis velocity bounds
         self._lbg2d = self._lb[m:2 * m].reshape(3, n)
-        # Stationarity of L = f + lam_x' x + lam_g' g: [H 0] z + [I A'] lam + G p = 0 (casadi's signs).
-        self._k_z = np.hstack([h, np.zeros((m, ng))])
-        self._k_lam = np.hstack([np.eye(m), am.T])
+        # Stationarity of L = f + lam_x' x + lam_g' g: [H 0 I A'] [z; lam] + G p = 0 (casadi's signs).
+        self._k_zl = np.hstack([h, np.zeros((m, ng)), np.eye(m), am.T])
+        self._stat = np.zeros(m)
+        self._update_constraint_bounds()
         with _quiet_stdout():  # the first evaluation creates the solver memory (another banner)
-            self._eval()
+            self._evaluate()
         self.reset()
+
+    def _update_constraint_bounds(self) -> None:
+        """lba, uba = lbg - C p, ubg - C p of the parameters in _par; the linear cost term G p into _q."""
+        np.matmul(self._cg, self._par, out=self._par_terms)
+        np.subtract(self._lb[3 * self.n:], self._c_par, out=self._lba)
+        np.subtract(self._ub[3 * self.n:], self._c_par, out=self._uba)
+
+    def _evaluate(self) -> None:
+        """Every block's QP, then g = A a + C p of the solution (the check reads it)."""
+        for ev in self._evals:
+            ev()
+        m = 3 * self.n
+        np.matmul(self._am, self._z[:m], out=self._z[m:])
+        self._z[m:] += self._c_par
 
     # ---- per tick ------------------------------------------------------------------------------------
 
@@ -303,14 +369,15 @@ class PositionMpc:
         v0 = vel[:, None]
         np.maximum(self._vmax_col, v0 + beta * self._brake_lo, out=self._ubg2d)
         np.minimum(-self._vmax_col, v0 + beta * self._brake_hi, out=self._lbg2d)
-        if self._have_previous:  # previous plan shifted by one step (tail repeated), and its multipliers
+        if self._have_previous and self._shift_warm_start:  # previous plan shifted by one step, its multipliers
             x_prev = self._z[:3 * n].reshape(3, n)
             x0 = self._x0.reshape(3, n)
             x0[:, :-1] = x_prev[:, 1:]
             x0[:, -1] = x_prev[:, -1]
             self._lam0[:] = self._lam
+        self._update_constraint_bounds()
         t0 = time.perf_counter()
-        self._eval()
+        self._evaluate()
         solve_time = time.perf_counter() - t0
         status = self._check()
         if status == "ok":
@@ -330,18 +397,19 @@ class PositionMpc:
     def _check(self) -> str:
         """'ok' when the solution is finite, within its bounds and KKT-stationary to kkt_tolerance.
 
-        The stationarity residual is scaled by 1 + |G p| (the size of the linear term).
+        The stationarity residual is scaled by 1 + |G p| (the size of the linear term). It is finite exactly
+        when x and every multiplier are: each of them has a nonzero column in [H 0 I A'] (g = A x + C p is
+        finite with x, the parameters being checked estimates), so a non-finite value cannot hide.
         """
-        z, lam = self._z, self._lam
-        if not (np.isfinite(z).all() and np.isfinite(lam).all()):
+        z, tol = self._z, self.params.kkt_tolerance
+        stat = np.matmul(self._k_zl, self._zl, out=self._stat)
+        stat += self._q  # G p
+        res = float(np.abs(stat).max()) / (1.0 + float(np.abs(self._q).max()))
+        if not math.isfinite(res):
             return "solver returned non-finite values"
-        tol = self.params.kkt_tolerance
         viol = max(float((self._lb - z).max()), float((z - self._ub).max()))
         if viol > tol:
             return f"bounds violated by {viol:.2e}"
-        lin = self._gp @ self._par
-        stat = self._k_z @ z + self._k_lam @ lam + lin
-        res = float(np.abs(stat).max()) / (1.0 + float(np.abs(lin).max()))
         if not res <= tol:
             return f"KKT residual {res:.2e}"
         return "ok"

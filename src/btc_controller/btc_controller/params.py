@@ -60,7 +60,7 @@ class AdrcParams:
 class MpcParams:
     """Per-axis double-integrator MPC position loop (condensed QP, built once)."""
 
-    solver: str = param("casadi qpsol plugin", choices=QP_SOLVERS)
+    solver: str = param("casadi conic (QP solver) plugin", choices=QP_SOLVERS)
     dt_s: float = param("MPC step", "s", gt=0)
     horizon_steps: int = param("horizon length in MPC steps", ONE, ge=1,
                                constraints="must make the horizon dt_s * horizon_steps >= 0.5 s")

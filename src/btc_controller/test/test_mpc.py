@@ -135,7 +135,7 @@ def test_qp_stays_feasible_after_an_impact_leaves_the_vehicle_too_fast():
 
 
 def test_warm_start_reuses_the_previous_plan():
-    mpc = make_mpc()
+    mpc = make_mpc(solver="proxqp")  # a solver that starts from x0 (daqp ignores it: no shift is made)
     mpc.solve([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     plan = mpc._z[: 3 * mpc.n].reshape(3, mpc.n).copy()
     mpc.solve([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
