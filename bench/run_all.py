@@ -5,7 +5,7 @@
 
 Each script runs in its own process with --json (its own printout goes to bench/out/<script>.log) and
 the table is built from those files: controller tick p50/p99 per part and total, predictor tick p50/p99,
-plant steps/s single and batched, closed-loop core sim real-time factor, node-graph lockstep real-time
+plant steps/s and snapshot/restore time, closed-loop core sim real-time factor, node-graph lockstep real-time
 factor and its ratio to the core of the same run (both executors), real-time-mode latency odom -> motor_cmd
 beside a bare rclpy echo on the same odometry stream, the core against RotorPy (when installed), Monte Carlo
 throughput, the sweep worker against commit f4bc047 side by side, and the soak
@@ -68,8 +68,9 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
             out.append((f"predictor tick: {model}, node core (pair+window+model)", f"{r['node_core']['p50_ms']:.3f} ms",
                         f"{r['node_core']['p99_ms']:.3f} ms"))
     elif name == "bench_plant":
-        for path, r in d.items():
-            out.append((f"plant: {path} (1 kHz RK4)", f"{r['steps_per_s']:,.0f} steps/s", ""))
+        out.append(("plant: single Plant (1 kHz RK4)", f"{d['steps_per_s']:,.0f} steps/s", ""))
+        out.append(("plant: Plant.snapshot() / Plant.restore() (median)",
+                    f"{d['snapshot_us']:.1f} / {d['restore_us']:.1f} us", ""))
     elif name == "bench_closed_loop":
         labels = {"mpc_adrc_uni": "plant + MPC/ADRC", "btc_rule": "plant + BTC",
                   "btc_learned": "plant + BTC + frontend"}

@@ -2,7 +2,7 @@
 
 Loss of control (LOC, the frontend's label) is the first of: tilt > 90 deg, touchdown, or altitude more
 than ``loc_altitude_loss_m`` below the reference altitude. A touchdown faster than ``crash_speed_m_s``, or
-being inverted while in contact with the ground, is a crash. Plant and BatchPlant keep the same record.
+being inverted while in contact with the ground, is a crash. Plant keeps this record for its episode.
 """
 
 from __future__ import annotations

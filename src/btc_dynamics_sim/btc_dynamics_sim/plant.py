@@ -7,8 +7,7 @@
     state = plant.step(omega_cmd_rad_s, duration_s=0.01)
 
 ``step`` holds the rotor-speed command for ``duration_s`` and integrates it with fixed RK4 substeps of
-1/physics_rate_hz (DESIGN.md section 4). Timing rules, chosen so that the batched path can follow them
-exactly:
+1/physics_rate_hz (DESIGN.md section 4). Timing rules:
 - an impulse acts on every substep whose midpoint lies in [start_s, start_s + duration_s), so edges are
   rounded to the nearest substep (exact when they are multiples of the substep);
 - the force is constant in the world over a substep, its point fixed in the body (the moment turns with R);

@@ -11,7 +11,6 @@ import pytest
 
 from btc_common.params_io import ParameterError, dataclass_from_dict, node_section, read_params_file
 from btc_common.vehicle import load_vehicle_params
-from btc_dynamics_sim.batch import BatchPlant
 from btc_dynamics_sim.dynamics import ScalarModel, VehicleConstants, state_derivative
 from btc_dynamics_sim.params import (
     IDEAL_PLANT_MODEL,
@@ -172,20 +171,6 @@ def test_esc_equations():
     assert hold.tolist() == [2, 50, 0, 0]
 
 
-def test_batch_plant_holds_like_the_single_plant():
-    model = plant_model(reversal_dead_time_s=0.03)
-    bp = BatchPlant(VP, 2, model=model)
-    bp.reset([spinning_at((500.0,) * 4), spinning_at((-400.0, 500.0, 500.0, 500.0))])
-    p = Plant(VP, model=model)
-    p.reset(spinning_at((500.0,) * 4))
-    for _ in range(12):
-        xb = bp.step(np.array([(-500.0, 500.0, 500.0, 500.0), (400.0, 500.0, 500.0, 500.0)]), 0.01)
-        xs = p.step((-500.0, 500.0, 500.0, 500.0), 0.01).to_vector()
-        np.testing.assert_allclose(xb[0], xs, rtol=1e-12, atol=1e-12)
-        assert tuple(bp.reversal_hold_steps[0]) == p.reversal_hold_steps
-    assert xb[0, 13] < -400.0 and xb[1, 13] > 300.0  # both reversed, after the 30 ms hold
-
-
 # ---- (b) angular drag form ------------------------------------------------------------------------------
 
 
@@ -264,8 +249,7 @@ def test_unknown_or_missing_knob_and_a_band_beyond_omega_max_are_rejected():
         dataclass_from_dict(SimNodeParams, section)
     assert exc.value.key == "plant_model.angular_drag_form"
     band = plant_model(spin_through_band_rad_s=VP.omega_max_rad_s, spin_through_lag_factor=2.0)
-    for make in (lambda: Plant(VP, model=band), lambda: BatchPlant(VP, 2, model=band),
-                 lambda: Plant(VP).reset(spinning_at((0.0,) * 4), model=band)):
+    for make in (lambda: Plant(VP, model=band), lambda: Plant(VP).reset(spinning_at((0.0,) * 4), model=band)):
         with pytest.raises(ParameterError) as exc:
             make()
         assert exc.value.key == "plant_model.spin_through_band_rad_s"
