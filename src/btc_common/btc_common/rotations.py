@@ -200,6 +200,14 @@ def quat_sign_continuous(q_wxyz: np.ndarray, q_prev_wxyz: np.ndarray) -> np.ndar
     return -q if float(np.dot(q, q_prev_wxyz)) < 0 else q
 
 
+def cross3(a, b) -> np.ndarray:
+    """a x b of two 3-vectors on Python floats: np.cross's own float operations (the same bits), without its
+    ~15 us of axis handling per call, which dominated the SE(3) law's tick."""
+    a0, a1, a2 = (float(x) for x in a)
+    b0, b1, b2 = (float(x) for x in b)
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrix: ``skew(a) @ b == np.cross(a, b)``."""
     x, y, z = np.asarray(v, dtype=float)

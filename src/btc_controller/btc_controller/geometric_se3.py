@@ -25,7 +25,7 @@ import numpy as np
 
 from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass
 from btc_common.params_io import dataclass_from_dict, node_section, read_params_file
-from btc_common.rotations import E3, euler_zyx_from_quat, quat_to_rot
+from btc_common.rotations import E3, cross3, euler_zyx_from_quat, quat_to_rot
 from btc_common.types import RiskSample, Setpoint, StateEstimate
 from btc_common.vehicle import VehicleParams
 
@@ -79,9 +79,9 @@ def limit_desired_force(f_d, df_d, fz_min_n: float, tilt_max_rad: float):
 def desired_attitude(b3d, db3d, b1d) -> tuple[np.ndarray, np.ndarray]:
     """R_d = [b2d x b3d, b2d, b3d] with b2d = b3d x b1d / |b3d x b1d|, and R_d' for a constant b1d."""
     b1d = np.asarray(b1d, dtype=float)
-    b2d, db2d = unit_vector_derivative(np.cross(b3d, b1d), np.cross(db3d, b1d))
-    b1 = np.cross(b2d, b3d)
-    db1 = np.cross(db2d, b3d) + np.cross(b2d, db3d)
+    b2d, db2d = unit_vector_derivative(cross3(b3d, b1d), cross3(db3d, b1d))
+    b1 = cross3(b2d, b3d)
+    db1 = cross3(db2d, b3d) + cross3(b2d, db3d)
     return np.column_stack([b1, b2d, b3d]), np.column_stack([db1, db2d, db3d])
 
 
@@ -91,10 +91,10 @@ def lee_moment(e_r, e_w, w_body, inertia_diag, k_r, k_w, rot, rot_d, w_d, dw_d=N
     w = np.asarray(w_body, dtype=float)
     rtrd = rot.T @ rot_d
     w_d_body = rtrd @ w_d
-    ff = np.cross(w, w_d_body)
+    ff = cross3(w, w_d_body)
     if dw_d is not None:
         ff = ff - rtrd @ dw_d
-    return -np.asarray(k_r) * e_r - np.asarray(k_w) * e_w + np.cross(w, j * w) - j * ff
+    return -np.asarray(k_r) * e_r - np.asarray(k_w) * e_w + cross3(w, j * w) - j * ff
 
 
 @dataclass(frozen=True)
