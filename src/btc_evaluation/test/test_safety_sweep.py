@@ -142,6 +142,37 @@ def test_rows_are_deterministic():
     assert len(first) == 9 and repr(drop(first)) == repr(drop(again))  # repr: nan == nan, floats bit for bit
 
 
+def test_the_reused_unidirectional_row_is_the_row_of_its_own_flight():
+    """mpc_adrc_uni's row is the counterfactual's no-flip flight (chunk module doc): it must equal the row of
+    mpc_adrc_uni flown on its own, hits that tumble and crash included; reuse needs a forward-only NOMINAL."""
+    from btc_controller.baselines import build_controller
+    from btc_dynamics_sim.plant import Plant
+    from btc_evaluation.sweep import chunk
+    from btc_evaluation.sweep.design import make_episode
+    from btc_evaluation.sweep.episode import run_episode
+
+    sp = dataclasses.replace(sweep.load_sweep_params(), magnitudes_n=(40.0, 150.0, 300.0), point_fractions=(1.0,),
+                             directions=("below", "lateral"), durations_s=(0.2,), start_times_s=(1.5,),
+                             hover_altitudes_m=(1.0,), controllers=("mpc_adrc_uni", "btc_oracle"))
+    ids = list(range(6))
+    reused = [r for r in sweep.run_chunk(sp.to_json(), ids) if r["controller"] == "mpc_adrc_uni"]
+    st = chunk.process_state(sp.to_json())
+    assert chunk.no_flip_twin_reused(st["cp"])
+    plant, uni = Plant(st["vp"], physics_rate_hz=sp.physics_rate_hz), build_controller(
+        "mpc_adrc_uni", st["cp"], st["vp"], st["se3"])
+    drop = lambda r: {k: v for k, v in r.items() if k != "wall_time_s"}  # noqa: E731
+    for eid, row in zip(ids, reused, strict=True):
+        ep = make_episode(sp, st["vp"], eid)
+        flown = run_episode(sp, ep, "mpc_adrc_uni", uni, plant)
+        shared = ("reference_loc", "reference_survived", "bound_survived", "oracle_flip_s")
+        assert repr({k: v for k, v in drop(flown).items() if k not in shared}) == \
+            repr({k: v for k, v in drop(row).items() if k not in shared}), eid
+    assert {r["survived"] for r in reused} == {0, 1}  # the check covered a crash as well as a recovery
+    signed = dataclasses.replace(st["cp"], allocation=dataclasses.replace(st["cp"].allocation,
+                                                                         nominal_allows_reversal=True))
+    assert not chunk.no_flip_twin_reused(signed)
+
+
 def test_a_rerun_resumes_and_runs_nothing_twice(small_sweep, capsys):
     before = (small_sweep / "results.csv").read_bytes()
     assert sweep_main(["--out", str(small_sweep), *SMALL, "--no-figures"]) == 0

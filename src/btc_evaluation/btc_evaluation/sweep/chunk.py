@@ -5,8 +5,11 @@ controller of ``REFERENCE``: its flight held NOMINAL is the no-flip reference of
 labels the other controllers' flips as false: flips in an episode where not flipping survives), the scan
 of flip ticks gives the oracle's flip tick and the per-episode best-choice bound, and these columns are
 shared by every row of the episode. btc_oracle's row is the counterfactual's own best flight (the flip at
-the oracle tick, else the no-flip flight): it is not flown again. Then every other configured controller
-flies the same episode.
+the oracle tick, else the no-flip flight): it is not flown again. Nor is mpc_adrc_uni's, while NOMINAL's
+allocation is forward-only (``allocation.nominal_allows_reversal: false``, the default): BTC held NOMINAL on
+a fresh risk of 0 is then mpc_adrc_uni's law on the same rotor range, so the counterfactual's no-flip flight
+is mpc_adrc_uni's flight (measured identical on 200 episodes, every column but the wall time; a test holds a
+flown row against the reused one). Every other configured controller flies the same episode.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from .episode import episode_row, reference_columns, run_episode
 from .risk import SHIPPED_DECISION_MODEL, load_learned, resolve_model_path
 
 REFERENCE = "btc_oracle"  # the BTC controller the counterfactual branches; btc_oracle's row is its oracle flight
+NO_FLIP_TWIN = "mpc_adrc_uni"  # flies the counterfactual's no-flip flight (module doc) when NOMINAL is forward-only
 
 _CACHE: dict = {}
 
@@ -47,18 +51,26 @@ def process_state(config_json: str) -> dict:
     return _CACHE
 
 
-def episode_counterfactual(sp: SweepParams, ep, controller, plant) -> tuple[dict, dict, float]:
-    """(the episode's shared columns (episode.reference_columns), its best flight {log, flags}, wall time s).
+def episode_counterfactual(sp: SweepParams, ep, controller, plant) -> tuple[dict, dict, float, dict]:
+    """(the episode's shared columns (episode.reference_columns), its best flight {log, flags}, wall time s,
+    its no-flip flight {log, flags, wall_s}).
 
     The scan (oracle_stride_ticks, oracle_scan_s) of a BTC ``controller`` held NOMINAL on ``ep``."""
     from ..counterfactual import Counterfactual
 
     t0 = time.perf_counter()
     cf = Counterfactual(sp, ep, controller, plant)
+    nf = cf.no_flip()
+    no_flip = {"log": nf.log, "flags": nf.flags.copy(), "wall_s": time.perf_counter() - t0}
     scan = cf.scan(sp.oracle_stride_ticks, sp.oracle_scan_s)
     flip_s = None if scan.oracle_tick is None else scan.oracle_tick * TICK_S
     ref = reference_columns(scan.no_flip.log, scan.no_flip_survived, scan.bound_survived, flip_s)
-    return ref, {"log": scan.best.log, "flags": scan.best.flags.copy()}, time.perf_counter() - t0
+    return ref, {"log": scan.best.log, "flags": scan.best.flags.copy()}, time.perf_counter() - t0, no_flip
+
+
+def no_flip_twin_reused(cp) -> bool:
+    """Whether NO_FLIP_TWIN's row is the counterfactual's no-flip flight (module doc): NOMINAL forward-only."""
+    return not cp.allocation.nominal_allows_reversal
 
 
 def run_chunk(config_json: str, episode_ids: Sequence[int]) -> list[dict]:
@@ -81,12 +93,15 @@ def run_chunk(config_json: str, episode_ids: Sequence[int]) -> list[dict]:
                                                               ("btc_decision", "decision_predictor"))
                if st[key] is not None}
     rows = []
+    reuse_twin = no_flip_twin_reused(st["cp"])
     for eid in episode_ids:
         ep = make_episode(sp, vp, int(eid))
-        ref, best, wall = episode_counterfactual(sp, ep, controllers[REFERENCE], plant)
+        ref, best, wall, no_flip = episode_counterfactual(sp, ep, controllers[REFERENCE], plant)
         for n in names:
             if n == REFERENCE:
                 rows.append(episode_row(sp, ep, n, best["log"], best["flags"], wall, ref))
+            elif n == NO_FLIP_TWIN and reuse_twin:
+                rows.append(episode_row(sp, ep, n, no_flip["log"], no_flip["flags"], no_flip["wall_s"], ref))
             else:
                 rows.append(run_episode(sp, ep, n, controllers[n], plant, learned.get(n),
                                         reference=ref))
