@@ -49,7 +49,7 @@ def _signs_key(signs) -> int:
     return sum(1 << i for i, s in enumerate(signs) if s < 0)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class MixResult:
     """Per-rotor signed thrusts within limits, the wrench they produce, and how much was given up."""
 

@@ -1,4 +1,11 @@
-"""The plain values BtcController (controller.py) returns and keeps: outputs, per-section results, snapshot."""
+"""The plain values BtcController (controller.py) returns and keeps: outputs, per-section results, snapshot.
+
+Per-tick values (made every 10 ms tick: ControllerOutput, SectionTimes, Measured, LawResult, and likewise
+SupervisorInput/Output, MpcResult, MixResult, FlipOutput, Se3Output in their modules) are slotted dataclasses,
+not frozen ones: a frozen dataclass's __init__ sets every field through object.__setattr__ (1.7 us for 15
+fields against 0.2 us, measured), ~8 us of a ~150 us tick. They are immutable by convention: nothing
+writes a field after construction (dataclasses.replace makes a new one). The snapshot stays frozen.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +19,7 @@ from btc_common.types import Mode, Setpoint
 from .flip import FlipOutput
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class SectionTimes:
     """Wall time of each part of the last tick, s (zero for parts that did not run)."""
 
@@ -22,7 +29,7 @@ class SectionTimes:
     allocation_s: float
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class ControllerOutput:
     rotor_speed_rad_s: np.ndarray  # (4,) signed, |.| <= omega_max
     thrust_n: np.ndarray  # (4,) signed per-rotor thrust commanded
@@ -47,7 +54,7 @@ class ControllerOutput:
     section_times: SectionTimes
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class Measured:
     """Section 1's result: the estimate checked and in the law's terms (arrays unset when odom_fault)."""
 
@@ -61,7 +68,7 @@ class Measured:
     tilt_rate_rad_s: float = 0.0  # |dz_b/dt| = |w x e3|
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class LawResult:
     """Section 3's result: the wrench to allocate, its rotor range, and what the output reports."""
 

@@ -121,7 +121,7 @@ def signed_collective_thrust(f_d_world_n: np.ndarray, z_body_world: np.ndarray) 
     return float(f_d_world_n @ z_body_world)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class FlipOutput:
     thrust_n: float  # signed collective T
     moment_body_nm: np.ndarray  # (3,)

@@ -97,7 +97,7 @@ def lee_moment(e_r, e_w, w_body, inertia_diag, k_r, k_w, rot, rot_d, w_d, dw_d=N
     return -np.asarray(k_r) * e_r - np.asarray(k_w) * e_w + cross3(w, j * w) - j * ff
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class Se3Output:
     """What one tick commands; the fields the sweep and the nodes read share BtcController's names."""
 

@@ -106,7 +106,7 @@ def capped_position_error(err_m: np.ndarray, cap_m) -> np.ndarray:
     return e
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class MpcResult:
     """First input of the plan (world m/s^2), whether the QP succeeded, why not, and the solve time."""
 

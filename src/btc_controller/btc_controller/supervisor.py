@@ -104,7 +104,7 @@ def rule_based_risk(cos_tilt: float, tilt_rate_rad_s: float, eta: int, params: S
     return 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class SupervisorInput:
     now_s: float
     odom_fault: str  # '' = fresh and valid
@@ -118,7 +118,7 @@ class SupervisorInput:
     risk_stamp_s: float | None = None  # stamp of the risk sample (fresh-sample test); None: each tick is one
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class SupervisorOutput:
     mode: Mode  # reported mode
     phase: Mode  # NOMINAL, FLIP or INVERTED: which law flies (meaningless in FAILSAFE)
