@@ -272,6 +272,7 @@ class PositionMpc:
         # Velocity-bound pieces: v_max per axis and full-braking offsets a k dt, k = 1..N.
         k_dt = np.arange(1, n + 1) * dt
         self._vmax_col = self.v_max[:, None] * np.ones((1, n))
+        self._neg_vmax_col = -self._vmax_col
         self._brake_lo = self.a_lo[:, None] * k_dt[None, :]
         self._brake_hi = self.a_hi[:, None] * k_dt[None, :]
         # Zero-copy evaluation buffers; the pairs the check uses together share one array:
@@ -367,8 +368,12 @@ class PositionMpc:
             brake = np.where(vel > self.v_max, self.a_lo, np.where(vel < -self.v_max, self.a_hi, 0.0))
             beta = cone_braking_fraction(brake, self.g, self.kappa)
         v0 = vel[:, None]
-        np.maximum(self._vmax_col, v0 + beta * self._brake_lo, out=self._ubg2d)
-        np.minimum(-self._vmax_col, v0 + beta * self._brake_hi, out=self._lbg2d)
+        if beta == 1.0:  # 1.0 * x is x: skip the products
+            np.maximum(self._vmax_col, v0 + self._brake_lo, out=self._ubg2d)
+            np.minimum(self._neg_vmax_col, v0 + self._brake_hi, out=self._lbg2d)
+        else:
+            np.maximum(self._vmax_col, v0 + beta * self._brake_lo, out=self._ubg2d)
+            np.minimum(self._neg_vmax_col, v0 + beta * self._brake_hi, out=self._lbg2d)
         if self._have_previous and self._shift_warm_start:  # previous plan shifted by one step, its multipliers
             x_prev = self._z[:3 * n].reshape(3, n)
             x0 = self._x0.reshape(3, n)
