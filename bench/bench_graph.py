@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Node-graph speed over real DDS, each figure beside its reference measured in the same run.
 
-    source tools/env.sh && python bench/bench_graph.py [--lockstep-seconds 4] [--realtime-seconds 10]
+    source tools/env.sh && python bench/bench_graph.py [--lockstep-seconds 8] [--realtime-seconds 10]
         [--executor single|events|both] [--json F]
 
 1. Core: the closed-loop core the graph runs (btc_dynamics_sim.closed_loop.fly: plant + BTC + the learned
@@ -20,9 +20,14 @@
    that node's callback, independent of when the probe's own executor runs (its reception times are
    not: a SingleThreadedExecutor probe takes samples in batches). The controller's own tick time comes
    from controller_state.step_time_s of the same ticks. Target: odom -> motor_cmd p99 <= echo p99 + controller tick p99.
-With --executor events (or both) the nodes spin rclpy.experimental.EventsExecutor (bench/node_runner.py)
-instead of the installed SingleThreadedExecutor. Load average with every figure; never fails on timing.
-Needs `make build` and the sourced overlay.
+Configurations (each lockstep figure with the core measured right before and after it, the configurations
+run one after the other in one invocation): --executor single | events | both (the nodes' `executor`
+parameter: SingleThreadedExecutor or rclpy.experimental.EventsExecutor) x --process separate | one | both
+(a process per node, or sim + risk + controller in one graph_container process: the graph's one_process).
+Results keys: "single", "events" (separate processes), "one_process_single", "one_process_events".
+Real-time latency for every separate-process configuration and for the one-process graph with the events
+executor (--realtime-one-process all: every one-process configuration). Load average with every figure;
+never fails on timing. Needs `make build` and the sourced overlay.
 """
 
 from __future__ import annotations
@@ -38,8 +43,15 @@ from pathlib import Path
 import numpy as np
 
 BENCH = Path(__file__).resolve().parent
-NODE_CLASSES = {"sim_node": "btc_dynamics_sim.sim_node:SimNode", "risk_node": "btc_frontend.risk_node:RiskNode",
-                "controller_node": "btc_controller.controller_node:ControllerNode"}
+LABELS = {"single": "SingleThreadedExecutor", "events": "EventsExecutor"}
+
+
+def config_key(executor: str, one_process: bool) -> str:
+    return f"one_process_{executor}" if one_process else executor
+
+
+def config_label(executor: str, one_process: bool) -> str:
+    return f"{LABELS[executor]}, {'one process' if one_process else 'separate processes'}"
 
 
 def pct(values, q: float) -> float:
@@ -50,25 +62,11 @@ def load() -> float:
     return os.getloadavg()[0]
 
 
-def make_launcher(graph, log_dir: Path, executor: str):
-    """The repository's Launcher; with executor 'events' every node of the graph runs through node_runner."""
+def make_launcher(graph, log_dir: Path, executor: str, one_process: bool = False):
+    """The repository's Launcher over ``graph`` with every node's executor parameter set, in one process or not."""
     from btc_bringup.launcher import Launcher
-    from btc_bringup.processes import NodeProcess, resolve_executable
 
-    class RunnerLauncher(Launcher):
-        def start_node(self, spec):
-            argv = spec.argv(self.log_dir)
-            if executor != "single" and spec.name in NODE_CLASSES:
-                i = argv.index(str(resolve_executable(spec.package, spec.executable)))
-                argv = [*argv[:i], sys.executable, str(BENCH / "node_runner.py"), "--executor", executor,
-                        NODE_CLASSES[spec.name], *argv[i + 1:]]
-            proc = NodeProcess(spec.name, argv, self.log_dir / f"{spec.name}.log").start()
-            self.procs[spec.name] = proc
-            self.wait_ready(spec, proc)
-            time.sleep(self.graph.settle_s)
-            return proc
-
-    return RunnerLauncher(graph, log_dir, verbose=False)
+    return Launcher(graph.with_executor(executor).with_one_process(one_process), log_dir, verbose=False)
 
 
 def spin_until(node, predicate, timeout_s: float, launcher) -> bool:
@@ -111,7 +109,7 @@ def core_rtf(seconds: float = 6.0, repeats: int = 3) -> dict:
     return {"real_time_factor": best, "load": load()}
 
 
-def lockstep_rtf(sim_seconds: float, log_dir: Path, executor: str) -> dict:
+def lockstep_rtf(sim_seconds: float, log_dir: Path, executor: str, one_process: bool = False) -> dict:
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
@@ -120,7 +118,7 @@ def lockstep_rtf(sim_seconds: float, log_dir: Path, executor: str) -> dict:
     from btc_common.odometry import stamp_to_s
 
     graph = load_graph(default_graph_path())
-    with make_launcher(graph, log_dir, executor) as launcher:
+    with make_launcher(graph, log_dir, executor, one_process) as launcher:
         node = rclpy.create_node("bench_graph_lockstep", namespace=graph.namespace)
         try:
             clock = {"t": 0.0}
@@ -129,17 +127,31 @@ def lockstep_rtf(sim_seconds: float, log_dir: Path, executor: str) -> dict:
             t_start = 1.5
             if not spin_until(node, lambda: clock["t"] >= t_start, 120.0, launcher):
                 return {"error": f"sim time stuck at {clock['t']:.2f} s"}
-            sim0, wall0 = clock["t"], time.perf_counter()
+            sim0, wall0, cpu0 = clock["t"], time.perf_counter(), cpu_seconds(launcher)
             if not spin_until(node, lambda: clock["t"] >= sim0 + sim_seconds, 300.0, launcher):
                 return {"error": f"sim time stuck at {clock['t']:.2f} s"}
             sim1, wall1 = clock["t"], time.perf_counter()
+            cpu = cpu_seconds(launcher) - cpu0
         finally:
             node.destroy_node()
     return {"real_time_factor": (sim1 - sim0) / (wall1 - wall0), "sim_s": sim1 - sim0, "wall_s": wall1 - wall0,
-            "load": load()}
+            "cpu_ms_per_tick": cpu / ((sim1 - sim0) / 0.01) * 1e3, "load": load()}
 
 
-def realtime_latency(seconds: float, log_dir: Path, executor: str) -> dict:
+def cpu_seconds(launcher) -> float:
+    """User + system CPU seconds of the graph's node processes so far (/proc/<pid>/stat)."""
+    total = 0.0
+    for pid in {p.pid for p in launcher.procs.values() if p.alive()}:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
+
+
+def realtime_latency(seconds: float, log_dir: Path, executor: str, one_process: bool = False) -> dict:
     import rclpy
     from nav_msgs.msg import Odometry
     from std_msgs.msg import Header
@@ -158,7 +170,7 @@ def realtime_latency(seconds: float, log_dir: Path, executor: str) -> dict:
 
     echo = NodeProcess("odom_echo", [sys.executable, str(BENCH / "echo_node.py"), "--executor", executor,
                                      "--ros-args", "-r", f"__ns:={graph.namespace}"], log_dir / "odom_echo.log")
-    with make_launcher(graph, log_dir, executor) as launcher:
+    with make_launcher(graph, log_dir, executor, one_process) as launcher:
         echo.start()
         node = rclpy.create_node("bench_graph_latency", namespace=graph.namespace)
         try:
@@ -203,10 +215,14 @@ def realtime_latency(seconds: float, log_dir: Path, executor: str) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--lockstep-seconds", type=float, default=4.0, help="sim seconds timed in lockstep")
+    ap.add_argument("--lockstep-seconds", type=float, default=8.0, help="sim seconds timed in lockstep")
     ap.add_argument("--realtime-seconds", type=float, default=10.0, help="wall seconds of real-time flight")
     ap.add_argument("--executor", choices=("single", "events", "both"), default="both",
                     help="rclpy executor of the nodes (default both: single first, then events)")
+    ap.add_argument("--process", choices=("separate", "one", "both"), default="both",
+                    help="a process per node, the lockstep nodes in one graph_container process, or both")
+    ap.add_argument("--realtime-one-process", choices=("events", "all", "none"), default="events",
+                    help="one-process configurations whose real-time latency is measured too")
     ap.add_argument("--json", help="also write the results to this file (bench/run_all.py)")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
@@ -215,39 +231,48 @@ def main(argv=None) -> int:
     import rclpy
 
     executors = ["single", "events"] if args.executor == "both" else [args.executor]
+    processes = {"separate": [False], "one": [True], "both": [False, True]}[args.process]
+    configs = [(ex, one) for one in processes for ex in executors]
     out = {}
     cores = []
     rclpy.init()
     try:
         with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
-            for ex in executors:
+            for ex, one in configs:
+                key = config_key(ex, one)
                 # the core right before and right after each lockstep run (the load of a shared machine moves)
                 before = core_rtf()
-                ls = lockstep_rtf(args.lockstep_seconds, Path(tmp) / ex / "lockstep", ex)
+                ls = lockstep_rtf(args.lockstep_seconds, Path(tmp) / key / "lockstep", ex, one)
                 after = core_rtf()
                 cores += [before, after]
                 ls["core_rtf"] = max(before["real_time_factor"], after["real_time_factor"])
-                out[ex] = {"lockstep": ls,
-                           "realtime": realtime_latency(args.realtime_seconds, Path(tmp) / ex / "realtime", ex)}
+                ls["core_load"] = after["load"]
+                out[key] = {"lockstep": ls}
+                if not one or args.realtime_one_process == "all" or (args.realtime_one_process == ex == "events"):
+                    out[key]["realtime"] = realtime_latency(args.realtime_seconds, Path(tmp) / key / "realtime",
+                                                            ex, one)
     finally:
         rclpy.try_shutdown()
     out["core"] = max(cores, key=lambda c: c["real_time_factor"])
     core = out["core"]["real_time_factor"]
-    out["lockstep"], out["realtime"] = out[executors[0]]["lockstep"], out[executors[0]]["realtime"]  # run_all
+    first = config_key(*configs[0])
+    out["lockstep"], out["realtime"] = out[first]["lockstep"], out[first].get("realtime", {})  # run_all
     print(f"node graph over DDS (ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']}), load average {load():.2f}")
     print(f"  closed-loop core (plant + BTC + frontend, Exp 2 6 s, best of 3), best of this run: real-time factor "
           f"{core:.2f} (load {out['core']['load']:.2f})")
-    for ex in executors:
-        ls, rt = out[ex]["lockstep"], out[ex]["realtime"]
-        name = {"single": "SingleThreadedExecutor", "events": "EventsExecutor"}[ex]
+    for ex, one in configs:
+        key, name = config_key(ex, one), config_label(ex, one)
+        ls, rt = out[key]["lockstep"], out[key].get("realtime")
         if "error" in ls:
             print(f"  [{name}] lockstep: {ls['error']}")
         else:
             ls["graph_over_core"] = ls["real_time_factor"] / ls["core_rtf"]
             print(f"  [{name}] lockstep graph (sim + risk + controller): real-time factor {ls['real_time_factor']:.2f} "
-                  f"({ls['sim_s']:.2f} sim s in {ls['wall_s']:.2f} wall s), core just before/after "
-                  f"{ls['core_rtf']:.2f}: graph / core {ls['graph_over_core']:.2f} (target >= 0.5), "
-                  f"load {ls['load']:.2f}")
+                  f"({ls['sim_s']:.2f} sim s in {ls['wall_s']:.2f} wall s, {ls['cpu_ms_per_tick']:.2f} ms CPU per "
+                  f"tick), core just before/after {ls['core_rtf']:.2f}: graph / core {ls['graph_over_core']:.2f} "
+                  f"(target >= 0.5), load {ls['load']:.2f}")
+        if rt is None:
+            continue
         if "error" in rt:
             print(f"  [{name}] real time: {rt['error']}")
         else:

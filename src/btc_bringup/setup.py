@@ -26,6 +26,7 @@ setup(
             "recorder = btc_bringup.recorder_node:main",
             "replay = btc_bringup.replay_node:main",
             "launch_graph = btc_bringup.launcher:main",
+            "graph_container = btc_bringup.container:main",
             "demo = btc_bringup.demo:main",
         ],
     },

@@ -19,10 +19,12 @@ from dataclasses import asdict
 from pathlib import Path
 
 import rclpy
+from nav_msgs.msg import Odometry
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from tqdm import tqdm
 
+from btc_common.node_common import control_qos
 from btc_common.odometry import s_to_stamp, stamp_to_s
 from btc_dynamics_sim.experiments import EXPERIMENTS, Experiment
 from btc_dynamics_sim.params import load_sim_node_params, load_vehicle_params
@@ -37,7 +39,14 @@ from .processes import LaunchError
 RECORDER_SETTLE_S = 1.0  # wall seconds between the last odometry subscriber and the first state
 
 
-def graph_with_recorder(graph: GraphSpec, bag: Path, topics: list[str] | None = None) -> GraphSpec:
+# The run's topics (analysis.RUN_TOPICS) and the node that publishes each: the recorder must have subscribed to
+# every one whose publisher is in the graph before a lockstep sim may start (wait_for_recorder).
+RUN_TOPIC_PUBLISHERS = {"odom": "sim_node", "rotor_state": "sim_node", "sim_status": "sim_node",
+                        "controller_state": "controller_node", "motor_cmd": "controller_node", "risk": "risk_node"}
+
+
+def graph_with_recorder(graph: GraphSpec, bag: Path, topics: list[str] | None = None,
+                        gate: bool = False) -> GraphSpec:
     params = {"output_dir": str(bag), "use_sim_time": True}
     if topics:
         params["topics"] = list(topics)
@@ -52,10 +61,26 @@ def graph_with_recorder(graph: GraphSpec, bag: Path, topics: list[str] | None = 
     # only once it appeared, and the outputs' DDS matching could then lose the first second under load (the
     # replay fixture once began 0.2 s of odometry and ~1 s of outputs late; a CI run lost the first
     # DEGRADED). Started last, it subscribes to every topic of the graph at once, and the sim's first state
-    # waits for every odometry subscriber (risk, controller, recorder) and RECORDER_SETTLE_S more.
-    odom_subscribers = len(names & {"risk_node", "controller_node", "recorder"})
+    # waits for every odometry subscriber (risk, controller, recorder) and RECORDER_SETTLE_S more. With ``gate``
+    # the caller's odometry subscription is one more: it subscribes once the recorder has subscribed to every
+    # run topic (wait_for_recorder), so the start waits for that condition too (a faster graph -- EventsExecutor
+    # -- flew 5.7 s of sim time before a loaded recorder's controller_state subscription took effect).
+    odom_subscribers = len(names & {"risk_node", "controller_node", "recorder"}) + (1 if gate else 0)
     return graph.with_node(recorder).with_parameters(
         {"sim_node": {"lockstep_min_subscribers": odom_subscribers, "lockstep_start_delay_s": RECORDER_SETTLE_S}})
+
+
+def wait_for_recorder(node, graph: GraphSpec, timeout_s: float = 60.0) -> None:
+    """Until the recorder subscribes to every run topic whose publishing node is in ``graph`` (LaunchError after
+    ``timeout_s``); then ``node`` subscribes to odometry, the last subscriber a gated lockstep sim waits for."""
+    names = {n.name for n in graph.nodes}
+    topics = [graph.resolve(t) for t, pub in RUN_TOPIC_PUBLISHERS.items() if pub in names]
+    deadline = time.monotonic() + timeout_s
+    while not all(any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(t)) for t in topics):
+        if time.monotonic() > deadline:
+            raise LaunchError("the recorder did not subscribe to " + ", ".join(topics))
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.create_subscription(Odometry, "odom", lambda _msg: None, control_qos())
 
 
 def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: float, wall_timeout_s: float,
@@ -65,10 +90,14 @@ def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: fl
     if bag.exists():
         raise FileExistsError(f"{bag} exists; choose another --out or remove it")
     vp = load_vehicle_params()
-    launcher = Launcher(graph_with_recorder(graph, bag, record_topics), out_dir / "logs" / bag.name, verbose=verbose)
+    gated = graph_with_recorder(graph, bag, record_topics, gate=True)
+    launcher = Launcher(gated, out_dir / "logs" / bag.name, verbose=verbose)
     with launcher:
         node = rclpy.create_node("btc_demo", namespace=graph.namespace)
         try:
+            sim = next((n for n in gated.nodes if n.name == "sim_node"), None)
+            if sim is not None and sim.parameters.get("lockstep_min_subscribers"):  # a gated lockstep start
+                wait_for_recorder(node, gated)
             clock = {"t": 0.0}
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
             node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__("t", stamp_to_s(m.clock)), qos)

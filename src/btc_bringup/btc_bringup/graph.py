@@ -6,6 +6,11 @@ real Jazzy install) are both built from it. No rclpy import.
 Every node of a graph runs in the graph's ``namespace`` (default ``btc``) and uses relative topic names,
 so ``odom`` is /btc/odom; a second vehicle is the same graph under another namespace
 (:meth:`GraphSpec.with_namespace`). ``ready_topics`` are resolved the same way (``/clock`` stays global).
+
+``one_process: true`` runs every node that names its ``plugin`` (the node class, ``module:Class``) in one
+process, btc_bringup's ``graph_container`` (btc_bringup.container: one rclpy context, one executor, like a
+ROS 2 component container); the other nodes keep a process each. Each node keeps its name, namespace, params
+files, overrides and remaps (the same ``--ros-args`` as its own process, as node-local arguments).
 """
 
 from __future__ import annotations
@@ -38,6 +43,9 @@ class NodeSpec:
     # the same as the Node's prefix). Negative values need CAP_SYS_NICE; without it `nice` says so in the
     # node's log and the node runs at 0. Flight-critical nodes sit above background work on a busy computer.
     nice: int = 0
+    # The node class, 'module:Class' (its constructor takes rclpy Node keyword arguments): what the one-process
+    # graph (graph_container) builds. '' = the node only runs as its own executable.
+    plugin: str = ""
 
     def resolved_params_files(self) -> list[Path]:
         return [resolve_share_path(f) for f in self.params_files]
@@ -52,11 +60,15 @@ class NodeSpec:
     def resolved_ready_topics(self) -> tuple[str, ...]:
         return tuple(self.resolve(t) for t in self.ready_topics)
 
+    def ros_arguments(self, overrides_dir: str | Path) -> list[str]:
+        """The node's ``--ros-args`` block: name, namespace, params files, overrides (a file in overrides_dir)."""
+        return ros_args(self.name, self.resolved_params_files(), self.parameters, self.remaps, overrides_dir,
+                        namespace=self.namespace)
+
     def argv(self, overrides_dir: str | Path) -> list[str]:
         exe = resolve_executable(self.package, self.executable)
         prefix = ["nice", "-n", str(self.nice)] if self.nice else []
-        return [*prefix, str(exe), *ros_args(self.name, self.resolved_params_files(), self.parameters, self.remaps,
-                                    overrides_dir, namespace=self.namespace)]
+        return [*prefix, str(exe), *self.ros_arguments(overrides_dir)]
 
 
 @dataclass(frozen=True)
@@ -65,6 +77,7 @@ class GraphSpec:
     use_sim_time: bool
     settle_s: float = 0.0  # wall seconds after each node is up, so its subscriptions match before the next starts
     namespace: str = "/" + DEFAULT_NAMESPACE  # absolute; every node runs in it
+    one_process: bool = False  # the nodes with a plugin in one graph_container process (module docstring)
 
     def __post_init__(self):
         object.__setattr__(self, "namespace", normalize_namespace(self.namespace))
@@ -101,13 +114,47 @@ class GraphSpec:
         keeps its sim time to itself, /<ns>/clock, so two simulated vehicles do not share one /clock."""
         return replace(self, nodes=tuple(replace(n, remaps={**n.remaps, **remaps}) for n in self.nodes))
 
+    def with_one_process(self, one_process: bool = True) -> GraphSpec:
+        """The same graph with its plugin nodes in one process (True) or a process per node (False)."""
+        return replace(self, one_process=bool(one_process))
+
+    def with_executor(self, executor: str) -> GraphSpec:
+        """Every node spins ``executor`` (single | events): its ``executor`` parameter (btc_common.node_common)."""
+        return self.with_parameters({n.name: {"executor": executor} for n in self.nodes})
+
+    def contained(self) -> tuple[NodeSpec, ...]:
+        """The nodes that run in the one graph_container process (none unless one_process)."""
+        return tuple(n for n in self.nodes if n.plugin) if self.one_process else ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """The graph as a graph YAML document (load_graph of it gives this graph back)."""
+        nodes = []
+        for n in self.nodes:
+            d: dict[str, Any] = {"name": n.name, "package": n.package, "executable": n.executable}
+            for key, value, empty in (("plugin", n.plugin, ""), ("nice", n.nice, 0),
+                                      ("params_files", list(n.params_files), []),
+                                      ("parameters", dict(n.parameters), {}), ("remaps", dict(n.remaps), {}),
+                                      ("ready_topics", list(n.ready_topics), []), ("required", n.required, True)):
+                if value != empty:
+                    d[key] = value
+            nodes.append(d)
+        return {"namespace": self.namespace, "use_sim_time": self.use_sim_time, "settle_s": self.settle_s,
+                "one_process": self.one_process, "nodes": nodes}
+
+    def write(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+        return path
+
     def with_node(self, node: NodeSpec, first: bool = False) -> GraphSpec:
         """The graph plus ``node`` (run in the graph's namespace), started first or last."""
         return replace(self, nodes=(node, *self.nodes) if first else (*self.nodes, node))
 
 
 _NODE_KEYS = {"name", "package", "executable", "params_files", "parameters", "remaps", "ready_topics", "required",
-              "nice"}
+              "nice", "plugin"}
+_GRAPH_KEYS = {"nodes", "use_sim_time", "settle_s", "namespace", "one_process"}
 
 
 def resolve_share_path(spec: str) -> Path:
@@ -126,9 +173,12 @@ def resolve_share_path(spec: str) -> Path:
 
 def load_graph(path: str | Path) -> GraphSpec:
     doc = yaml.safe_load(Path(path).read_text())
-    if not isinstance(doc, dict) or set(doc) - {"nodes", "use_sim_time", "settle_s", "namespace"} or "nodes" not in doc:
+    if not isinstance(doc, dict) or set(doc) - _GRAPH_KEYS or "nodes" not in doc:
         raise ParameterError(str(path), "graph file needs 'nodes' (and optionally 'use_sim_time', 'settle_s', "
-                                        "'namespace') only")
+                                        "'namespace', 'one_process') only")
+    one_process = doc.get("one_process", False)
+    if not isinstance(one_process, bool):
+        raise ParameterError("one_process", f"must be true or false, got {one_process!r}")
     use_sim_time = bool(doc.get("use_sim_time", False))
     namespace = doc.get("namespace", DEFAULT_NAMESPACE)
     if not isinstance(namespace, str) or not _valid_namespace(namespace):
@@ -149,6 +199,9 @@ def load_graph(path: str | Path) -> GraphSpec:
         nice = raw.get("nice", 0)
         if isinstance(nice, bool) or not isinstance(nice, int) or not -20 <= nice <= 19:
             raise ParameterError(f"{where}.nice", f"must be an integer in [-20, 19], got {nice!r}")
+        plugin = raw.get("plugin", "")
+        if not isinstance(plugin, str) or (plugin and not _valid_plugin(plugin)):
+            raise ParameterError(f"{where}.plugin", f"must be 'module:Class', got {plugin!r}")
         params = dict(raw.get("parameters") or {})
         if use_sim_time and raw["name"] != "sim_node":
             params.setdefault("use_sim_time", True)
@@ -156,14 +209,20 @@ def load_graph(path: str | Path) -> GraphSpec:
             name=raw["name"], package=raw["package"], executable=raw["executable"],
             params_files=tuple(raw.get("params_files") or ()), parameters=params,
             remaps=dict(raw.get("remaps") or {}), ready_topics=tuple(raw.get("ready_topics") or ()),
-            required=bool(raw.get("required", True)), nice=nice))
+            required=bool(raw.get("required", True)), nice=nice, plugin=plugin))
     names = [n.name for n in nodes]
     if len(set(names)) != len(names):
         raise ParameterError(str(path), f"duplicate node names in {names}")
     settle_s = float(doc.get("settle_s", 0.0))
     if not 0.0 <= settle_s <= 10.0:
         raise ParameterError("settle_s", "must be in [0, 10] s")
-    return GraphSpec(nodes=tuple(nodes), use_sim_time=use_sim_time, settle_s=settle_s, namespace=namespace)
+    return GraphSpec(nodes=tuple(nodes), use_sim_time=use_sim_time, settle_s=settle_s, namespace=namespace,
+                     one_process=one_process)
+
+
+def _valid_plugin(plugin: str) -> bool:
+    module, sep, cls = plugin.partition(":")
+    return bool(sep) and all(p.isidentifier() for p in module.split(".")) and cls.isidentifier()
 
 
 def _valid_namespace(namespace: str) -> bool:

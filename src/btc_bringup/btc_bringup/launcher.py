@@ -7,6 +7,10 @@ graph with the node as publisher), forwards SIGINT/SIGTERM, reports a node that 
 whole graph down cleanly (no orphans: each node runs in its own process group). On a real Jazzy
 install, launch/btc_graph.launch.py builds the same graph from the same YAML. Every node runs in the
 graph's namespace (default btc; `--namespace uav2` starts a second vehicle beside the first).
+With `one_process: true` in the graph YAML (or `--one-process`) the nodes that name a plugin run in one
+process, btc_bringup's graph_container (btc_bringup.container), started where the first of them stands in
+the graph; the launcher waits for each of them as for a process of its own. `--executor single|events`
+sets the rclpy executor of every node (its `executor` parameter).
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ from rclpy.node import Node
 from btc_common.params_io import ParameterError
 
 from .graph import GraphSpec, NodeSpec, default_graph_path, load_graph
-from .processes import LaunchError, NodeProcess
+from .processes import LaunchError, NodeProcess, resolve_executable
+
+CONTAINER = "graph_container"  # btc_bringup's executable running the one-process graph
 
 
 class Launcher:
@@ -61,10 +67,35 @@ class Launcher:
             rclpy.init()
             self._own_rclpy = True
         self._probe = rclpy.create_node("btc_launcher_probe", namespace=self.graph.namespace)
+        contained = [n for n in self.graph.contained() if only is None or n.name in only]
         for spec in self.graph.nodes:
             if only is not None and spec.name not in only:
                 continue
+            if spec in contained:
+                if spec is contained[0]:
+                    self.start_container(contained)
+                continue
             self.start_node(spec)
+
+    def container_argv(self, specs: Sequence[NodeSpec]) -> list[str]:
+        """graph_container over this graph (written to the log dir) for ``specs``, at their highest priority."""
+        path = self.graph.write(self.log_dir / f"{CONTAINER}.graph.yaml")
+        nice = min(s.nice for s in specs)
+        prefix = ["nice", "-n", str(nice)] if nice else []
+        return [*prefix, str(resolve_executable("btc_bringup", CONTAINER)), str(path),
+                "--nodes", ",".join(s.name for s in specs)]
+
+    def start_container(self, specs: Sequence[NodeSpec]) -> NodeProcess:
+        """One process for ``specs``: each of their names maps to it in procs (stopping one stops them all)."""
+        argv = self.container_argv(specs)
+        proc = NodeProcess(CONTAINER, argv, self.log_dir / f"{CONTAINER}.log").start()
+        for spec in specs:
+            self.procs[spec.name] = proc
+        self.log(f"started {', '.join(s.name for s in specs)} in one process (pid {proc.pid}): {' '.join(argv)}")
+        for spec in specs:
+            self.wait_ready(spec, proc)
+        time.sleep(self.graph.settle_s)
+        return proc
 
     def start_node(self, spec: NodeSpec) -> NodeProcess:
         argv = spec.argv(self.log_dir)
@@ -119,8 +150,12 @@ class Launcher:
 
     def stop(self) -> dict[str, int | None]:
         codes = {}
+        stopped: dict[int, int | None] = {}  # id(process) -> exit code: a container is stopped once
         for name in reversed(list(self.procs)):
-            codes[name] = self.stop_node(name)
+            proc = self.procs[name]
+            if id(proc) not in stopped:
+                stopped[id(proc)] = self.stop_node(name)
+            codes[name] = stopped[id(proc)]
         if self._probe is not None:
             self._probe.destroy_node()
             self._probe = None
@@ -174,6 +209,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
                     help="remap rule for every node (repeatable); a second simulated vehicle keeps its own sim "
                          "time with --namespace uav2 --remap /clock:=clock")
+    ap.add_argument("--one-process", dest="one_process", action="store_true", default=None,
+                    help="run the nodes with a plugin in one process (graph_container); default: the graph's "
+                         "one_process")
+    ap.add_argument("--separate-processes", dest="one_process", action="store_false",
+                    help="one process per node, whatever the graph's one_process says")
+    ap.add_argument("--executor", choices=("single", "events"),
+                    help="rclpy executor of every node (its executor parameter; default: the package YAMLs')")
     ap.add_argument("--log-dir", default="log/graph", help="per-node log files (default: %(default)s)")
     ap.add_argument("--ready-timeout", type=float, default=30.0, help="seconds to wait for each node")
     args = ap.parse_args(argv)
@@ -183,6 +225,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.namespace is not None:
             graph = graph.with_namespace(args.namespace)
         graph = graph.with_remaps(parse_remaps(args.remap))
+        if args.one_process is not None:
+            graph = graph.with_one_process(args.one_process)
+        if args.executor:
+            graph = graph.with_executor(args.executor)
     except (ParameterError, OSError) as exc:
         print(f"launch_graph: {exc}", file=sys.stderr)
         return 2

@@ -3,6 +3,7 @@
     ros2 launch btc_bringup btc_graph.launch.py            # default graph (simulated plant)
     ros2 launch btc_bringup btc_graph.launch.py graph:=/path/to/my_graph.yaml
     ros2 launch btc_bringup btc_graph.launch.py namespace:=uav2   # a second vehicle beside the first
+    ros2 launch btc_bringup btc_graph.launch.py one_process:=true # the plugin nodes in one graph_container
 
 The graph YAML is the single description; this file only translates it into launch_ros Node actions
 (params files, overrides, remaps, the graph's namespace). ros2 launch is not installable in this
@@ -32,8 +33,18 @@ def _nodes(context):
     use_sim_time = bool(doc.get("use_sim_time", False))
     namespace = LaunchConfiguration("namespace").perform(context) or str(doc.get("namespace", "btc"))
     namespace = "/" + namespace.strip("/")
+    one_process = {"": bool(doc.get("one_process", False)), "true": True, "false": False}[
+        LaunchConfiguration("one_process").perform(context).lower()]
     actions = []
+    contained = [n["name"] for n in doc["nodes"] if one_process and n.get("plugin")]
+    if contained:  # graph_container reads the same graph YAML and gives each node its own ros arguments
+        nice = min(int(n.get("nice", 0)) for n in doc["nodes"] if n["name"] in contained)
+        actions.append(Node(package="btc_bringup", executable="graph_container",
+                            arguments=[path, "--namespace", namespace, "--nodes", ",".join(contained)],
+                            prefix=f"nice -n {nice}" if nice else None, output="screen", emulate_tty=True))
     for n in doc["nodes"]:
+        if n["name"] in contained:
+            continue
         params = [_share_path(f) for f in n.get("params_files", [])]
         overrides = dict(n.get("parameters") or {})
         if use_sim_time and n["name"] != "sim_node":
@@ -53,5 +64,8 @@ def generate_launch_description():
         DeclareLaunchArgument("graph", default_value=default_graph, description="graph YAML"),
         DeclareLaunchArgument("namespace", default_value="",
                               description="namespace of every node (default: the graph YAML's, btc)"),
+        DeclareLaunchArgument("one_process", default_value="",
+                              description="true: the nodes with a plugin in one graph_container process "
+                                          "(default: the graph YAML's one_process)"),
         OpaqueFunction(function=_nodes),
     ])

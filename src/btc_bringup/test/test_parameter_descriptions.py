@@ -19,6 +19,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
 
 from btc_bringup.params import RecorderParams, ReplayParams
+from btc_common.node_common import ShellParams
 from btc_common.param_spec import ParamSpec, parameter_specs
 from btc_common.vehicle import VehicleParams
 from btc_controller.geometric_se3 import Se3Params
@@ -30,10 +31,11 @@ from btc_hardware.params import MavlinkBridgeParams, MocapNodeParams
 from btc_hardware.px4_params import Px4BridgeParams
 
 BUILTIN = {"use_sim_time", "start_type_description_service"}
-ALL_PARAMETER_CLASSES = [VehicleParams, ControllerParams, ControllerNodeParams, Se3Params, SimNodeParams,
+ALL_PARAMETER_CLASSES = [ShellParams, VehicleParams, ControllerParams, ControllerNodeParams, Se3Params, SimNodeParams,
                          RiskNodeParams, TrainParams, MocapNodeParams, MavlinkBridgeParams, Px4BridgeParams,
                          RecorderParams, ReplayParams, GeneratorParams, EvaluateParams, SweepParams]
 BAG = str(Path(__file__).with_name("data") / "exp2_graph")
+SHELL = "/**/"  # blocks key of the shell parameters (node_common.ShellParams: executor), declared without a prefix
 
 
 def _element(tp):
@@ -74,10 +76,11 @@ def _nodes(tmp_path):
     return {
         # physics_rate_hz given as an integer: declared as the double the dataclass holds.
         "sim_node": ("btc_dynamics_sim", {"lockstep": True, "physics_rate_hz": 1000},
-                     {"": SimNodeParams, "vehicle": VehicleParams}),
+                     {"": SimNodeParams, "vehicle": VehicleParams, SHELL: ShellParams}),
         "controller_node": ("btc_controller", {},
-                            {"": ControllerParams, "node": ControllerNodeParams, "vehicle": VehicleParams}),
-        "risk_node": ("btc_frontend", {}, {"": RiskNodeParams}),
+                            {"": ControllerParams, "node": ControllerNodeParams, "vehicle": VehicleParams,
+                             SHELL: ShellParams}),
+        "risk_node": ("btc_frontend", {}, {"": RiskNodeParams, SHELL: ShellParams}),
         "mocap_node": ("btc_hardware", {}, {"": MocapNodeParams}),
         "mavlink_bridge": ("btc_hardware", {"connection_url": f"udpin:127.0.0.1:{_free_udp_port()}"},
                            {"": MavlinkBridgeParams, "vehicle": VehicleParams}),
@@ -90,7 +93,7 @@ def _nodes(tmp_path):
 def _expected(blocks) -> dict[str, tuple]:
     out = {}
     for block, cls in blocks.items():
-        out.update(parameter_specs(cls, f"{block}." if block else ""))
+        out.update(parameter_specs(cls, f"{block}." if block and block != SHELL else ""))
     return out
 
 

@@ -14,6 +14,13 @@ file, malformed YAML, a list of mixed types), which :func:`run_node` checks firs
 The airframe: a node that loads the vehicle (``with_vehicle``) declares ``vehicle.*`` from vehicle.yaml;
 any other node given ``vehicle.*`` overrides (one airframe file passed to every node of a graph) validates
 them through VehicleParams too, so a negative mass is an error naming ``vehicle.mass_kg`` for every node.
+
+The executor: a node whose package YAML has the shell parameter ``executor`` (``single`` | ``events``:
+sim_node, risk_node, controller_node) is spun by :func:`run_node` with that executor, e.g.
+``ros2 run btc_controller controller_node --ros-args -p executor:=single``; ``events`` is
+``rclpy.experimental.EventsExecutor`` driven by a ``spin_once`` loop (:func:`spin`). A node without the key
+spins the SingleThreadedExecutor. Code that needs "run this after the work already pending" uses
+:class:`DeferredCall` (a guard condition, or a task for the EventsExecutor, which has no guard conditions).
 """
 
 from __future__ import annotations
@@ -28,13 +35,23 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .executors import (  # noqa: F401 - re-exported (defined in executors)
+    EVENTS_SPIN_PERIOD_S,
+    EXECUTOR_PARAMETER,
+    EXECUTORS,
+    FALLBACK_EXECUTOR,
+    DeferredCall,
+    make_executor,
+    node_executor_kind,
+    spin,
+)
 from .odometry import s_to_stamp, stamp_to_s  # noqa: F401 - re-exported (defined in odometry)
-from .param_spec import parameter_specs
+from .param_spec import param, parameter_specs, params_dataclass
 from .parameter_descriptors import describe
 from .params_file_check import check_ros_parameter_override, check_ros_params_file
 from .params_io import (
@@ -52,6 +69,19 @@ from .vehicle import VehicleParams, vehicle_config_path, vehicle_from_section
 # Parameters every rclpy node has or that ROS tooling adds; never "unknown".
 _BUILTIN_PARAMETERS = {"use_sim_time", "start_type_description_service"}
 EXIT_BAD_PARAMETERS = 2
+# The package YAML's section of a node's shell parameters (ShellParams): "/**/<node>", which rcl applies to the
+# node in any namespace and the core's loaders (node_section: "/**", "<node>", "/<node>") never read.
+SHELL_SECTION_PREFIX = "/**/"
+
+
+@params_dataclass
+class ShellParams:
+    """Parameters of the ROS shell that node_common itself reads (declared by load_node_parameters when the
+    package YAML has them, beside the node's own schema)."""
+
+    executor: str = param("rclpy executor run_node spins: single (SingleThreadedExecutor) or events "
+                          "(rclpy.experimental.EventsExecutor, a spin_once loop); read at start-up",
+                          choices=EXECUTORS)
 
 
 def _plain(value: Any) -> Any:
@@ -72,19 +102,33 @@ def load_node_parameters(node: Node, package: str, node_key: str | None = None, 
     defaults + overrides) are validated first, then every parameter is declared with the validated value
     and a ParameterDescriptor from the field metadata (btc_common.parameter_descriptors: description
     with unit, constraints, range, read-only). Without a schema the keys are declared as given (no
-    validation, no description; every BTC node passes one). Overrides that name no YAML key and invalid
-    values raise :class:`ParameterError` naming the dotted key.
+    validation, no description; every BTC node passes one). The YAML's ``/**/<node_key>`` section holds
+    the node's shell parameters (:class:`ShellParams`: ``executor``), declared beside the node's own and
+    left out of the returned values. Overrides that name no YAML key and invalid values raise
+    :class:`ParameterError` naming the dotted key.
     """
     node_key = node_key or node.get_name()
-    section = node_section(read_params_file(package_config_path(package)), node_key)
+    sections = read_params_file(package_config_path(package))
+    section = node_section(sections, node_key)
+    shell_section = f"{SHELL_SECTION_PREFIX}{node_key}"
+    shell_defaults = flatten(sections.get(shell_section, {}))
     if not with_vehicle and any(name.split(".", 1)[0] == "vehicle" for name in node._parameters):
         with_vehicle = True  # given an airframe it does not use: still a valid one (VehicleParams), declared
     if with_vehicle:
         section = {**node_section(read_params_file(vehicle_config_path()), node_key), **section}
     defaults = flatten(section)
     for name in sorted(node._parameters):  # declared from overrides (params file / -p)
-        if name not in defaults and name not in _BUILTIN_PARAMETERS:
+        if name not in defaults and name not in shell_defaults and name not in _BUILTIN_PARAMETERS:
             raise ParameterError(name, f"unknown parameter for {node_key} (not a key of config/{package}.yaml)")
+    if shell_defaults:  # the shell's own keys (executor): validated by ShellParams, declared, not the node's
+        shell = {name: _plain(node.get_parameter(name).value) if node.has_parameter(name) else value
+                 for name, value in shell_defaults.items()}
+        dataclass_from_dict(ShellParams, {**dataclass_to_dict(_SHELL_DEFAULTS), **shell})
+        for name, value in shell.items():
+            if node.has_parameter(name):
+                node.undeclare_parameter(name)
+            tp, spec = _SHELL_SPECS[name]
+            node.declare_parameter(name, value, describe(name, tp, spec), ignore_override=True)
     if schema is None and not with_vehicle:
         for name, value in defaults.items():
             if not node.has_parameter(name):
@@ -99,6 +143,10 @@ def load_node_parameters(node: Node, package: str, node_key: str | None = None, 
         tp, spec = specs[name]
         node.declare_parameter(name, value, describe(name, tp, spec), ignore_override=True)
     return unflatten(values)
+
+
+_SHELL_SPECS = parameter_specs(ShellParams)
+_SHELL_DEFAULTS = ShellParams(executor=FALLBACK_EXECUTOR)
 
 
 def _schema_blocks(schema: type | Mapping[str, type] | None, with_vehicle: bool) -> dict[str, type]:
@@ -256,13 +304,23 @@ def _context_shut_down_within(deadline_s: float, context=None) -> bool:
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Standard main(): init, build the node, spin a SingleThreadedExecutor, shut down cleanly.
+    """Standard main(): init, build the node, spin the executor it asks for, shut down cleanly.
 
-    Bad parameters exit with status 2 and one line on stderr naming the key or the file: the command
-    line's params files and ``-p`` rules are checked before rcl parses them (:func:`check_ros_command_line`),
-    anything else rcl refuses while initialising is reported in one line too, and a
-    :class:`ParameterError` while building the node (the package YAML, the overrides, a missing bag...).
+    The executor is the node's ``executor`` parameter (package YAML, ``-p executor:=events``;
+    :func:`node_executor_kind`). Bad parameters exit with status 2 and one line on stderr naming the key or
+    the file: the command line's params files and ``-p`` rules are checked before rcl parses them
+    (:func:`check_ros_command_line`), anything else rcl refuses while initialising is reported in one line
+    too, and a :class:`ParameterError` while building the node (the package YAML, the overrides, a missing
+    bag...). SIGINT / SIGTERM shut the node down with exit status 0, whichever the executor.
     """
+    return run_nodes([factory], args)
+
+
+def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None,
+              after_start: Callable[[list[Node]], None] | None = None) -> int:
+    """:func:`run_node` for several nodes in one process, one context and ONE executor (btc_bringup's
+    graph_container): they must ask for the same executor (else exit status 2 naming both). ``after_start``
+    gets the nodes once they are built, before spinning."""
     try:
         check_ros_command_line(list(sys.argv if args is None else args))
     except ParameterError as exc:
@@ -271,12 +329,21 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         _init_rclpy(args)
     except _rclpy.RCLError as exc:  # the command line rcl could not parse
         return _fatal(f"invalid ROS arguments: {_rcl_reason(exc)}")
-    node = None
+    nodes: list[Node] = []
+    executor = None
     try:
-        node = factory()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        for factory in factories:
+            nodes.append(factory())
+        kinds = {node.get_name(): node_executor_kind(node) for node in nodes}
+        if len(set(kinds.values())) > 1:
+            raise ParameterError(EXECUTOR_PARAMETER, "the nodes of one process share one executor, but they ask "
+                                 f"for {', '.join(f'{n}: {k}' for n, k in kinds.items())}")
+        executor = make_executor(next(iter(kinds.values())))
+        for node in nodes:
+            executor.add_node(node)
+        if after_start is not None:
+            after_start(nodes)
+        spin(executor)
     except ParameterError as exc:
         return _fatal(f"invalid parameters: {exc}")
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -290,7 +357,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         if not _context_shut_down_within(SHUTDOWN_RACE_S):
             raise
     finally:
-        if node is not None:
+        if executor is not None:
+            for node in nodes:
+                executor.remove_node(node)
+            executor.shutdown()
+        for node in reversed(nodes):
             node.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()

@@ -10,8 +10,10 @@ Inputs pass the one stamp policy (btc_common.stamp_policy, one StampGate per top
 ``node.future_tolerance_s`` ahead of the node clock, out of order or not finite is rejected with its
 reason (logged, throttled); odometry already older than ``supervisor.odom_timeout_s`` on arrival too.
 Odometry staleness is measured from the arrival of the last accepted sample on the node clock, and
-confirmed once more after the executor has taken what is already waiting in the subscriptions (a guard
-condition: rclpy runs guard callbacks after the subscriptions of the same wake-up): a controller starved
+confirmed once more after the executor has taken what is already waiting in the subscriptions
+(btc_common.node_common.DeferredCall: a guard condition under the SingleThreadedExecutor, whose guard callbacks
+run after the subscriptions of the same wake-up; a task queued behind the delivered events under the
+EventsExecutor, which has no guard conditions): a controller starved
 by a loaded CPU may wake up to a /clock message before the odometry queued behind it, and that odometry
 gets its chance first. The confirmation costs no clock time, so lockstep runs stay deterministic.
 Two watchdogs: the node-clock one (every /clock message under use_sim_time, else a timer) and a second
@@ -50,6 +52,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from btc_common.node_common import (
+    DeferredCall,
     control_qos,
     load_node_parameters,
     run_node,
@@ -82,8 +85,9 @@ def risk_sample_from_msg(msg: RiskEstimate) -> tuple[RiskSample | None, str]:
 
 
 class ControllerNode(Node):
-    def __init__(self):
-        super().__init__("controller_node", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        """``node_options``: rclpy Node keyword arguments (cli_args, context...: btc_bringup's graph_container)."""
+        super().__init__("controller_node", automatically_declare_parameters_from_overrides=True, **node_options)
         values = load_node_parameters(self, PACKAGE, "controller_node", with_vehicle=True,
                                       schema={"": ControllerParams, "node": ControllerNodeParams})
         self.np: ControllerNodeParams = dataclass_from_dict(ControllerNodeParams, values["node"], prefix="node.")
@@ -119,7 +123,7 @@ class ControllerNode(Node):
             self.create_subscription(Clock, "/clock", lambda m: self.on_watchdog(stamp_to_ns(m.clock)), status_qos())
         else:
             self.create_timer(self.dt, self.on_watchdog)
-        self.stale_guard = self.create_guard_condition(self.on_stale_confirm)
+        self.stale_guard = DeferredCall(self, self.on_stale_confirm)  # works with either executor
         steady = RclClock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.dt, self.on_steady_watchdog, clock=steady)
         if self.np.sync_risk:

@@ -61,9 +61,10 @@ controller_node:
       nlsef_delta: 0.05
 
     mpc:
-      # casadi qpsol plugin: daqp, qpoases, osqp, proxqp, qrqp, piqp. daqp: casadi rebuilds its workspace
-      # per call, so a solve depends on this tick's data only and a snapshot branches a flight bit for
-      # bit; qpOASES' hot start keeps its active set inside the solver (branches differ by ~1e-14).
+      # casadi conic (QP) plugin, one solver per independent block (three per-axis QPs without the thrust
+      # cone): daqp, qpoases, osqp, proxqp, qrqp, piqp. daqp: casadi rebuilds its workspace per call, so
+      # a solve depends on this tick's data only and a snapshot branches a flight bit for bit; qpOASES'
+      # hot start keeps its active set inside the solver (branches differ by ~1e-14).
       solver: daqp
       dt_s: 0.05
       horizon_steps: 12
@@ -224,3 +225,13 @@ geometric_se3:
     tilt_max_rad: 0.6
     # W_d from b3d' (F_d' from the model acceleration of the commanded thrust); W_d' = 0.
     use_rate_feedforward: true
+
+# The ROS shell of controller_node (btc_common.node_common.run_node), not the core's parameters: a section of its
+# own, which ROS applies to controller_node in any namespace (/**/controller_node) and the core's loaders do not read.
+/**/controller_node:
+  ros__parameters:
+    # rclpy executor the node's process spins: events = rclpy.experimental.EventsExecutor (a spin_once loop),
+    # single = SingleThreadedExecutor. events: the lockstep graph runs faster, real-time latency as low
+    # (bench/bench_graph.py, README "Executors"). ros2 run ... --ros-args -p executor:=single;
+    # launch_graph --executor single (every node of the graph).
+    executor: events

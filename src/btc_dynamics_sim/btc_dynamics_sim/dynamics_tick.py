@@ -22,15 +22,27 @@ looking at the substeps (plant_events.EpisodeEvents.tick_is_quiet): whether ever
 (z > 0, NaN is not) and the lowest z, exactly what a Python loop over the substeps would find (a comparison
 and fmin do not round), and the largest hypot(qx, qy), the sine of half the tilt (libm's hypot, within an ulp
 of Python's: the plant only compares it against bounds with a wide margin).
+
+Backends: the Function runs either in casadi's SX virtual machine or, by default, as native code compiled
+from casadi's generated C once per machine and cached (tick_codegen: ~5x faster per call, bit for bit the
+same results up to a NaN's sign, checked when a library is loaded). ``BTC_PLANT_CODEGEN=0`` forces the SX VM; ``1`` (the
+default) the compiled code, falling back to the SX VM with one warning line when no C compiler is found or
+compiling or loading fails. ``BTC_PLANT_CC`` names the compiler (default gcc), ``BTC_PLANT_CACHE_DIR`` the
+cache directory (default ``$XDG_CACHE_HOME/btc/plant_tick`` or ``~/.cache/btc/plant_tick``); see
+tick_codegen. :attr:`TickIntegrator.backend` tells which one an integrator uses.
 """
 
 from __future__ import annotations
 
+import logging
 from functools import lru_cache
 
 import numpy as np
 
 from .dynamics import STATE_SIZE, ScalarModel
+
+LOG = logging.getLogger(__name__)
+BACKENDS = ("compiled", "sx_vm")  # native code from casadi's generated C, casadi's SX virtual machine
 
 # The constant vector's layout (inputs of the SX function, values from a ScalarModel).
 _CONSTANTS = ("inv_tau", "jr", "s1", "s2", "s3", "s4", "kfp", "kfn", "kmp", "kmn", "rx0", "rx1", "rx2", "rx3",
@@ -133,6 +145,21 @@ def _tick_function(n_substeps: int):
                        [ca.horzcat(*[ca.vertcat(*x) for x in states]), ca.vertcat(*_summary_sx(ca, states))])
 
 
+@lru_cache(maxsize=8)
+def _compiled_tick_function(n_substeps: int):
+    """_tick_function(n) as a loaded native library (tick_codegen), or None (after one warning) if it cannot
+    be had; one try per n, per process."""
+    from . import tick_codegen
+
+    fn = _tick_function(n_substeps)
+    try:
+        compiled, _ = tick_codegen.compiled_function(fn)
+    except Exception as exc:  # noqa: BLE001 -- whatever goes wrong, the plant runs on in the SX VM
+        LOG.warning("plant tick %s: no compiled code (%s); evaluating in casadi's SX VM", fn.name(), exc)
+        return None
+    return compiled
+
+
 def casadi_available() -> bool:
     try:
         import casadi  # noqa: F401
@@ -145,15 +172,25 @@ class TickIntegrator:
     """n RK4 substeps of ``model`` (no forces) per call: ``run(x, cmd)`` -> (n, 17) array of the substeps' states.
 
     The returned array is a buffer reused by the next call (copy what you keep); so is ``summary``, the
-    call's (3,) :data:`SUMMARY`.
+    call's (3,) :data:`SUMMARY`. ``backend`` ("compiled" or "sx_vm", see :data:`BACKENDS`): None follows
+    ``BTC_PLANT_CODEGEN``; "compiled" still falls back to the SX VM when no compiled code can be had, and
+    :attr:`backend` then says "sx_vm".
     """
 
-    def __init__(self, model: ScalarModel, h: float, n_substeps: int):
+    def __init__(self, model: ScalarModel, h: float, n_substeps: int, backend: str | None = None):
         if model.band > 0.0:
             raise ValueError("TickIntegrator has no spin-through band (use ScalarModel)")
         if not 1 <= n_substeps <= MAX_SUBSTEPS:
             raise ValueError(f"n_substeps must be in 1..{MAX_SUBSTEPS}, got {n_substeps}")
-        fn = _tick_function(n_substeps)
+        if backend is None:
+            from .tick_codegen import codegen_requested
+
+            backend = "compiled" if codegen_requested() else "sx_vm"
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        fn = _compiled_tick_function(n_substeps) if backend == "compiled" else None
+        self.backend = "compiled" if fn is not None else "sx_vm"
+        fn = fn if fn is not None else _tick_function(n_substeps)
         self.n = n_substeps
         self._fn = fn  # the buffer evaluates it: keep it alive
         self._x0, self._cmd = np.zeros(STATE_SIZE), np.zeros(4)

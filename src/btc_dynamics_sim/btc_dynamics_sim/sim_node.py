@@ -62,13 +62,16 @@ STATUS_PERIOD_S = 1.0  # sim seconds between sim_status messages while the outco
 
 
 def validate_rotor_command(speeds: np.ndarray, omega_max: float) -> str | None:
-    """Reason the command must be rejected, or None when it is valid."""
+    """Reason the command must be rejected, or None when it is valid (every lockstep tick: plain floats, not
+    numpy reductions of 4 values, which cost more than the check)."""
     if speeds.shape != (4,):
         return f"expected 4 rotor speeds, got {speeds.shape}"
-    if not np.all(np.isfinite(speeds)):
-        return f"non-finite rotor speed {speeds.tolist()}"
-    if np.any(np.abs(speeds) > omega_max * (1 + 1e-9)):
-        return f"rotor speed {np.max(np.abs(speeds)):.1f} rad/s beyond omega_max {omega_max:.1f}"
+    values = speeds.tolist()
+    if not all(math.isfinite(v) for v in values):
+        return f"non-finite rotor speed {values}"
+    peak = max(abs(v) for v in values)
+    if peak > omega_max * (1 + 1e-9):
+        return f"rotor speed {peak:.1f} rad/s beyond omega_max {omega_max:.1f}"
     return None
 
 
@@ -85,8 +88,9 @@ def validate_impulse(force_world_n: np.ndarray, point_body_m: np.ndarray, durati
 
 
 class SimNode(Node):
-    def __init__(self):
-        super().__init__("sim_node", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        """``node_options``: rclpy Node keyword arguments (cli_args, context...: btc_bringup's graph_container)."""
+        super().__init__("sim_node", automatically_declare_parameters_from_overrides=True, **node_options)
         values = load_node_parameters(self, PACKAGE, "sim_node", with_vehicle=True, schema=SimNodeParams)
         self.vehicle: VehicleParams = vehicle_parameters(values)
         self.p: SimNodeParams = typed_parameters(values, SimNodeParams)

@@ -28,3 +28,13 @@ sim_node:
       # direct: roll/pitch/yaw damping K4, K5, K6 (vehicle.drag_angular_nm_s_rad) as torques per rate;
       # paper_eq2: the paper's eq. 2 as printed, l K4, l K5, K6.
       angular_drag_form: direct
+
+# The ROS shell of sim_node (btc_common.node_common.run_node), not the core's parameters: a section of its
+# own, which ROS applies to sim_node in any namespace (/**/sim_node) and the core's loaders do not read.
+/**/sim_node:
+  ros__parameters:
+    # rclpy executor the node's process spins: events = rclpy.experimental.EventsExecutor (a spin_once loop),
+    # single = SingleThreadedExecutor. events: the lockstep graph runs faster, real-time latency as low
+    # (bench/bench_graph.py, README "Executors"). ros2 run ... --ros-args -p executor:=single;
+    # launch_graph --executor single (every node of the graph).
+    executor: events

@@ -59,8 +59,9 @@ def shipped_model_path() -> Path:
 
 
 class RiskNode(Node):
-    def __init__(self):
-        super().__init__("risk_node", automatically_declare_parameters_from_overrides=True)
+    def __init__(self, **node_options):
+        """``node_options``: rclpy Node keyword arguments (cli_args, context...: btc_bringup's graph_container)."""
+        super().__init__("risk_node", automatically_declare_parameters_from_overrides=True, **node_options)
         values = load_node_parameters(self, PACKAGE, "risk_node", schema=RiskNodeParams)
         self.p: RiskNodeParams = typed_parameters(values, RiskNodeParams, exclude=())
         path = Path(self.p.model_path) if self.p.model_path else shipped_model_path()

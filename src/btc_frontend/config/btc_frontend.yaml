@@ -64,3 +64,13 @@ train:
     class_weight_power: 0.0
     max_positives_per_epoch: 8000
     val_negative_stride: 8
+
+# The ROS shell of risk_node (btc_common.node_common.run_node), not the core's parameters: a section of its
+# own, which ROS applies to risk_node in any namespace (/**/risk_node) and the core's loaders do not read.
+/**/risk_node:
+  ros__parameters:
+    # rclpy executor the node's process spins: events = rclpy.experimental.EventsExecutor (a spin_once loop),
+    # single = SingleThreadedExecutor. events: the lockstep graph runs faster, real-time latency as low
+    # (bench/bench_graph.py, README "Executors"). ros2 run ... --ros-args -p executor:=single;
+    # launch_graph --executor single (every node of the graph).
+    executor: events
