@@ -80,16 +80,19 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
         if "core" in d:
             out.append(("graph bench: closed-loop core RTF (plant + BTC + frontend), same run",
                         f"{d['core']['real_time_factor']:.2f} x", f"load {d['core']['load']:.2f}"))
-        for ex, label in (("single", "SingleThreadedExecutor"), ("events", "EventsExecutor")):
+        for ex, label in (("single", "SingleThreadedExecutor"), ("events", "EventsExecutor"),
+                          ("one_process_single", "Single, one process"), ("one_process_events", "Events, one process")):
             if ex not in d:
                 continue
-            ls, rt = d[ex]["lockstep"], d[ex]["realtime"]
+            ls, rt = d[ex]["lockstep"], d[ex].get("realtime")
             out.append((f"node graph lockstep RTF, {label}",
                         f"{ls['real_time_factor']:.2f} x" if "real_time_factor" in ls else ls.get("error", "-"),
                         f"load {ls['load']:.2f}" if "load" in ls else ""))
             if "graph_over_core" in ls:
                 out.append((f"  RATIO graph / core ({label}; target >= 0.5)", f"{ls['graph_over_core']:.2f}",
                             f"core {ls['core_rtf']:.1f} x"))
+            if rt is None:  # bench_graph measures the real-time latency of one one-process configuration
+                continue
             if "p50_ms" not in rt:
                 out.append((f"real-time latency odom -> motor_cmd, {label}", rt.get("error", "-"), ""))
                 continue

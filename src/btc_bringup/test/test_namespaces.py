@@ -92,26 +92,39 @@ def test_two_vehicles_hover_independently_under_their_namespaces(ros, tmp_path):
                     return st.header.stamp.sec + 1e-9 * st.header.stamp.nanosec
             return None
 
-        def settled(ns: str) -> bool:
+        def hold_window(ns: str) -> list | None:
+            """The estimates of the last HOLD_WINDOW_S the probe saw, once that window ends SETTLE_S or more after
+            the setpoint took effect and its samples span it (None before). Judged on what the probe saw: the
+            odometry writer keeps the last sample only, so a starved probe loses some; a later window of the
+            same hover serves as well as the first."""
             t_sp = setpoint_since(ns)
-            return t_sp is not None and odometry_to_estimate(odoms[ns][-1]).stamp_s >= t_sp + SETTLE_S
+            if t_sp is None:
+                return None
+            est = [odometry_to_estimate(o) for o in odoms[ns][-2 * int(HOLD_WINDOW_S * 100):]]
+            t_end = est[-1].stamp_s
+            hold = [e for e in est if t_end - HOLD_WINDOW_S <= e.stamp_s]
+            spans = len(hold) >= 5 and hold[-1].stamp_s - hold[0].stamp_s >= 0.5 * HOLD_WINDOW_S
+            return hold if t_end >= t_sp + SETTLE_S and spans else None
 
         def graphs_alive_and(predicate):
             for launcher in launchers:
                 launcher.check_alive()  # a node that died fails the test with its log, not a time-out
             return predicate()
 
+        holds = {}
+
+        def held(ns: str) -> bool:
+            hold = hold_window(ns)
+            if hold is not None:
+                holds[ns] = hold
+            return hold is not None
+
         for ns in VEHICLES:
-            ros.spin_until(lambda ns=ns: graphs_alive_and(lambda: settled(ns)), 240.0,
-                           f"{ns} to fly {SETTLE_S:.0f} s of sim time at its setpoint")
+            ros.spin_until(lambda ns=ns: graphs_alive_and(lambda: held(ns)), 240.0,
+                           f"{ns} to fly {SETTLE_S:.0f} s of sim time at its setpoint, seen across a window")
 
         for ns, v in VEHICLES.items():
-            t_sp = setpoint_since(ns)
-            est = [odometry_to_estimate(o) for o in odoms[ns]]
-            hold = [e for e in est if t_sp + SETTLE_S - HOLD_WINDOW_S <= e.stamp_s <= t_sp + SETTLE_S]
-            # Judged on what the probe saw (keep-last 1: a loaded machine drops some): samples across the window.
-            assert len(hold) >= 5 and hold[-1].stamp_s - hold[0].stamp_s >= 0.5 * HOLD_WINDOW_S, \
-                (ns, len(hold), [e.stamp_s for e in hold[:1] + hold[-1:]])
+            hold = holds[ns]
             err = max(math.dist(e.p_world_m, v["setpoint"]) for e in hold)
             assert err < TOLERANCE_M, f"{ns}: {err:.3f} m from its setpoint {v['setpoint']}"
             speed = max(float(np.linalg.norm(e.v_world_m_s)) for e in hold)
@@ -125,8 +138,7 @@ def test_two_vehicles_hover_independently_under_their_namespaces(ros, tmp_path):
             descent = max(0.0, v["start"][2] - v["setpoint"][2])
             assert abs(last.max_altitude_loss_m - descent) < TOLERANCE_M, (ns, last.max_altitude_loss_m, descent)
             assert last.peak_tilt_rad < math.radians(30), (ns, math.degrees(last.peak_tilt_rad))
-            late = [s for s in states[ns]
-                    if s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec >= t_sp + SETTLE_S - HOLD_WINDOW_S]
+            late = [s for s in states[ns] if s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec >= hold[0].stamp_s]
             assert late and all(s.mode == ControllerState.NOMINAL for s in late), \
                 f"{ns}: modes {sorted({s.mode for s in late})} (its risk node must be heard: NOMINAL, not DEGRADED)"
 
