@@ -13,6 +13,7 @@ LD_LIBRARY_PATH=" + os.environ["LD_LIBRARY_PATH"] + " _ROS_WHEELS_BOOTSTRAP_COMP
 
 Workloads: ``core`` (btc_dynamics_sim.closed_loop.fly, plant + BTC + learned frontend, the Exp 2 flight),
 ``sweep`` (btc_evaluation.sweep.chunk.run_chunk on one chunk of episodes, the worker's unit of work),
+``hover`` (bench_rotorpy's 10 s MPC + ADRC hover, the core the RotorPy ratio is about),
 ``tick`` (the controller node's on_odom -> motor_cmd path in the lockstep graph is profiled on the live
 node: py-spy record --pid; see bench/README or the issue note). ``summarize`` prints the top own-time
 (leaf) functions and the top inclusive functions of the samples. py-spy is a bench-only dependency
@@ -58,6 +59,26 @@ def core(repeats: int) -> None:
         dt = time.perf_counter() - t0
         print(f"core: {log.final_state.t_s:.2f} sim s in {dt:.2f} s = {log.final_state.t_s / dt:.1f}x real time, "
               f"load {os.getloadavg()[0]:.2f}")
+
+
+def hover(repeats: int, controller: str = "mpc_adrc_uni") -> None:
+    """bench_rotorpy's workload: 10 s of hover, the closed-loop core of ``controller`` on a risk of 0."""
+    from btc_common.vehicle import load_vehicle_params
+    from btc_controller.baselines import build_controller
+    from btc_controller.geometric_se3 import load_se3_params
+    from btc_controller.params import load_controller_params
+    from btc_dynamics_sim.closed_loop import ConstantRisk, fly, hover_flight
+    from btc_dynamics_sim.plant import Plant
+
+    vp, cp, se3 = load_vehicle_params(), load_controller_params(), load_se3_params()
+    plant = Plant(vp)
+    spec = hover_flight(plant, (0.0, 0.0, 2.0), 10.0)
+    ctl = build_controller(controller, cp, vp, se3)
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fly(plant, ctl, spec, ConstantRisk(0.0))
+        dt = time.perf_counter() - t0
+        print(f"hover {controller}: 10 s in {dt:.3f} s = {10.0 / dt:.1f}x real time, load {os.getloadavg()[0]:.2f}")
 
 
 def sweep(episodes: int) -> None:
@@ -113,6 +134,7 @@ def main(argv=None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     sub.add_parser("core").add_argument("--repeats", type=int, default=3)
     sub.add_parser("sweep").add_argument("--episodes", type=int, default=6)
+    sub.add_parser("hover").add_argument("--repeats", type=int, default=10)
     s = sub.add_parser("summarize")
     s.add_argument("raw", type=Path)
     s.add_argument("--top", type=int, default=20)
@@ -123,6 +145,8 @@ def main(argv=None) -> int:
         core(args.repeats)
     elif args.cmd == "sweep":
         sweep(args.episodes)
+    elif args.cmd == "hover":
+        hover(args.repeats)
     else:
         summarize(args.raw, args.top, args.within)
     return 0
