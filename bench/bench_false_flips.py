@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
-    ap.add_argument("--json", action="store_true", help="also print the result as JSON (make bench)")
+    ap.add_argument("--json", metavar="PATH", help="also write the result (without the rows) to PATH (make bench)")
     args = ap.parse_args(argv)
     if args.hours <= 0 or args.flight_s < 5 or args.workers < 1:
         raise SystemExit("--hours > 0, --flight-s >= 5 and --workers >= 1 needed")
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
         print(f"  {c:13s} flips {v['flips']:4d}  (flights with a flip {v['flights_with_flips']}/{n}), "
               f"survived {v['survived']}/{n}")
     if args.json:
-        print(json.dumps(out))
+        Path(args.json).write_text(json.dumps(out))
     return 0
 
 

@@ -69,7 +69,7 @@ def main(argv=None) -> int:
         model = lm.model
 
         def eager_call(x, model=model):
-            return float(model.probability(torch.from_numpy(x[None]))[0])
+            return float(model.probability(torch.from_numpy(x[None])).reshape(-1)[0])  # 1- or 2-output model
 
         with torch.inference_mode():
             eager = time_calls(eager_call, windows, max(200, args.calls // 10))

@@ -29,7 +29,8 @@ BENCH = Path(__file__).resolve().parent
 OUT = BENCH / "out"
 
 
-EXTRA_ARGS = {"bench_soak": ["--minutes", "2"]}  # keep `make bench` short; the soak alone defaults to 10 min
+# keep `make bench` short: the soak alone defaults to 10 min, the false-flip flights to 1 h per controller
+EXTRA_ARGS = {"bench_soak": ["--minutes", "2"], "bench_false_flips": ["--hours", "0.1"]}
 
 
 def run(script: Path, timeout_s: float) -> tuple[dict | None, float, str]:
@@ -121,6 +122,10 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
                     f"{c['runs_per_cpu_s']:.2f} /CPU-s"))
         out.append((f"  RATIO this / {d['baseline_commit']} (target >= 2; wall, per CPU s)",
                     f"{r['runs_per_wall_s']:.2f}", f"{r['runs_per_cpu_s']:.2f}"))
+    elif name == "bench_false_flips":
+        for c, v in d["controllers"].items():
+            out.append((f"impulse-free flight ({d['hours_per_controller']:.2f} h, gusts + noise): {c} flips",
+                        f"{v['flips']}", f"survived {v['survived']}/{d['flights']}"))
     elif name == "bench_monte_carlo":
         out.append((f"Monte Carlo: controller-episodes/s ({d['workers']} workers, {d['mean_episode_s']:.1f} s "
                     "episodes)", f"{d['runs_per_s']:.2f} /s", ""))

@@ -46,14 +46,17 @@ from .supervisor import Supervisor, SupervisorInput, SupervisorOutput, odometry_
 from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 
 
-def acting_accel_world(rot_body_to_world: np.ndarray, thrust_n: float, mass_kg: float, g_m_s2: float) -> np.ndarray:
+def acting_accel_world(rot_body_to_world: np.ndarray, thrust_n: float, mass_kg: float,
+                       g_m_s2: float) -> tuple[float, float, float]:
     """Acceleration (world, gravity excluded as in U) of collective ``thrust_n`` along the body z of the attitude
     ``rot_body_to_world`` (R): a = T/m R e3 - g e3. The delay compensation's prediction: with the last
     *commanded* U instead, a velocity bound active at the first MPC step feeds u_k = -(tau / dt_mpc) u_k-1 + ...,
     a period-2 oscillation at tau = dt_mpc (measured: U_x alternating +3 / -2.4 m/s^2 every tick flying back at
     v_max after a hit, roll rates of 5 rad/s); the acting acceleration reaches the command only through the
     attitude and rotor lags."""
-    return (thrust_n / mass_kg) * rot_body_to_world[:, 2] - g_m_s2 * E3
+    k = thrust_n / mass_kg
+    zx, zy, zz = rot_body_to_world[:, 2].tolist()
+    return k * zx - 0.0, k * zy - 0.0, k * zz - g_m_s2  # (x - 0.0: numpy's k R e3 - g e3, bit for bit)
 
 
 class BtcController:
@@ -86,6 +89,7 @@ class BtcController:
         self._nominal_limits = thrust_limits_n(vp, False, cp.allocation.f_min_nominal_n)
         # NOMINAL recovery thrust: the signed range only where the forward range saturates (mix_forward_first)
         self._nominal_reverse_lo_n = self._signed_limits[0] if cp.allocation.nominal_allows_reversal else None
+        self._cos_raise_free_tilt = math.cos(cp.allocation.raise_free_tilt_rad)
         self.reset()
 
     def reset(self) -> None:
@@ -228,15 +232,20 @@ class BtcController:
         when nominal_allows_reversal)."""
         p, v = meas.p, meas.v
         sp = self._setpoint
-        p_ref = np.asarray(sp.position_m, dtype=float)
+        p_ref = sp.position_m
         t0 = time.perf_counter()
         tau = self.cp.mpc.delay_compensation_s
         if tau > 0.0:  # plan from where the vehicle will be when this command takes effect
             if self.cp.mpc.delay_compensation_accel == "acting":
                 a_pred = acting_accel_world(meas.rot, self._applied_thrust_n, self.m, self.g)
             else:
-                a_pred = self._last_accel_cmd
-            res = self.mpc.solve(p + tau * v + 0.5 * tau * tau * a_pred, v + tau * a_pred, p_ref)
+                a_pred = self._last_accel_cmd.tolist()
+            # p + tau v + tau^2/2 a and v + tau a on floats (numpy's elementwise operations in the same order)
+            half_tau2 = 0.5 * tau * tau
+            pl, vl = p.tolist(), v.tolist()
+            p_pred = [pi + tau * vi + half_tau2 * ai for pi, vi, ai in zip(pl, vl, a_pred, strict=True)]
+            v_pred = [vi + tau * ai for vi, ai in zip(vl, a_pred, strict=True)]
+            res = self.mpc.solve(p_pred, v_pred, p_ref)
         else:
             res = self.mpc.solve(p, v, p_ref)
         t_mpc = time.perf_counter() - t0
@@ -258,7 +267,7 @@ class BtcController:
         rate_ref = np.array([td[0].v2, td[1].v2, td[2].v2])  # Euler-rate references (~ body rates upright)
         self._last_accel_cmd = u
         self._last_flip = None
-        return LawResult(np.array([thrust, moments[0], moments[1], moments[2]]), self._nominal_limits, z_bd,
+        return LawResult((thrust, moments[0], moments[1], moments[2]), self._nominal_limits, z_bd,
                          chart, att_ref, rate_ref, u, res.predicted_velocity_m_s, res.ok, res.solve_time_s,
                          t_mpc, t_adrc, 0.0, reverse_lo_n=self._nominal_reverse_lo_n,
                          raise_max_n=self._collective_raise_max(meas.cos_tilt))
@@ -268,7 +277,7 @@ class BtcController:
         acts now (a decrease request never becomes a climb) inside the raise-free tilt; unbounded beyond it,
         where getting the attitude back comes before the altitude."""
         prm = self.cp.allocation
-        if not prm.nominal_raise_to_acting or cos_tilt < math.cos(prm.raise_free_tilt_rad):
+        if not prm.nominal_raise_to_acting or cos_tilt < self._cos_raise_free_tilt:
             return math.inf
         return self._applied_thrust_n
 
@@ -303,7 +312,7 @@ class BtcController:
         t_flip = time.perf_counter() - t0
         self._last_flip = out
         self._last_accel_cmd = np.zeros(3)
-        return LawResult(np.array([out.thrust_n, *out.moment_body_nm]), self._signed_limits, out.z_body_desired,
+        return LawResult((out.thrust_n, *out.moment_body_nm.tolist()), self._signed_limits, out.z_body_desired,
                          out.chart, out.q_desired_wxyz, out.w_desired_body_rad_s,
                          out.a_des_world_m_s2 - self.g * E3, np.zeros(3), t_flip_s=t_flip)
 
@@ -366,8 +375,9 @@ class BtcController:
                         -self.omega_max, self.omega_max)
         if self.rotor_model is not None:
             self.rotor_model.step(omega)
-        law = LawResult(np.zeros(4), self._signed_limits, np.array([0.0, 0.0, 1.0 if sup.failsafe_eta >= 0 else -1.0]),
-                        self.flip.chart, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), np.zeros(3))
+        z_down_or_up = np.array([0.0, 0.0, 1.0 if sup.failsafe_eta >= 0 else -1.0])
+        law = LawResult((0.0, 0.0, 0.0, 0.0), self._signed_limits, z_down_or_up, self.flip.chart,
+                        np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), np.zeros(3))
         eta = sup.failsafe_eta if sup.failsafe_eta != 0 else sup.eta
         return self._output(sup, eta, law, omega, thrust, float(thrust.sum()), SectionTimes(0.0, 0.0, 0.0, 0.0),
                             t_start)

@@ -72,7 +72,7 @@ class Measured:
 class LawResult:
     """Section 3's result: the wrench to allocate, its rotor range, and what the output reports."""
 
-    wrench: np.ndarray  # [T, Mx, My, Mz]
+    wrench: tuple  # (T, Mx, My, Mz) as floats
     limits: tuple[float, float]  # per-rotor thrust range, N
     z_body_desired: np.ndarray
     chart: int
