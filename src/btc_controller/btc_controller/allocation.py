@@ -174,9 +174,11 @@ def mix(binv_columns, wrench, f_lo: float, f_hi: float, raise_max: float = math.
     k_rp = 1.0
     for i in range(4):
         for j in range(4):
-            coef = r[j] - r[i]
+            coef = r[j] - r[i]  # (0 for i == j)
             if coef > 1e-12:
-                k_rp = min(k_rp, (hi_t[j] - lo_t[i]) / coef)
+                bound = (hi_t[j] - lo_t[i]) / coef
+                if bound < k_rp:
+                    k_rp = bound
     if raise_max < math.inf:  # lo - k f_i <= cap t_i for every rotor pushed below lo by the moment
         cap = max(thrust, raise_max)
         for i in range(4):

@@ -122,7 +122,7 @@ class ForwardOnly:
     def step(self, now_s: float, estimate: StateEstimate | None, risk: RiskSample | None,
              setpoint: Setpoint | None) -> ControllerOutput:
         out = self.inner.step(now_s, estimate, risk, setpoint)
-        if np.all(out.rotor_speed_rad_s >= 0.0):
+        if out.rotor_speed_rad_s.min() >= 0.0:  # (a NaN compares false: clamped below, as np.all(>= 0) did)
             return out
         omega = np.maximum(out.rotor_speed_rad_s, 0.0)
         return dataclasses.replace(out, rotor_speed_rad_s=omega, normalized=omega / self.omega_max,

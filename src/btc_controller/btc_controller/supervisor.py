@@ -56,6 +56,8 @@ def odometry_fault(now_s: float, estimate, timeout_s: float, quat_tol: float) ->
     for name, limit in _ODOM_LIMITS:
         values = getattr(estimate, name)
         values = values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+        if name == "q_wxyz":
+            quaternion = values
         # Every value finite and within the limit (a NaN fails the first test, an inf the second): the
         # common case in two C-level passes; otherwise the loop below names the first bad value.
         if values and math.isfinite(sum(values)) and max(map(abs, values)) <= limit:
@@ -65,7 +67,7 @@ def odometry_fault(now_s: float, estimate, timeout_s: float, quat_tol: float) ->
                 return f"odometry {name} not finite"
             if abs(v) > limit:
                 return f"odometry {name} out of range ({v:.3g}, |.| <= {limit:g})"
-    norm = math.sqrt(sum(float(v) * float(v) for v in estimate.q_wxyz))
+    norm = math.sqrt(sum(v * v for v in quaternion))
     if abs(norm - 1.0) > quat_tol:
         return f"odometry quaternion norm {norm:.4f} is not 1"
     age = now_s - stamp
