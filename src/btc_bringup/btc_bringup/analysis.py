@@ -132,7 +132,11 @@ class RunSummary:
 
 
 def summarize(run: RunSeries, name: str, impulse_n: float, impulse_start_s: float, hover_point_m,
-              risk_threshold: float = 0.8) -> RunSummary:
+              risk_threshold: float = 0.8, t_end_s: float | None = None) -> RunSummary:
+    """The run's figures. The final position error and the rotor speeds after are means over the last second
+    before ``t_end_s`` (None: the last odometry sample). A run is stopped some wall time after its clock passes
+    its end, so its last sample's sim time varies from run to run (more with a faster graph): comparisons of
+    two runs pass the same ``t_end_s``."""
     after = run.t_odom >= impulse_start_s
     tilt_deg = np.degrees(np.arccos(np.clip(run.cos_tilt, -1, 1)))
     flip_idx = np.nonzero(after & (run.cos_tilt < -0.99))[0]
@@ -141,11 +145,11 @@ def summarize(run: RunSeries, name: str, impulse_n: float, impulse_start_s: floa
     cross = np.nonzero(r_after & (run.risk >= risk_threshold))[0]
     z0 = float(np.asarray(hover_point_m)[2])
     alt_loss = float(max(0.0, z0 - run.p[after, 2].min())) if after.any() else 0.0
-    t_end = run.t_odom[-1]
-    last = run.t_odom >= t_end - 1.0
+    t_end = run.t_odom[-1] if t_end_s is None else float(t_end_s)
+    last = (run.t_odom >= t_end - 1.0) & (run.t_odom <= t_end)
     final_err = float(np.mean(np.linalg.norm(run.p[last] - np.asarray(hover_point_m), axis=1)))
     before_r = (run.t_rotor >= impulse_start_s - 0.5) & (run.t_rotor < impulse_start_s)
-    after_r = run.t_rotor >= t_end - 1.0
+    after_r = (run.t_rotor >= t_end - 1.0) & (run.t_rotor <= t_end)
     return RunSummary(
         name=name, impulse_n=impulse_n,
         peak_tilt_deg=float(tilt_deg[after].max()) if after.any() else 0.0,

@@ -117,8 +117,9 @@ def test_exp2_through_px4_has_the_outcome_of_the_sim_graph(tmp_path):
         rclpy.try_shutdown()
     print(f"wall: sim graph {t1 - t0:.1f} s, PX4 graph {t2 - t1:.1f} s")
     ns = graph.namespace
-    sim = summarize(load_run(sim_bag, ns), "Exp 2 sim", exp.force_n, exp.start_s, hover_point)
-    px4 = summarize(load_run(px4_bag, ns), "Exp 2 PX4", exp.force_n, exp.start_s, hover_point)
+    # the same sim-time window in both (each run overruns T_END_S by its own shutdown time)
+    sim = summarize(load_run(sim_bag, ns), "Exp 2 sim", exp.force_n, exp.start_s, hover_point, t_end_s=T_END_S)
+    px4 = summarize(load_run(px4_bag, ns), "Exp 2 PX4", exp.force_n, exp.start_s, hover_point, t_end_s=T_END_S)
     print("\n".join(sim.lines() + px4.lines()))
     # The same outcome: flipped, no ground contact, the same modes from the hit on, inverted hover on reversed rotors.
     assert sim.flipped and px4.flipped
