@@ -39,7 +39,7 @@ from btc_msgs.msg import Impulse, MotorCommands, RotorState
 
 pytestmark = pytest.mark.integration
 
-MAX_IMPULSE_FORCE_N = 1000.0  # sim_node.MAX_IMPULSE_FORCE_N
+MAX_IMPULSE_FORCE_N = 1000.0  # btc_dynamics_sim.sim_inputs.MAX_IMPULSE_FORCE_N
 CMD_FAULTS = {"nan", "inf", "beyond_omega_max", "huge", "reverse_beyond"} | set(STAMP_FAULTS)
 IMPULSE_FAULTS = {"nan_force", "inf_point", "huge_force", "off_airframe", "zero_duration", "negative_duration",
                   "nan_duration", "start_past", "start_zero", "start_future_huge"}

@@ -40,7 +40,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .executors import (  # noqa: F401 - re-exported (defined in executors)
+from .node_executors import (  # noqa: F401 - re-exported (defined in node_executors)
     EVENTS_SPIN_PERIOD_S,
     EXECUTOR_PARAMETER,
     EXECUTORS,

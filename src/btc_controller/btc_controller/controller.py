@@ -39,10 +39,11 @@ from .controller_types import ControllerOutput, ControllerSnapshot, LawResult, M
 from .euler import euler_input_matrix, euler_rates_from_body_rates, euler_zyx_scalar
 from .flip import FlipController
 from .flip_decision import learned_risk_extras
+from .input_faults import odometry_fault, risk_fault
 from .mpc import PositionMpc
 from .params import ControllerParams
 from .rotor_lag import RotorLagModel
-from .supervisor import Supervisor, SupervisorInput, SupervisorOutput, odometry_fault, risk_fault
+from .supervisor import Supervisor, SupervisorInput, SupervisorOutput
 from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 
 

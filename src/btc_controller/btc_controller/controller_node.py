@@ -10,23 +10,20 @@ Inputs pass the one stamp policy (btc_common.stamp_policy, one StampGate per top
 ``node.future_tolerance_s`` ahead of the node clock, out of order or not finite is rejected with its
 reason (logged, throttled); odometry already older than ``supervisor.odom_timeout_s`` on arrival too.
 Odometry staleness is measured from the arrival of the last accepted sample on the node clock, and
-confirmed once more after the executor has taken what is already waiting in the subscriptions
-(btc_common.node_common.DeferredCall: a guard condition under the SingleThreadedExecutor, whose guard callbacks
-run after the subscriptions of the same wake-up; a task queued behind the delivered events under the
-EventsExecutor, which has no guard conditions): a controller starved
-by a loaded CPU may wake up to a /clock message before the odometry queued behind it, and that odometry
-gets its chance first. The confirmation costs no clock time, so lockstep runs stay deterministic.
+confirmed once more after the executor has taken what is already waiting (node_common.DeferredCall: a guard
+condition, run after the subscriptions of the same wake-up, or a task behind the delivered events under the
+EventsExecutor): a controller starved by a loaded CPU may wake up to a /clock message before the odometry
+queued behind it, and that odometry gets its chance first (no clock time).
 Two watchdogs: the node-clock one (every /clock message under use_sim_time, else a timer) and a second
 one on the steady clock: with no odometry arrival for ``node.steady_odom_timeout_s`` and no tick
 published, FAILSAFE is computed and published at the control rate even when /clock has stopped (sim
 killed); its messages carry the node clock, which has stopped with /clock, and the FAILSAFE descent
-timer (sim time) does not advance until the clock does. The node clock jumping back (sim restarted)
-resets the core and every gate: a new flight starts.
-Setpoints: outside the box ``node.setpoint_box_min_m .. setpoint_box_max_m`` (map) they are rejected;
-a zero stamp means "unstamped" (``ros2 topic pub``) and skips the order check.
+timer (sim time) does not advance until the clock does. The node clock jumping back (sim restarted) resets
+the core and every gate: a new flight starts.
+Setpoints outside ``node.setpoint_box_min_m .. _max_m`` are rejected; a zero stamp (unstamped) skips the order check.
 
-With `node.sync_risk` (lockstep graphs) the tick for t_k waits until the risk stamped >= t_k-1 has
-arrived, bounded by `node.risk_sync_timeout_s` of wall time, so a lockstep run is deterministic.
+With `node.sync_risk` (lockstep graphs) the tick for t_k waits until the risk stamped >= t_k-1 has arrived,
+bounded by `node.risk_sync_timeout_s` of wall time.
 
 Names are relative to the node's namespace (``btc`` in the default graph: odom is /btc/odom).
 Topics: sub odom (nav_msgs/Odometry), risk (btc_msgs/RiskEstimate), setpoint (geometry_msgs/PoseStamped,

@@ -10,13 +10,12 @@ from pathlib import Path
 import pytest
 
 from btc_controller.controller import RiskSample, StateEstimate
+from btc_controller.input_faults import odometry_fault, risk_fault
 from btc_controller.params import load_controller_params
 from btc_controller.supervisor import (
     Mode,
     Supervisor,
     SupervisorInput,
-    odometry_fault,
-    risk_fault,
     rule_based_risk,
 )
 

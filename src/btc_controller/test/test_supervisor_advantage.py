@@ -17,8 +17,9 @@ from btc_controller.flip_decision import (
     debounce,
     learned_risk_extras,
 )
+from btc_controller.input_faults import risk_fault
 from btc_controller.params import SupervisorParams, load_controller_params
-from btc_controller.supervisor import Mode, Supervisor, SupervisorInput, risk_fault
+from btc_controller.supervisor import Mode, Supervisor, SupervisorInput
 
 PRM = load_controller_params().supervisor
 ADV = dataclasses.replace(PRM, decision="advantage", flip_margin=0.2, decision_hold_s=0.03,
