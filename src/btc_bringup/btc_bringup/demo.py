@@ -31,7 +31,7 @@ from btc_dynamics_sim.params import load_sim_node_params, load_vehicle_params
 from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.srv import InjectImpulse
 
-from .analysis import animate_flip, load_run, plot_fig7, summarize
+from .analysis import RUN_TOPICS, animate_flip, load_run, plot_fig7, summarize
 from .graph import GraphSpec, NodeSpec, default_graph_path, load_graph
 from .launcher import Launcher, parse_set
 from .processes import LaunchError
@@ -39,8 +39,8 @@ from .processes import LaunchError
 RECORDER_SETTLE_S = 1.0  # wall seconds between the last odometry subscriber and the first state
 
 
-# The run's topics (analysis.RUN_TOPICS) and the node that publishes each: the recorder must have subscribed to
-# every one whose publisher is in the graph before a lockstep sim may start (wait_for_recorder).
+# The node that publishes each of the run's topics (analysis.RUN_TOPICS): the recorder must have subscribed to
+# every one whose publisher is in the graph before a lockstep sim may start (recorded_run_topics).
 RUN_TOPIC_PUBLISHERS = {"odom": "sim_node", "rotor_state": "sim_node", "sim_status": "sim_node",
                         "controller_state": "controller_node", "motor_cmd": "controller_node", "risk": "risk_node"}
 
@@ -70,17 +70,19 @@ def graph_with_recorder(graph: GraphSpec, bag: Path, topics: list[str] | None = 
         {"sim_node": {"lockstep_min_subscribers": odom_subscribers, "lockstep_start_delay_s": RECORDER_SETTLE_S}})
 
 
-def wait_for_recorder(node, graph: GraphSpec, timeout_s: float = 60.0) -> None:
-    """Until the recorder subscribes to every run topic whose publishing node is in ``graph`` (LaunchError after
-    ``timeout_s``); then ``node`` subscribes to odometry, the last subscriber a gated lockstep sim waits for."""
+def recorded_run_topics(graph: GraphSpec) -> list[str]:
+    """The run topics (analysis.RUN_TOPICS, resolved) whose publishing node is in ``graph``."""
     names = {n.name for n in graph.nodes}
-    topics = [graph.resolve(t) for t, pub in RUN_TOPIC_PUBLISHERS.items() if pub in names]
+    return [graph.resolve(t) for t in RUN_TOPICS if RUN_TOPIC_PUBLISHERS[t] in names]
+
+
+def wait_for_recorder(node, topics: list[str], timeout_s: float = 60.0) -> None:
+    """Spin ``node`` until the recorder subscribes to every one of ``topics`` (LaunchError after ``timeout_s``)."""
     deadline = time.monotonic() + timeout_s
     while not all(any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(t)) for t in topics):
         if time.monotonic() > deadline:
             raise LaunchError("the recorder did not subscribe to " + ", ".join(topics))
         rclpy.spin_once(node, timeout_sec=0.05)
-    node.create_subscription(Odometry, "odom", lambda _msg: None, control_qos())
 
 
 def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: float, wall_timeout_s: float,
@@ -97,7 +99,9 @@ def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: fl
         try:
             sim = next((n for n in gated.nodes if n.name == "sim_node"), None)
             if sim is not None and sim.parameters.get("lockstep_min_subscribers"):  # a gated lockstep start
-                wait_for_recorder(node, gated)
+                wait_for_recorder(node, recorded_run_topics(gated))
+                # the last odometry subscriber the gated sim waits for (graph_with_recorder's gate)
+                node.create_subscription(Odometry, "odom", lambda _msg: None, control_qos())
             clock = {"t": 0.0}
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE)
             node.create_subscription(Clock, "/clock", lambda m: clock.__setitem__("t", stamp_to_s(m.clock)), qos)

@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from btc_bringup.analysis import load_run, summarize
-from btc_bringup.demo import graph_with_recorder, run_experiment
+from btc_bringup.demo import graph_with_recorder, run_experiment, wait_for_recorder
 from btc_bringup.graph import GraphSpec, NodeSpec, default_graph_path, load_graph
 from btc_bringup.launcher import Launcher
 from btc_common.odometry import s_to_stamp, stamp_to_s
@@ -72,12 +72,7 @@ def fly_exp2_px4(graph: GraphSpec, out_dir: Path) -> Path:
             # The stand-in's t0 goes out once the bridge reads PX4's odometry, before the recorder (started last)
             # may listen; time moves only after arming: arm once the recorder has every output (under load a
             # run lost the first DEGRADED ticks otherwise).
-            topics = [graph.resolve(t) for t in ("odom", "risk", "controller_state", "motor_cmd")]
-            deadline = time.monotonic() + 60.0
-            while not all(any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(t))
-                          for t in topics):
-                assert time.monotonic() < deadline, "the recorder did not subscribe to " + ", ".join(topics)
-                rclpy.spin_once(node, timeout_sec=0.05)
+            wait_for_recorder(node, [graph.resolve(t) for t in ("odom", "risk", "controller_state", "motor_cmd")])
             deadline = time.monotonic() + 60.0
             arm = node.create_client(Trigger, "px4_bridge/arm")
             while True:  # refused until the bridge has PX4's odometry and the controller's answer to t0
