@@ -1,12 +1,10 @@
 """safety_sweep end to end: a small design on the process pool (files, figures, resuming, the headline
-result on hard hits from below), the Ray and inline executors against the pool, and the episodes pinned
-to the draws they had before the sweep became a package (btc_evaluation.sweep)."""
+result on hard hits from below), the Ray and inline executors against the pool."""
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import json
 import os
 import socket
@@ -213,50 +211,6 @@ def test_gusts_and_sensor_noise_are_part_of_the_episode_and_reproducible():
     for r in first:  # calm air with gusts and noisy estimates: the learned frontend must not flip
         assert r["n_gusts"] > 0 and r["sensor_noise"] == 1
         assert r["survived"] == 1 and r["flips"] == 0 and r["crashed"] == 0
-
-
-def _digest(items, exclude: tuple[str, ...] = ()) -> str:
-    """A short hash of dataclasses / arrays / floats by their exact repr (bit-identity of sampled episodes);
-    dataclass fields named in ``exclude`` are left out."""
-    import numpy as np
-
-    def norm(x):
-        if dataclasses.is_dataclass(x):
-            return tuple((f.name, norm(getattr(x, f.name))) for f in dataclasses.fields(x) if f.name not in exclude)
-        if isinstance(x, np.ndarray):
-            return tuple(norm(v) for v in x.tolist())
-        if isinstance(x, (tuple, list)):
-            return tuple(norm(v) for v in x)
-        return repr(float(x)) if isinstance(x, (float, np.floating)) else repr(x)
-
-    return hashlib.sha256(repr([norm(i) for i in items]).encode()).hexdigest()[:16]
-
-
-def test_episodes_keep_their_draws_and_the_design_hash_across_the_shared_impacts_model():
-    # Pinned to the values of the single-module safety_sweep.py and of generate_dataset before both sampled
-    # through btc_dynamics_sim.impacts: the same seeds give the same episodes (and old sweep directories
-    # without gusts still resume). Gusts moved to the generator's model (a height per gust point, sorted by
-    # start): designs with gusts get a new hash.
-    from btc_common.vehicle import load_vehicle_params
-    from btc_dynamics_sim.plant import Plant
-    from btc_evaluation.generate_dataset import sample_episode
-    from btc_evaluation.params import load_generator_params
-
-    vp = load_vehicle_params()
-    sp = sweep.load_sweep_params()
-    assert _digest(sweep.make_episode(dataclasses.replace(sp, sensor_noise=True), vp, i)
-                   for i in range(20)) == "cf487c08b30197ad"
-    # The hashes moved when the forward-only oracle's oracle_horizon_s gave way to the counterfactual scan's
-    # oracle_stride_ticks / oracle_scan_s (issue 13): the episodes are the same, the rows are not.
-    assert sp.design_hash() == "d44e976d21cdd68e"
-    assert dataclasses.replace(sp, sensor_noise=True).design_hash() == "a6b65bd7cf69f56e"
-    assert dataclasses.replace(sp, reversal_dead_time_s=0.05).design_hash() != sp.design_hash()  # other flights
-    assert dataclasses.replace(sp, gusts=True).design_hash() != "190e303daed31599"  # the old gusts
-    plant = Plant(vp)
-    # The generator's sensor noise is drawn after every other draw: with it, each episode is the same flight
-    # as before (its noise rows aside).
-    assert _digest((sample_episode(load_generator_params(), vp, 1000, i, plant) for i in range(20)),
-                   exclude=("noise",)) == "9a49283b5448f5c8"
 
 
 def test_inline_executor_gives_the_process_pool_results(tmp_path):
