@@ -1,33 +1,11 @@
 """Causal odometry from a motion-capture pose stream (the core of mocap_node; no rclpy).
 
-Poses (p_world, q body->world) arrive with their stamps. Velocities come from backward finite
-differences between consecutive accepted frames, smoothed by a first-order low-pass with cutoff
-``velocity_filter_cutoff_hz``:
-    v_raw = (p_k - p_{k-1}) / dt                      (world frame)
-    w_raw = log(q_{k-1}^* (x) q_k) / dt               (body frame; the short way round)
-    y_k = y_{k-1} + alpha (raw_k - y_{k-1}),  alpha = 1 - exp(-2 pi f_c dt)
-alpha is recomputed from each frame's own dt, so jittery or gappy streams keep the same time constant.
-The estimate lags the truth by about dt (1 - alpha)/alpha (filter) + dt/2 (difference) seconds.
-
-Robustness (an estimate never contains NaN): non-finite, zero or non-unit poses, duplicate and
-out-of-order stamps are rejected with a reason and leave the filter untouched; gaps longer than
-``max_frame_gap_s`` count dropped frames; a gap longer than ``stale_timeout_s`` restarts the velocity
-filter (a difference over a long gap is not a velocity); :meth:`MocapVelocityEstimator.estimate` flags
-the output stale once the newest pose is older than ``stale_timeout_s``.
-
-Plausibility gates (outlier rejection), against the last accepted frame (dt = stamp difference):
-- speed: ``|p - p_last| / dt <= max_speed_m_s`` (after a stale gap too: nothing moves faster while unseen);
-- acceleration: the constant-velocity prediction from the last two accepted frames,
-  ``p_pred = p_last + v_raw_last dt``, misses a motion of constant acceleration a by ``a dt (dt + dt_last) / 2``,
-  so ``|p - p_pred| <= position_jitter_m + max_acceleration_m_s2 dt (dt + dt_last) / 2``
-  (``position_jitter_m`` absorbs the mocap noise, which the second difference amplifies ~2.4x);
-- angular rate: ``|log(q_last^* q)| / dt <= max_angular_rate_rad_s``.
-A rejected frame leaves the estimate untouched. Re-acquisition after a real relocation (the body was
-carried while occluded, the mocap re-defined its origin, the first frame was an outlier): rejected frames
-that are consistent with each other (the same gates between consecutive ones) form a candidate track;
-``reacquire_frames`` consecutive consistent frames make it the accepted track (a restart: the velocity is
-unknown until the next frame). An outlier breaks the candidate's run; a frame consistent with the accepted
-track ends the candidate.
+Velocities are backward finite differences between accepted frames through a first-order low-pass
+(``velocity_filter_cutoff_hz``, gain recomputed from each frame's own dt). Bad poses and stamps are
+rejected with a reason and leave the filter untouched; a gap over ``stale_timeout_s`` restarts it. Each
+frame must also be physically reachable from the last accepted one (``_implausible``): speed,
+acceleration, and attitude against the airframe's angular acceleration (:func:`max_angular_acceleration_rad_s2`),
+so a dropout cannot widen the gates. Consistent rejected frames re-acquire the stream after ``reacquire_frames``.
 """
 
 from __future__ import annotations
@@ -38,7 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from btc_common.rotations import quat_conjugate, quat_log_rotation_vector, quat_multiply, quat_sign_continuous
+from btc_common.rotations import (
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_log_rotation_vector,
+    quat_multiply,
+    quat_sign_continuous,
+)
+from btc_common.vehicle import VehicleParams
 
 from .params import MocapNodeParams
 
@@ -78,6 +63,7 @@ class _Track:
     q: np.ndarray
     v_raw: np.ndarray | None = None  # difference velocity of the last two frames (None: a single frame)
     dt_s: float = 0.0  # stamp difference of those two frames
+    w_raw: np.ndarray | None = None  # their difference body rate (None: a single frame)
 
 
 def _frozen(a) -> np.ndarray:
@@ -95,6 +81,35 @@ def angular_velocity_body_from_quats(q_prev_wxyz: np.ndarray, q_wxyz: np.ndarray
     """Body rate that turns q_prev into q in dt at a constant rate: log(q_prev^* (x) q) / dt."""
     dq = quat_multiply(quat_conjugate(q_prev_wxyz), q_wxyz)
     return quat_log_rotation_vector(dq) / dt_s
+
+
+def max_angular_acceleration_rad_s2(vehicle: VehicleParams, w_body_rad_s=(0.0, 0.0, 0.0),
+                                    hit_force_n: float = 0.0) -> np.ndarray:
+    """Largest |dw/dt| per body axis the airframe reaches at body rate w (Euler: I dw/dt = tau - w x (I w + h)).
+
+    tau: roll and pitch from every rotor at full forward or full reverse thrust on its lever; yaw from every
+    rotor's drag at omega_max plus its spin-up reaction Jr dOmega/dt, at most Jr 2 omega_max / tau_m (a full
+    reversal through the motor lag); plus ``hit_force_n`` at a rotor hub (lever arm_length) on any axis.
+    Coupling: |w x I w| and the rotors' momentum |h| <= 4 Jr omega_max along z_body.
+    """
+    vp = vehicle
+    r = vp.rotor_positions_body_m
+    f_hi, f_lo = vp.max_thrust_per_rotor_n, vp.min_thrust_per_rotor_n
+    roll = np.maximum(r[:, 1] * f_hi, r[:, 1] * f_lo).sum()
+    pitch = np.maximum(-r[:, 0] * f_hi, -r[:, 0] * f_lo).sum()
+    spin_up = 2.0 * vp.omega_max_rad_s / vp.motor_time_constant_s
+    yaw = 4 * (vp.km_nm_s2_rad2 * vp.omega_max_rad_s**2 + vp.rotor_inertia_kg_m2 * spin_up)
+    inertia = np.asarray(vp.inertia_diag_kg_m2, dtype=float)
+    w = np.asarray(w_body_rad_s, dtype=float)
+    h_max = 4 * vp.rotor_inertia_kg_m2 * vp.omega_max_rad_s
+    coupling = np.abs(np.cross(w, inertia * w)) + h_max * np.array([abs(w[1]), abs(w[0]), 0.0])
+    return (np.array([roll, pitch, yaw]) + hit_force_n * vp.arm_length_m + coupling) / inertia
+
+
+def quat_from_rotation_vector(rv: np.ndarray) -> np.ndarray:
+    """exp of a rotation vector (axis * angle): the inverse of quat_log_rotation_vector."""
+    angle = float(np.linalg.norm(rv))
+    return np.array([1.0, 0.0, 0.0, 0.0]) if angle < 1e-12 else quat_from_axis_angle(rv, angle)
 
 
 def pose_error(p_world_m, q_wxyz) -> str:
@@ -116,10 +131,15 @@ def pose_error(p_world_m, q_wxyz) -> str:
 
 
 class MocapVelocityEstimator:
-    """Pose stream -> (p, q, v_world, w_body) with flags; feed poses in stamp order with :meth:`update`."""
+    """Pose stream -> (p, q, v_world, w_body) with flags; feed poses in stamp order with :meth:`update`.
 
-    def __init__(self, params: MocapNodeParams):
+    v_raw = (p_k - p_{k-1}) / dt, w_raw = log(q_{k-1}^* q_k) / dt (body), low-passed with gain
+    1 - exp(-2 pi f_c dt): the estimate lags the truth by about dt (1 - gain) / gain + dt / 2.
+    """
+
+    def __init__(self, params: MocapNodeParams, vehicle: VehicleParams):
         self.params = params
+        self.vehicle = vehicle
         self.reset()
 
     def reset(self) -> None:
@@ -129,6 +149,7 @@ class MocapVelocityEstimator:
         self._v = np.zeros(3)
         self._w = np.zeros(3)
         self._v_raw: np.ndarray | None = None
+        self._w_raw: np.ndarray | None = None
         self._filter_ready = False
         self._last_valid = False
         self._last_reason = "no pose yet"
@@ -182,14 +203,15 @@ class MocapVelocityEstimator:
             return self._accept_restart(t_s, p, q, "first pose: no velocity yet")
         gap = t_s - self._last_t
         stale_gap = gap > self.params.stale_timeout_s
-        accepted = _Track(self._last_t, self._p, self._q, None if stale_gap else self._v_raw, self._last_gap)
-        implausible = self._implausible(accepted, t_s, p, q, attitude=not stale_gap)
+        # After a stale gap the velocity is forgotten, the rate is not: no airframe spins up faster while unseen.
+        accepted = _Track(self._last_t, self._p, self._q, None if stale_gap else self._v_raw, self._last_gap,
+                          self._w_raw)
+        implausible = self._implausible(accepted, t_s, p, q)
         if not implausible and self._candidate is not None and not self._implausible(self._candidate, t_s, p, q):
             # The gates widen with the time since the last accepted frame, so a run of rejected frames would
             # let the same outlier through once enough time has passed: a frame that continues the rejected
             # run is judged against the accepted track as if it came one frame period after it.
-            tight = self._implausible(accepted, accepted.t_s + 1.0 / self.params.expected_rate_hz, p, q,
-                                      attitude=not stale_gap)
+            tight = self._implausible(accepted, accepted.t_s + 1.0 / self.params.expected_rate_hz, p, q)
             if tight:
                 implausible = f"continues the rejected frames: {tight}"
         if implausible:
@@ -214,14 +236,25 @@ class MocapVelocityEstimator:
             v_new, w_new = v_raw, w_raw
         if not (np.all(np.isfinite(v_new)) and np.all(np.isfinite(w_new))):  # e.g. a nanosecond gap
             return self._reject(REJECT_OUTLIER, f"non-finite velocity over a {gap:.3g} s gap")
-        self._p, self._q, self._v, self._w, self._v_raw = p, q, v_new, w_new, v_raw
+        self._p, self._q, self._v, self._w, self._v_raw, self._w_raw = p, q, v_new, w_new, v_raw, w_raw
         self._filter_ready = True
         self._last_t, self._last_gap = float(t_s), float(gap)
         self._last_valid, self._last_reason = True, note
         return self._make(True, note)
 
-    def _implausible(self, ref: _Track, t_s: float, p: np.ndarray, q: np.ndarray, attitude: bool = True) -> str:
-        """Why the frame (t_s, p, q) cannot follow ``ref`` physically ("" if it can); t_s > ref.t_s."""
+    def _implausible(self, ref: _Track, t_s: float, p: np.ndarray, q: np.ndarray) -> str:
+        """Why the frame (t_s, p, q) cannot follow ``ref`` physically ("" if it can); dt = t_s - ref.t_s > 0.
+
+        - speed: |p - p_ref| / dt <= max_speed_m_s;
+        - acceleration: a constant acceleration a misses the constant-velocity prediction p_ref + v_raw dt by
+          a dt (dt + dt_ref) / 2 (v_raw is the mean velocity over the reference's own interval dt_ref), so
+          |p - p_pred| <= position_jitter_m + max_acceleration_m_s2 dt (dt + dt_ref) / 2;
+        - attitude: |log(q_ref^* q)| / dt <= max_angular_rate_rad_s, and, with a reference rate w_raw, the
+          miss from the constant-rate prediction q_ref (x) exp(w_raw dt) is what the airframe can reach on each
+          body axis: |miss_j| <= attitude_jitter_rad + alpha_j dt (dt + dt_ref) / 2, alpha from
+          :func:`max_angular_acceleration_rad_s2` (with a hit of max_hit_force_n). The bound grows with the
+          gap from the last accepted rate, never as a rate over whatever gap elapsed.
+        """
         pp = self.params
         dt = t_s - ref.t_s
         if not dt > 0:
@@ -239,19 +272,35 @@ class MocapVelocityEstimator:
                 return (f"acceleration jump: {miss * 1e3:.1f} mm off the constant-velocity prediction (> "
                         f"{allowed * 1e3:.1f} mm: ~{accel:.3g} m/s^2 > max_acceleration_m_s2 "
                         f"{pp.max_acceleration_m_s2:g})")
-        if attitude:
-            rate = float(np.linalg.norm(angular_velocity_body_from_quats(ref.q, quat_sign_continuous(q, ref.q), dt)))
-            if not rate <= pp.max_angular_rate_rad_s:
-                return (f"attitude jump: {rate * dt:.3g} rad in {dt * 1e3:.1f} ms ({rate:.3g} rad/s > "
-                        f"max_angular_rate_rad_s {pp.max_angular_rate_rad_s:g})")
+        q = quat_sign_continuous(q, ref.q)
+        rate = float(np.linalg.norm(angular_velocity_body_from_quats(ref.q, q, dt)))
+        if not rate <= pp.max_angular_rate_rad_s:
+            return (f"attitude jump: {rate * dt:.3g} rad in {dt * 1e3:.1f} ms ({rate:.3g} rad/s > "
+                    f"max_angular_rate_rad_s {pp.max_angular_rate_rad_s:g})")
+        if ref.w_raw is not None:
+            predicted = quat_multiply(ref.q, quat_from_rotation_vector(ref.w_raw * dt))
+            miss = np.abs(angular_velocity_body_from_quats(predicted, q, 1.0))
+            alpha = max_angular_acceleration_rad_s2(self.vehicle, ref.w_raw, pp.max_hit_force_n)
+            allowed = pp.attitude_jitter_rad + 0.5 * alpha * dt * (dt + ref.dt_s)
+            if not np.all(miss <= allowed):
+                j = int(np.argmax(miss / allowed))
+                return (f"attitude jump: {miss[j]:.3g} rad about body {'xyz'[j]} off the constant-rate prediction "
+                        f"after {dt * 1e3:.1f} ms (> {allowed[j]:.3g} rad: the airframe reaches at most "
+                        f"{alpha[j]:.0f} rad/s^2 with a {pp.max_hit_force_n:g} N hit, from "
+                        f"{float(np.linalg.norm(ref.w_raw)):.3g} rad/s)")
         return ""
 
     def _candidate_frame(self, t_s: float, p: np.ndarray, q: np.ndarray, why: str) -> MocapEstimate:
-        """A frame the accepted track rejects: it starts or extends the candidate track (re-acquisition)."""
+        """A frame the accepted track rejects: it starts or extends the candidate track (re-acquisition).
+
+        Rejected frames passing the same gates between each other form the candidate; ``reacquire_frames`` in
+        a row make it the accepted track (a restart). An outlier restarts the run; an accepted frame ends it.
+        """
         cand = self._candidate
         if cand is not None and not self._implausible(cand, t_s, p, q):
             dt = t_s - cand.t_s
-            self._candidate = _Track(float(t_s), p, q, (p - cand.p) / dt, dt)
+            w_raw = angular_velocity_body_from_quats(cand.q, quat_sign_continuous(q, cand.q), dt)
+            self._candidate = _Track(float(t_s), p, q, (p - cand.p) / dt, dt, w_raw)
             self._candidate_frames += 1
         else:
             self._candidate, self._candidate_frames = _Track(float(t_s), p, q), 1
@@ -269,7 +318,7 @@ class MocapVelocityEstimator:
         """Take the pose, forget the velocities (unknown until the next frame)."""
         gap = 0.0 if self._last_t is None else float(t_s - self._last_t)
         self._p, self._q = p, q
-        self._v, self._w, self._v_raw = np.zeros(3), np.zeros(3), None
+        self._v, self._w, self._v_raw, self._w_raw = np.zeros(3), np.zeros(3), None, None
         self._filter_ready = False
         self._last_t, self._last_gap = float(t_s), gap
         self._last_valid, self._last_reason = False, reason

@@ -1,19 +1,11 @@
 """mocap_node: motion-capture poses -> odom, for flying the real vehicle without the sim.
 
-Subscribes a geometry_msgs/PoseStamped stream (default as vrpn_mocap publishes it,
-/vrpn_mocap/<body>/pose; map ENU, body FLU), estimates linear and angular velocity causally with
-:class:`MocapVelocityEstimator` (finite differences + first-order low-pass), and publishes
-nav_msgs/Odometry (pose in map, twist in base_link). Rejected poses are logged (throttled), counted
-per kind and never published: stamps by the shared stamp policy (btc_common.stamp_policy: more than
-``future_stamp_tolerance_s`` ahead of the node clock, non-finite, duplicate, out of order), poses
-(NaN/inf, zero or non-unit quaternion), wrong frame, and outliers of the plausibility gates (implied
-speed, acceleration, angular rate; re-acquired after ``reacquire_frames`` consistent frames at a new pose,
-see mocap_estimator). Dropped frames inflate the published covariance; a stale stream (no accepted pose
-for ``stale_timeout_s`` of the node clock since it arrived) publishes nothing (the controller's own
-watchdog then enters FAILSAFE). Every decision is reported on mocap_status (diagnostic_msgs/DiagnosticStatus,
-with the counters ``rejected``, ``rejected_<kind>``, ``relocations``).
-odom and mocap_status are relative to the node's namespace (``btc`` in the default graph); pose_topic is
-the mocap system's own (absolute) name.
+Subscribes a geometry_msgs/PoseStamped stream (as vrpn_mocap publishes it; map ENU, body FLU), estimates
+velocities causally (:class:`MocapVelocityEstimator`) and publishes nav_msgs/Odometry. Rejected poses (the
+shared stamp policy, bad poses, wrong frame, outliers of the plausibility gates, which judge attitude against
+the airframe's vehicle.* parameters) are logged, counted per kind and never published; dropped frames
+inflate the covariance; a stale stream publishes nothing (the controller's watchdog then enters FAILSAFE).
+Every decision is reported on mocap_status. odom and mocap_status are relative to the node's namespace.
 """
 
 from __future__ import annotations
@@ -34,6 +26,7 @@ from btc_common.node_common import (
     run_node,
     status_qos,
     typed_parameters,
+    vehicle_parameters,
 )
 from btc_common.odometry import estimate_to_odometry, stamp_to_ns, stamp_to_s
 from btc_common.stamp_policy import StampGate
@@ -60,9 +53,9 @@ LOG_THROTTLE_S = 1.0
 class MocapNode(Node):
     def __init__(self):
         super().__init__("mocap_node", automatically_declare_parameters_from_overrides=True)
-        values = load_node_parameters(self, PACKAGE, "mocap_node", schema=MocapNodeParams)
+        values = load_node_parameters(self, PACKAGE, "mocap_node", with_vehicle=True, schema=MocapNodeParams)
         self.p: MocapNodeParams = typed_parameters(values, MocapNodeParams)
-        self.estimator = MocapVelocityEstimator(self.p)
+        self.estimator = MocapVelocityEstimator(self.p, vehicle_parameters(values))
         self.stamps = StampGate("pose", future_tolerance_s=self.p.future_stamp_tolerance_s)
         self.accepted_ref_ns: int | None = None  # max(stamp, arrival) of the newest pose the estimator took
         self.rejected = 0

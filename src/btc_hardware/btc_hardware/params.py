@@ -50,6 +50,10 @@ class MocapNodeParams:
                                      "acceleration gate", "m", ge=0)
     max_angular_rate_rad_s: float = param("plausibility gate: a frame implying a faster rotation from the last "
                                           "accepted one is an outlier", "rad/s", gt=0)
+    max_hit_force_n: float = param("attitude gate: an external hit of up to this force at a rotor hub is allowed "
+                                   "for on top of the airframe's own angular acceleration (vehicle.*)", "N", ge=0)
+    attitude_jitter_rad: float = param("mocap attitude noise allowed on top of the airframe's angular acceleration "
+                                       "by the attitude gate", "rad", ge=0)
     reacquire_frames: int = param("this many consecutive mutually consistent outliers re-acquire the stream at "
                                   "the new pose (a real relocation)", ONE, ge=2)
 

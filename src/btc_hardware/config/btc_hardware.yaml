@@ -24,9 +24,16 @@ mocap_node:
     # prediction by 1 cm + 100 m/s^2 * (10 ms)^2 = 2 cm; a 5 cm marker glitch is rejected.
     max_acceleration_m_s2: 100.0
     position_jitter_m: 0.01
-    # Angular rate: 100 rad/s. Full differential thrust gives ~320 rad/s^2 of roll acceleration and the
-    # risk rule acts at 8 rad/s; 100 rad/s at 100 Hz is a 57 deg attitude jump in one frame.
+    # Angular rate: 100 rad/s, a cap on any frame (the risk rule acts at 8 rad/s; a flip peaks at ~20 rad/s).
     max_angular_rate_rad_s: 100.0
+    # Attitude reach: a frame may miss the constant-rate prediction from the last accepted rate by no more
+    # than the airframe's angular acceleration allows (mocap_estimator.max_angular_acceleration_rad_s2, from
+    # vehicle.*): full forward / reverse thrust on the arms gives 317 / 306 rad/s^2 in roll / pitch, rotor
+    # drag + spin-up reaction 977 rad/s^2 in yaw; a 50 N hit at a rotor hub (as for the acceleration gate)
+    # adds 533 / 514 / 307. From hover, a 30 ms dropout (40 ms gap) allows 0.85 rad of roll, not a 180 deg
+    # flip; at 100 Hz a frame may miss by 0.01 rad (noise) + 850 rad/s^2 * 10 ms * 20 ms / 2 = 0.095 rad.
+    max_hit_force_n: 50.0
+    attitude_jitter_rad: 0.01
     # Re-acquisition after a real relocation: 5 consecutive frames consistent with each other (50 ms at
     # 100 Hz, as long as stale_timeout_s) at the new pose. A glitch of up to 4 frames is rejected.
     reacquire_frames: 5

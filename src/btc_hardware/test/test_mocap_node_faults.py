@@ -1,4 +1,4 @@
-"""mocap_node under the faults of issue 12 (cases 1 and 4), over real DDS.
+"""mocap_node under input faults (future stamps, outliers, bad quaternions, forged attitude), over real DDS.
 
 Each pose is published once and the test waits for the node's answer to it (an odometry message, or a
 mocap_status naming the rejection), so every count below is of what the node did with that pose.
@@ -16,6 +16,7 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
 from btc_common.odometry import s_to_stamp, stamp_to_s
+from btc_common.rotations import tilt_angle_rad
 from btc_hardware.params import load_mocap_node_params
 
 POSE_TOPIC = "/vrpn_mocap/btc/pose"
@@ -149,3 +150,32 @@ def test_zero_and_non_finite_quaternions_are_rejected_with_their_reason(rig):
     assert len(rig.odoms) == n_odom
     o = rig.send(rig.pose(k + 5), "odom")  # the zero/NaN frames did not disturb the estimate
     assert _speed_world(o) == pytest.approx(np.linalg.norm(V_TRUE), abs=1e-3)
+
+
+def _tilt_rad(o: Odometry) -> float:
+    q = o.pose.pose.orientation
+    return float(tilt_angle_rad(np.array([q.w, q.x, q.y, q.z])))
+
+
+def _rate(o: Odometry) -> float:
+    w = o.twist.twist.angular
+    return math.sqrt(w.x**2 + w.y**2 + w.z**2)
+
+
+def test_a_forged_180_deg_frame_after_a_dropout_never_reaches_odom(rig):
+    """After a 30 ms dropout a frame rolled 180 deg passed the 100 rad/s rate gate (pi rad in 39 ms = 80 rad/s)
+    and odom showed the vehicle upside down, spinning at ~78 rad/s, until the real frames re-acquired it.
+    From hover the airframe (rotors + a hit) reaches under 1 rad in 39 ms: the frame is an outlier."""
+    k = rig.start()
+    rig.stream(range(k, k + 5))
+    last = k + 4  # frames last + 1 .. last + 3 lost; an injected frame lands 1 ms before the real last + 4
+    j = last + 4
+    forged = rig.pose(j, p=P0 + V_TRUE * (j * DT - 1e-3), q=(0.0, 1.0, 0.0, 0.0), stamp_s=rig.t0 + j * DT - 1e-3)
+    st = rig.send(forged, "attitude jump")
+    assert st.level == DiagnosticStatus.ERROR and _values(st)["rejected_outlier"] == "1"
+    after = rig.stream(range(j, j + 15))  # the real stream goes on, the first frame with 3 dropped before it
+    assert len(after) == 15
+    assert max(_tilt_rad(o) for o in rig.odoms) < 1e-6, "odom showed the forged attitude"
+    assert max(_rate(o) for o in rig.odoms) < 1e-6, "the forged attitude reached the angular velocity"
+    for o in after:
+        assert _speed_world(o) == pytest.approx(np.linalg.norm(V_TRUE), abs=1e-3)
