@@ -8,6 +8,7 @@ the demo bags (and the replay fixture) began 0.2 s late.
 
 from __future__ import annotations
 
+import pytest
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -16,6 +17,7 @@ from btc_bringup.bag_io import read_bag
 from btc_common.node_common import stamp_to_s
 
 
+@pytest.mark.integration
 def test_recorder_under_sim_time_records_the_lockstep_sims_first_state(ros, launch_node, tmp_path):
     bag = tmp_path / "bag"
     clocks = ros.collect(Clock, "/clock", 100)
