@@ -13,15 +13,16 @@ SRC_FILES := $(shell find src -type f \( -name '*.py' -o -name '*.msg' -o -name 
 	$(wildcard ros2_ws/colcon/*)
 PYTEST_ARGS ?=
 
-.PHONY: setup venv build test lint demo bench results clean distclean help
+.PHONY: setup venv build test test-unit lint demo bench results clean distclean help
 
 help:
-	@echo "make setup   create .venv (pinned wheels from requirements.txt) and colcon-build ros2_ws"
-	@echo "make test    setup if needed, then ruff + pytest over src/*/test (real DDS, random ROS_DOMAIN_ID)"
-	@echo "make demo    setup if needed, then run Exp 1 and Exp 2 through the node graph (bags + figures in out/)"
-	@echo "make bench   run every benchmark in bench/ and print one table"
-	@echo "make results regenerate the flip decision's data set, model, thresholds and sweep tables (hours)"
-	@echo "make clean   remove the colcon build/install/log; make distclean also removes .venv"
+	@echo "make setup      create .venv (pinned wheels from requirements.txt) and colcon-build ros2_ws"
+	@echo "make test       setup if needed, then ruff + every test in src/*/test and tests/ (real DDS, random ROS_DOMAIN_ID)"
+	@echo "make test-unit  setup if needed, then ruff + the pure-core tests only (not integration, replay or slow: no DDS)"
+	@echo "make demo       setup if needed, then run Exp 1 and Exp 2 through the node graph (bags + figures in out/)"
+	@echo "make bench      run every benchmark in bench/ and print one table"
+	@echo "make results    regenerate the flip decision's data set, model, thresholds and sweep tables (hours)"
+	@echo "make clean      remove the colcon build/install/log; make distclean also removes .venv"
 
 setup: $(BUILD_STAMP)
 venv: $(VENV_STAMP)
@@ -43,6 +44,10 @@ lint: $(VENV_STAMP)
 test: $(BUILD_STAMP) lint
 	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( (RANDOM % 100) + 1 ))} \
 	  && echo "ROS_DOMAIN_ID=$$ROS_DOMAIN_ID" && python -m pytest $(PYTEST_ARGS)
+
+# The pure cores: no rclpy, no node processes (conftest.py fails an unmarked test that reaches for either).
+test-unit: $(BUILD_STAMP) lint
+	$(ENV) && python -m pytest -m "not integration and not replay and not slow" $(PYTEST_ARGS)
 
 demo: $(BUILD_STAMP)
 	$(ENV) && export ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( (RANDOM % 100) + 1 ))} && rm -rf out/demo && python -m btc_bringup.demo --out out/demo

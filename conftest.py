@@ -2,14 +2,22 @@
 
 DDS isolation: each pytest run gets its own ROS_DOMAIN_ID (random unless the caller set one) and
 localhost-only discovery, exported before rclpy is imported so child processes inherit both.
+
+Test tiers: a test marked ``integration`` may initialise rclpy and start node processes; an unmarked test is
+pure core (``make test-unit``) and the tier guard below fails it if it reaches for DDS anyway.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import random
+import shlex
+import shutil
+import subprocess
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -22,6 +30,85 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 def pytest_report_header(config):
     return f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"
+
+
+# ---------------------------------------------------------------- tier guard
+# While a test without the ``integration`` marker runs (its set-up, including module- and class-scoped
+# fixtures it triggers, its body and its teardown), initialising an rclpy context (rclpy.init, Context.init)
+# or starting a node process (an executable of the workspace install, a ``ros2`` verb, any argv with
+# --ros-args) raises TierError, and requesting a ROS fixture fails the test before its set-up.
+
+ROS_FIXTURES = frozenset({"ros", "ros_module", "launch_node", "launch_node_module"})
+WORKSPACE_INSTALL = (Path(__file__).parent / "ros2_ws" / "install").resolve()
+_unit_test: list[str] = []  # node id of the running test while it is not marked integration
+
+
+class TierError(RuntimeError):
+    """A test of the pure-core tier (no ``integration`` marker) used rclpy or started a node."""
+
+
+def _refuse(what: str) -> None:
+    raise TierError(f"{_unit_test[-1]} {what} but is not marked integration: mark it with "
+                    "pytest.mark.integration (unmarked tests are the pure-core tier of make test-unit)")
+
+
+def _starts_a_node(args, shell: bool) -> bool:
+    if isinstance(args, (str, bytes, os.PathLike)):
+        argv = shlex.split(os.fsdecode(args)) if shell else [os.fsdecode(args)]
+    else:
+        argv = [os.fsdecode(a) for a in args]
+    if not argv:
+        return False
+    if "--ros-args" in argv:
+        return True
+    exe = Path(shutil.which(argv[0]) or argv[0])
+    return exe.name == "ros2" or any(p.is_relative_to(WORKSPACE_INSTALL) for p in (exe.absolute(), exe.resolve()))
+
+
+def _install_tier_guard() -> None:
+    from rclpy.context import Context
+
+    context_init, popen_init = Context.init, subprocess.Popen.__init__
+
+    @functools.wraps(context_init)
+    def guarded_context_init(self, *args, **kwargs):
+        if _unit_test:
+            _refuse("initialises an rclpy context (rclpy.init)")
+        return context_init(self, *args, **kwargs)
+
+    @functools.wraps(popen_init)
+    def guarded_popen_init(self, args, *rest, **kwargs):
+        if _unit_test and _starts_a_node(args, kwargs.get("shell", False)):
+            _refuse(f"starts the node process {args!r}")
+        popen_init(self, args, *rest, **kwargs)
+
+    Context.init = guarded_context_init
+    subprocess.Popen.__init__ = guarded_popen_init
+
+
+def pytest_configure(config):
+    _install_tier_guard()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    unit = item.get_closest_marker("integration") is None
+    if unit:
+        _unit_test.append(item.nodeid)
+    try:
+        return (yield)
+    finally:
+        if unit:
+            _unit_test.pop()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    used = sorted(ROS_FIXTURES.intersection(item.fixturenames))
+    if used and item.get_closest_marker("integration") is None:
+        pytest.fail(f"{item.nodeid} uses the ROS fixture(s) {', '.join(used)} but is not marked integration: "
+                    "mark it with pytest.mark.integration (unmarked tests are the pure-core tier of make test-unit)",
+                    pytrace=False)
 
 
 # ---------------------------------------------------------------- topic-level fixtures

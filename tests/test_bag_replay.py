@@ -1,6 +1,6 @@
 """Recorded bags replayed through the nodes, without the sim (issue 6).
 
-The fixture bag src/btc_bringup/test/data/exp2_graph was recorded from the full graph running Exp 2
+The fixture bag tests/data/exp2_graph was recorded from the full graph running Exp 2
 (tools/make_replay_fixture.py). Its inputs (/clock, /btc/odom, /btc/setpoint) are replayed in lockstep
 into risk_node + controller_node; their outputs must match the recorded ones: risk within 1e-4, rotor
 commands within 1e-3 rad/s, the same mode sequence. A corrupted copy (NaN stretch, stamps jumping back,
@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 
@@ -85,6 +86,8 @@ def test_fixture_bag_is_small_and_complete():
     assert ControllerState.FLIP in modes and ControllerState.INVERTED in modes, modes
 
 
+@pytest.mark.integration
+@pytest.mark.replay
 def test_replay_into_risk_and_controller_reproduces_recorded_outputs(ros, launch_node):
     risks = ros.collect(RiskEstimate, "/btc/risk", 2000)
     cmds = ros.collect(MotorCommands, "/btc/motor_cmd", 2000)
@@ -140,6 +143,8 @@ def corrupt(src: Path, dst: Path) -> dict[str, tuple[float, float]]:
     return spans
 
 
+@pytest.mark.integration
+@pytest.mark.replay
 def test_corrupted_bag_drives_failure_modes_never_invalid_commands(ros, launch_node, tmp_path):
     bag = tmp_path / "corrupted"
     spans = corrupt(FIXTURE, bag)

@@ -63,6 +63,7 @@ def graph_file(tmp_path):
     return path
 
 
+@pytest.mark.integration
 def test_launcher_starts_graph_and_reports_a_crash(graph_file, tmp_path):
     graph = load_graph(graph_file)
     launcher = Launcher(graph, tmp_path / "logs", verbose=False)
@@ -81,6 +82,7 @@ def test_launcher_starts_graph_and_reports_a_crash(graph_file, tmp_path):
     assert not any(alive(pid) for pid in pids.values())
 
 
+@pytest.mark.integration
 def test_a_node_failing_at_startup_is_reported_with_its_log(tmp_path):
     path = tmp_path / "bad_graph.yaml"
     path.write_text(GRAPH.replace("{lockstep: false}", "{lockstep: false, odom_rate_hz: -5.0}"))
@@ -91,6 +93,7 @@ def test_a_node_failing_at_startup_is_reported_with_its_log(tmp_path):
     assert not launcher.procs["sim_node"].alive()
 
 
+@pytest.mark.integration
 def test_launch_graph_cli_tears_down_without_orphans(graph_file, tmp_path):
     exe = resolve_executable("btc_bringup", "launch_graph")
     proc = subprocess.Popen([str(exe), str(graph_file), "--log-dir", str(tmp_path / "logs")],
@@ -115,6 +118,7 @@ def test_launch_graph_cli_tears_down_without_orphans(graph_file, tmp_path):
             proc.kill()
 
 
+@pytest.mark.integration
 def test_launch_graph_cli_forwards_sigint(graph_file, tmp_path):
     exe = resolve_executable("btc_bringup", "launch_graph")
     proc = subprocess.Popen([str(exe), str(graph_file), "--log-dir", str(tmp_path / "logs")],
@@ -132,6 +136,7 @@ def test_launch_graph_cli_forwards_sigint(graph_file, tmp_path):
             proc.kill()
 
 
+@pytest.mark.integration
 def test_launch_graph_help_and_bad_file(tmp_path):
     exe = resolve_executable("btc_bringup", "launch_graph")
     out = subprocess.run([str(exe), "--help"], capture_output=True, text=True)
@@ -142,6 +147,7 @@ def test_launch_graph_help_and_bad_file(tmp_path):
     assert out.returncode == 2 and "nodes[0].colour" in out.stderr
 
 
+@pytest.mark.integration
 def test_node_starts_with_the_graph_niceness(tmp_path):
     """`nice:` of a node is the niceness its process (all of its threads) runs with; a positive value needs
     no privilege, so this holds on any machine."""

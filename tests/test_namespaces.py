@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
@@ -20,6 +21,8 @@ from btc_bringup.launcher import Launcher
 from btc_common.node_common import status_qos
 from btc_common.odometry import odometry_to_estimate
 from btc_msgs.msg import ControllerState, SimStatus
+
+pytestmark = pytest.mark.integration
 
 # Initial hover points and setpoints (map, m): different in all three axes, so a vehicle that heard the
 # other's setpoint, or started from the package default (0, 0, 2), cannot pass.

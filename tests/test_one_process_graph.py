@@ -14,6 +14,7 @@ from btc_msgs.msg import ControllerState, MotorCommands, RiskEstimate
 DT_NS = 10_000_000
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("executor", ["single", "events"])
 def test_one_process_graph_flies_lockstep_ticks(ros, tmp_path, executor):
     graph = load_graph(default_graph_path()).with_one_process(True).with_executor(executor)
@@ -77,6 +78,7 @@ def test_graph_round_trips_through_its_yaml_and_checks_plugins(tmp_path):
         load_graph(bad)
 
 
+@pytest.mark.integration
 def test_container_refuses_nodes_without_a_plugin_and_disagreeing_executors(tmp_path):
     """graph_container exits 2 naming the problem: an unknown node, or nodes asking for different executors."""
     import subprocess

@@ -130,6 +130,7 @@ def _check_range(name: str, tp, spec: ParamSpec, d) -> None:
     assert spec.bounds_text() in d.additional_constraints, name
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("executable", ["sim_node", "controller_node", "risk_node", "mocap_node", "mavlink_bridge",
                                         "px4_bridge", "recorder", "replay"])
 def test_node_declares_every_parameter_with_a_description_range_and_read_only(ros, launch_node, tmp_path,

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from ament_index_python.packages import get_package_prefix
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -146,6 +147,7 @@ def test_the_shebang_check_rejects_a_wrong_script(tmp_path):
 DT_S = 0.01  # sim_node's odometry period (btc_dynamics_sim.yaml: odom_rate_hz 100): one RotorState per step
 
 
+@pytest.mark.integration
 def test_sim_and_recorder_exchange_btc_msgs_over_dds(ros, launch_node, tmp_path):
     """Two installed executables: sim_node publishes btc_msgs/RotorState, recorder writes what it received.
 
@@ -205,6 +207,7 @@ def test_sim_and_recorder_exchange_btc_msgs_over_dds(ros, launch_node, tmp_path)
     np.testing.assert_allclose(np.array([m.rotor_speed_rad_s for m in msgs]), hover, rtol=1e-6)
 
 
+@pytest.mark.integration
 def test_malformed_parameter_file_exits_nonzero_naming_the_key(launch_node, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    vehicle:\n      mass_kgg: 1.4\n")

@@ -6,10 +6,13 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
 import rclpy
 from rclpy.context import Context
 
 from btc_common.node_common import _context_shut_down_within
+
+pytestmark = pytest.mark.integration
 
 
 def test_the_wait_returns_at_once_without_a_context_and_when_the_shutdown_comes():

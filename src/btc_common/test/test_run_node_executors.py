@@ -13,6 +13,8 @@ from std_msgs.msg import Header
 from btc_bringup.processes import NodeProcess
 from btc_common.node_common import control_qos, status_qos
 
+pytestmark = pytest.mark.integration
+
 NODE = Path(__file__).with_name("executor_probe_node.py")
 
 

@@ -16,6 +16,8 @@ from btc_common.node_common import control_qos, s_to_stamp, stamp_to_s, status_q
 from btc_controller.params import load_controller_params
 from btc_msgs.msg import ControllerState, RiskEstimate
 
+pytestmark = pytest.mark.integration
+
 SUP = load_controller_params().supervisor
 DT = 0.01
 WAIT_S = 20.0  # deadline for one answer on a loaded machine (not a timing assertion)

@@ -28,6 +28,8 @@ from btc_common.vehicle import load_vehicle_params
 from btc_controller.params import load_controller_node_params, load_controller_params
 from btc_msgs.msg import ControllerState, MotorCommands, RiskEstimate
 
+pytestmark = pytest.mark.integration
+
 VP = load_vehicle_params()
 SUP = load_controller_params().supervisor
 NODE = load_controller_node_params()

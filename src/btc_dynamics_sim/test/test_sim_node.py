@@ -6,6 +6,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
@@ -17,6 +18,8 @@ from btc_dynamics_sim.plant import Impulse, Plant, arm_centre_point_body_m
 from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.msg import MotorCommands
 from btc_msgs.srv import InjectImpulse
+
+pytestmark = pytest.mark.integration
 
 STEPS = 150
 DT = 0.01

@@ -124,7 +124,6 @@ def test_gru_and_baseline_evaluation_run_end_to_end(tmp_path, fixture_eps):
     assert "ROC-AUC" in (tmp_path / "eval" / "metrics.md").read_text()
 
 
-@pytest.mark.slow
 def test_exp2_crosses_the_flip_threshold_before_loss_of_control_and_exp1_stays_low(gru):
     from btc_evaluation.experiments import run_experiments
 

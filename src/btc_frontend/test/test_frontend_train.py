@@ -26,6 +26,7 @@ def tiny():
                    negatives_per_positive=2.0, val_negative_stride=8)
 
 
+@pytest.mark.slow  # three trainings
 def test_training_is_deterministic_and_normalises_on_train_only(tmp_path, tiny):
     a = train(FIXTURE, tmp_path / "a.pt", tiny, quiet=True)
     b = train(FIXTURE, tmp_path / "b.pt", tiny, quiet=True)

@@ -101,6 +101,7 @@ def test_installed_type_description_hash_is_px4s(name):
     assert hashes[f"px4_msgs/msg/{name}"] == PINNED[name][1]
 
 
+@pytest.mark.integration
 def test_dds_endpoints_advertise_px4s_type_hashes(ros):
     """What the uXRCE-DDS agent's endpoints are matched against: the hash in the DDS user data of ours."""
     for name, cls in TYPES.items():
