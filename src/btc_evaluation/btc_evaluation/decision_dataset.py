@@ -3,7 +3,8 @@
     generate_decision_dataset --out data/frontend/decision_v2 --seed 1 --replicates 1
     generate_decision_dataset --out /tmp/d.npz --episodes 24 --single-file
 
-Episodes come from the safety sweep's factorial design (sweep.design.make_episode) with gusts and sensor
+Episodes come from the safety sweep's factorial design (sweep.design.make_episode; its impacts version,
+by default 2: hits from every direction, points out to the propeller tip) with gusts and sensor
 noise on, under another seed than the evaluation (the sweep's default seed is 0, this tool's 1), so the
 frontend is trained on the noisy input it meets in the sweep and on the node graph. Per episode:
 - rows: the BTC flight held NOMINAL (counterfactual.Counterfactual.no_flip, ConstantRisk(0)), row k =
@@ -91,7 +92,7 @@ def decision_episode(sp: SweepParams, ep, controller, plant, plan: LabelPlan) ->
         "impulse_magnitude_n": ep.magnitude_n if hit else np.nan,
         "impulse_start_s": ep.impulse_start_s if hit else np.nan,
         "impulse_duration_s": ep.impulse_duration_s if hit else np.nan,
-        "impulse_direction": ep.direction if hit else "", "impulse_point_kind": f"arm{ep.arm}" if hit else "",
+        "impulse_direction": ep.direction if hit else "", "impulse_point_kind": point_kind(sp, ep) if hit else "",
         "n_gusts": len(ep.gusts), "manoeuvre": False, "hover_altitude_m": ep.hover_altitude_m,
         "planned_duration_s": ep.duration_s, "onset_s": ep.impulse_start_s if hit else np.nan,
         "loc_time_s": o.loc_time_s if o.loc_time_s is not None else np.nan, "loc_reason": o.loc_reason,
@@ -101,6 +102,11 @@ def decision_episode(sp: SweepParams, ep, controller, plant, plan: LabelPlan) ->
                                  & (cols["y_flip"] == 0))),
     }
     return ticks, meta
+
+
+def point_kind(sp: SweepParams, ep) -> str:
+    """The episode's point label: its point class (impacts version 2), "arm1".."arm4" (version 1)."""
+    return ep.point_class if sp.impacts.version >= 2 else f"arm{ep.arm}"
 
 
 def design_params(seed: int, replicates: int, gusts: bool, sensor_noise: bool, config: str | None) -> SweepParams:

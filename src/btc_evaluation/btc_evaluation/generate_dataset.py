@@ -14,8 +14,9 @@ d_k, eta_k) (features.py). An episode ends at its planned duration or at the fir
 loss of control; that last tick is answered (its row is kept) and nothing is integrated after it.
 
 Sampling (config/btc_evaluation.yaml, section ``generate_dataset``): impulse episodes sweep the impact
-magnitude, application point (along each arm or anywhere on the airframe disc), direction (from below,
-oblique, lateral), duration (a share at the paper's 0.1 s, the rest uniform) and start time;
+magnitude, direction and application point classes of the impacts model's version (version 2: the whole
+sphere; centre, arm, hub or propeller tip), duration (a share at the paper's 0.1 s, the rest uniform) and
+start time;
 impulse-free flights have small random gusts (through the plant's impulse mechanism) and setpoint
 manoeuvres; every episode starts near hover at 1-3 m with noise on position, attitude, velocity and
 rates, at a random heading. Episode i is a fixed function of
@@ -46,8 +47,9 @@ from btc_common.types import Mode, Setpoint
 from btc_common.vehicle import VehicleParams, load_vehicle_params
 from btc_dynamics_sim.closed_loop import ConstantRisk, FlightSpec, fly, stop_at_loss_of_control
 from btc_dynamics_sim.impacts import (
-    DIRECTIONS,
+    POINT_CLASSES,
     arm_point,
+    class_point,
     disc_point,
     impact_direction,
     noisy_estimate,
@@ -77,7 +79,7 @@ class EpisodeSpec:
     setpoints: tuple[tuple[float, tuple[float, float, float], float], ...]  # (from t_s, position, yaw), sorted
     impulse: Impulse | None
     impulse_direction: str = ""
-    impulse_point_kind: str = ""
+    impulse_point_kind: str = ""  # version 2: the point class; version 1: "arm1".."arm4" or "off_arm"
     gusts: tuple[Impulse, ...] = field(default_factory=tuple)
     noise: np.ndarray | None = None  # (rows, 12) sensor noise of what the controller sees, None: exact
 
@@ -105,9 +107,15 @@ def sample_episode(gp: GeneratorParams, vp: VehicleParams, base_seed: int, episo
     yaw0 = float(rng.uniform(-math.pi, math.pi))
     impulse, direction, point_kind = None, "", ""
     if kind == "impulse":
-        direction = DIRECTIONS[int(rng.choice(3, p=np.asarray(gp.direction_weights) / sum(gp.direction_weights)))]
+        classes, w = ip.directions, gp.direction_weights_of_version
+        direction = classes[int(rng.choice(len(classes), p=np.asarray(w) / sum(w)))]
         force = uniform(rng, gp.impulse_magnitude_n) * impact_direction(rng, direction, ip)
-        if rng.uniform() < gp.off_arm_fraction:
+        if ip.version >= 2:
+            w = gp.point_weights_v2
+            point_kind = POINT_CLASSES[int(rng.choice(len(POINT_CLASSES), p=np.asarray(w) / sum(w)))]
+            arm = int(rng.integers(1, 5))
+            point = class_point(rng, point_kind, vp.rotor_positions_body_m[arm - 1], 0.5 * vp.prop_diameter_m, ip)
+        elif rng.uniform() < gp.off_arm_fraction:
             point_kind = "off_arm"
             point = disc_point(rng, vp.arm_length_m, ip.point_z_max_m)
         else:

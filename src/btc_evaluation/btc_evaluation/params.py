@@ -18,7 +18,7 @@ from btc_common.params_io import (
     package_config_path,
     read_params_file,
 )
-from btc_dynamics_sim.impacts import DIRECTIONS, ImpactsParams  # noqa: F401 (DIRECTIONS re-exported)
+from btc_dynamics_sim.impacts import DIRECTION_CLASSES, DIRECTIONS, POINT_CLASSES, ImpactsParams, episode_params
 
 PACKAGE = "btc_evaluation"
 IMPACTS_SECTION = "impacts"  # the one impacts block both tools read
@@ -46,12 +46,18 @@ class GeneratorParams:
                                            gt=0)
     impulse_duration_mode_fraction: float = param("that share", ONE, ge=0, le=1)
     impulse_start_s: Range = param("impulse start time, uniform in [min, max]", "s", ge=1.0, le=600, ordered=True)
-    direction_weights: tuple[float, float, float] = param("weights of the direction classes below, oblique, lateral",
-                                                          ONE, ge=0, constraints="must have a positive sum")
-    off_arm_fraction: float = param("share of impacts at a random point of the airframe disc instead of on an arm",
-                                    ONE, ge=0, le=1)
-    arm_fraction: Range = param("along an arm: distance from the centre as a fraction of the arm length, uniform",
-                                ONE, ge=0, le=1.5, ordered=True)
+    direction_weights_v2: tuple[float, ...] = param("impacts version 2: weights of the direction classes below, "
+                                                    "oblique_below, lateral, oblique_above, above", ONE, ge=0,
+                                                    constraints="five, with a positive sum")
+    point_weights_v2: tuple[float, ...] = param("impacts version 2: weights of the point classes centre, arm, hub, "
+                                                "tip", ONE, ge=0, constraints="four, with a positive sum")
+    direction_weights: tuple[float, float, float] = param("impacts version 1: weights of the direction classes "
+                                                          "below, oblique, lateral", ONE, ge=0,
+                                                          constraints="must have a positive sum")
+    off_arm_fraction: float = param("impacts version 1: share of impacts at a random point of the airframe disc "
+                                    "instead of on an arm", ONE, ge=0, le=1)
+    arm_fraction: Range = param("impacts version 1, along an arm: distance from the centre as a fraction of the arm "
+                                "length, uniform", ONE, ge=0, le=1.5, ordered=True)
     impulse_episode_gust_probability: float = param("probability of gusts in an impulse episode", ONE, ge=0, le=1)
     sensor_noise_probability: float = param("probability of an episode with the impacts section's sensor noise on "
                                             "what the controller and the frontend see", ONE, ge=0, le=1)
@@ -68,6 +74,15 @@ class GeneratorParams:
 
     def __post_init__(self):
         require(sum(self.direction_weights) > 0, "direction_weights", "must be >= 0 with a positive sum")
+        for key, classes in (("direction_weights_v2", DIRECTION_CLASSES[2]), ("point_weights_v2", POINT_CLASSES)):
+            w = getattr(self, key)
+            require(len(w) == len(classes) and sum(w) > 0, key,
+                    f"must be {len(classes)} weights >= 0 ({', '.join(classes)}) with a positive sum")
+
+    @property
+    def direction_weights_of_version(self) -> tuple[float, ...]:
+        """The weights of the direction classes of the impacts section's version, in its order."""
+        return self.direction_weights_v2 if self.impacts.version >= 2 else self.direction_weights
 
 
 @params_dataclass
@@ -131,9 +146,11 @@ class SweepParams:
                                          constraints="each one of btc_controller.baselines.CONTROLLER_NAMES, once")
     magnitudes_n: tuple[float, ...] = param("design axis: impulse magnitude (0 = no impulse, the control group)", "N",
                                             ge=0, min_len=1)
-    point_fractions: tuple[float, ...] = param("design axis: application point as a fraction of the arm length", ONE,
-                                               ge=0, le=1, min_len=1)
-    directions: tuple[str, ...] = param("design axis: impact direction class", choices=DIRECTIONS, min_len=1)
+    point_fractions: tuple[float, ...] = param(
+        "design axis: application point as a fraction of the arm length (1 = hub, above: on the propeller disc)", ONE,
+        ge=0, min_len=1, constraints="version 1: <= 1; version 2: <= 1 + blade radius / arm length (per episode)")
+    directions: tuple[str, ...] = param("design axis: impact direction class", choices=DIRECTIONS, min_len=1,
+                                        constraints="each a class of the impacts version")
     durations_s: tuple[float, ...] = param("design axis: impulse duration", "s", gt=0, min_len=1)
     start_times_s: tuple[float, ...] = param("design axis: impulse start (the frontend's 1-s window must be full)",
                                              "s", ge=1.0, min_len=1)
@@ -170,6 +187,12 @@ class SweepParams:
         require(len(set(self.controllers)) == len(self.controllers), "controllers", "duplicates")
         require(self.time_after_impulse_s >= self.control_hold_s, "time_after_impulse_s",
                 "must be >= control_hold_s")
+        classes = self.impacts.directions
+        for d in self.directions:
+            require(d in classes, "directions",
+                    f"'{d}' is no class of impacts version {self.impacts.version} ({', '.join(classes)})")
+        require(self.impacts.version > 1 or max(self.point_fractions) <= 1.0, "point_fractions",
+                "must be <= 1 (the rotor hub) with impacts version 1")
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
@@ -187,14 +210,16 @@ class SweepParams:
         """What fixes the episodes (not which controllers fly them).
 
         The impacts parameters are hashed as top-level keys (as they were before they moved to their own
-        section), so a sweep directory of identical episodes still resumes; gusts drawn by the shared
-        impacts model (a height per gust point, sorted by start) differ from the sweep's own old gusts,
-        so designs with gusts carry a marker that refuses to mix them.
+        section), so a sweep directory of identical episodes still resumes; only those of the design's hit
+        model version are (impacts.episode_params: a version-1 design hashes as before the version existed,
+        a version-2 design hashes its version). Gusts drawn by the shared impacts model (a height per gust
+        point, sorted by start) differ from the sweep's own old gusts, so designs with gusts carry a marker
+        that refuses to mix them.
         """
         d = dataclass_to_dict(self)
         d.pop("controllers")
         d.pop("decision_model_path")  # which model flies btc_decision, as model_path, is checked by its sha256
-        d.update(d.pop(IMPACTS_SECTION))
+        d.update(episode_params(self.impacts, d.pop(IMPACTS_SECTION)))
         if self.gusts:
             d["gust_model"] = "btc_dynamics_sim.impacts"
         if d["reversal_dead_time_s"] == 0.0:  # the ideal plant: the episodes of designs from before the knob

@@ -1,15 +1,30 @@
 # Parameters of btc_evaluation (ROS 2 params-file layout, read by the command-line tools; each takes
 # --config PATH to read another file of this layout). SI units; angles in rad.
 
-# The impacts model (btc_dynamics_sim.impacts), one for generate_dataset and safety_sweep: impact direction
-# classes, application point height, gusts and sensor noise.
+# The impacts model (btc_dynamics_sim.impacts), one for generate_dataset and safety_sweep: the hit model
+# (direction classes, application points), gusts and sensor noise.
 impacts:
   ros__parameters:
-    # Direction classes: 'below' within this cone about +z world; 'oblique' elevation range (negative:
-    # from above); 'lateral' |elevation| at most this.
+    # Hit model: 2 = directions over the whole sphere, points out to the propeller tip; 1 = the three
+    # classes below / oblique / lateral with points up to the rotor hub (old data sets and sweeps redraw
+    # bit for bit with their seed and version 1).
+    version: 2
+    # Version 1 direction classes: 'below' within this cone about +z world; 'oblique' elevation range
+    # (negative: from above); 'lateral' |elevation| at most this.
     below_cone_rad: 0.2
     oblique_elevation_rad: [-0.5, 1.2]
     lateral_elevation_max_rad: 0.15
+    # Version 2 direction classes, by the elevation of the force in the map frame (force up = hit from
+    # below), edges at |elevation| 15 and 60 deg: below [+60, +90], oblique_below [+15, +60], lateral
+    # [-15, +15], oblique_above [-60, -15], above [-90, -60]; inside a class area-uniform over its band of
+    # the sphere (sin(elevation) uniform), azimuth uniform.
+    elevation_bands_rad: [0.2617993877991494, 1.0471975511965976]
+    # Version 2 point classes: centre = within this radius of the centre of mass; arm = along an arm from
+    # there to the hub; hub = at the rotor hub; tip = a propeller strike on the outer half of that rotor's
+    # disc, at this fraction of the blade radius (prop_diameter_m / 2 of the vehicle; inside 0.3 of it is
+    # the motor bell, the hub).
+    centre_radius_m: 0.04
+    tip_radius_fraction: [0.3, 1.0]
     # Height of an application point above/below the rotor plane (uniform in +-), m.
     point_z_max_m: 0.03
     # Gusts: Poisson arrivals over the flight, isotropic direction, a point on the airframe disc,
@@ -43,7 +58,13 @@ generate_dataset:
     impulse_duration_mode_s: 0.1
     impulse_duration_mode_fraction: 0.5
     impulse_start_s: [1.5, 4.5]
-    # Weights of the impact direction classes of the impacts section: below, oblique, lateral.
+    # Hits of the impacts section's version 2: weights of its direction classes below, oblique_below,
+    # lateral, oblique_above, above (below, the paper's case, a quarter; from above as often as the other
+    # classes) and of its point classes centre, arm, hub, tip (on a random arm).
+    direction_weights_v2: [0.25, 0.2, 0.15, 0.2, 0.2]
+    point_weights_v2: [0.15, 0.35, 0.25, 0.25]
+    # Hits of version 1: weights of its direction classes below, oblique, lateral; share of points anywhere
+    # on the airframe disc, the rest on a random arm at a fraction of the arm length uniform in arm_fraction.
     direction_weights: [0.6, 0.25, 0.15]
     off_arm_fraction: 0.3
     arm_fraction: [0.2, 1.0]
@@ -76,13 +97,16 @@ safety_sweep:
     seed: 0
     controllers: [mpc_adrc_uni, se3_uni, mpc_adrc_signed, btc_learned, btc_decision, btc_oracle, btc_rule]
     # Impulse magnitude (N; 0 = no impulse: the control group), application point as a fraction of the
-    # arm length along a random arm (0 = centre of mass, 0.5 = arm centre, 1 = rotor hub), direction,
-    # duration (s), start time (s) and hover altitude (m).
+    # arm length along a random arm (0 = centre of mass, 1 = rotor hub, above 1 = a propeller strike on
+    # the disc along the arm, up to 1 + blade radius / arm length = 1.22 at the tip; with the impacts
+    # section's centre_radius_m the classes are centre 0, arm 0.33 and 0.67, hub 1, tip 1.1 and 1.2),
+    # direction class of the impacts section's version, duration (s), start time (s) and hover altitude
+    # (m). 8 x 6 x 5 x 2 x 1 x 3 = 1,440 episodes.
     magnitudes_n: [0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0, 150.0]
-    point_fractions: [0.0, 0.25, 0.5, 0.75, 1.0]
-    directions: [below, oblique, lateral]
-    durations_s: [0.05, 0.15]
-    start_times_s: [1.5, 2.0]
+    point_fractions: [0.0, 0.33, 0.67, 1.0, 1.1, 1.2]
+    directions: [below, oblique_below, lateral, oblique_above, above]
+    durations_s: [0.02, 0.2]
+    start_times_s: [1.5]
     hover_altitudes_m: [1.0, 2.0, 3.0]
     replicates: 1
     # Flight after the impulse ends (s): long enough for a tumble from 3 m to reach the ground and for

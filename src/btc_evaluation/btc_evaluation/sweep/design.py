@@ -4,8 +4,8 @@ Episode i is a fixed function of (seed, i): its grid cell comes from a seeded pe
 the first N ids are a random subset of it); the arm hit, the heading, the exact direction inside its
 class, the height of the application point and, when enabled, the gusts and the sensor-noise seed are
 drawn in that order from numpy's generator seeded with (seed, i) through the shared impacts model
-(btc_dynamics_sim.impacts). Every controller flies identical episodes and any executor gives identical
-results.
+(btc_dynamics_sim.impacts, whose version picks the direction classes). Point fractions above 1 lie on the
+propeller disc along the arm. Every controller flies identical episodes on any executor.
 """
 
 from __future__ import annotations
@@ -15,7 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from btc_dynamics_sim.impacts import arm_point, impact_direction, sample_gusts, sensor_noise
+from btc_dynamics_sim.impacts import (
+    arm_point,
+    fraction_point_class,
+    impact_direction,
+    max_point_fraction,
+    sample_gusts,
+    sensor_noise,
+)
 
 from ..params import SweepParams
 
@@ -39,6 +46,7 @@ class Episode:
     duration_s: float
     gusts: tuple  # of plant Impulse
     noise_seed: int  # 0: no sensor noise
+    point_class: str = ""  # impacts.POINT_CLASSES, from the fraction (a label, no draw); "": not labelled
 
     @property
     def hover_m(self) -> tuple[float, float, float]:
@@ -82,6 +90,9 @@ def make_episode(sp: SweepParams, vp, episode_id: int) -> Episode:
     dur = sp.durations_s[idu]
     start = sp.start_times_s[ist]
     alt = sp.hover_altitudes_m[ial]
+    tip = max_point_fraction(vp.arm_length_m, 0.5 * vp.prop_diameter_m)
+    if frac > tip:
+        raise ValueError(f"point fraction {frac:g} is beyond the propeller tip ({tip:.3f} of the arm length)")
     # The order of these draws is frozen: it fixes every episode of every sweep.
     arm = int(rng.integers(1, 5))
     yaw = float(rng.uniform(-math.pi, math.pi))
@@ -91,7 +102,8 @@ def make_episode(sp: SweepParams, vp, episode_id: int) -> Episode:
     gusts = sample_gusts(rng, ip, vp.arm_length_m, total) if sp.gusts else ()
     noise_seed = int(rng.integers(1, 2**31 - 1)) if sp.sensor_noise else 0
     return Episode(episode_id, float(mag), float(frac), kind, float(dur), float(start), float(alt), rep, arm, yaw,
-                   tuple(float(f) for f in force), point, float(total), tuple(gusts), noise_seed)
+                   tuple(float(f) for f in force), point, float(total), tuple(gusts), noise_seed,
+                   fraction_point_class(float(frac), math.hypot(point[0], point[1]), ip))
 
 
 def episode_noise(sp: SweepParams, ep: Episode) -> np.ndarray | None:

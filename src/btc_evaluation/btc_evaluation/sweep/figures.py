@@ -1,6 +1,6 @@
 """Survival figures of a sweep (matplotlib, Agg): heat maps over magnitude x application point, survival
-against magnitude per direction class (with the per-episode best-choice bound) and against hover
-altitude, and BTC's advantage over the signed no-flip controller."""
+against magnitude per direction class and per point class (with the per-episode best-choice bound) and
+against hover altitude, and BTC's advantage over the signed no-flip controller."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from btc_dynamics_sim.impacts import DIRECTIONS
+from btc_dynamics_sim.impacts import DIRECTIONS, POINT_CLASSES
 
 from .report import label as _label
 
@@ -32,6 +32,23 @@ def _style(ctrls: Sequence[str], c: str) -> dict:
     markers = "osD^vP*X"
     return {"marker": markers[list(ctrls).index(c) % len(markers)], "ms": 4,
             "ls": "--" if c.startswith("btc_") else "-", "lw": 1.3}
+
+
+def _magnitude_panel(ax, res, ctrls, mags, sel) -> None:
+    """Survival against magnitude per controller and the best-choice bound, over the rows ``sel`` (None: all)."""
+    def curve(m, col):
+        return [res[col][m & np.isclose(res["magnitude_n"], x)].mean()
+                if (m & np.isclose(res["magnitude_n"], x)).any() else np.nan for x in mags]
+
+    for c in ctrls:
+        m = res["controller"] == c
+        ax.plot(mags, curve(m if sel is None else m & sel, "survived"), **_style(ctrls, c), label=_label(c))
+    m = (res["controller"] == ctrls[0]) & (res["bound_survived"] >= 0)  # one row per episode
+    m = m if sel is None else m & sel
+    if m.any():
+        ax.plot(mags, curve(m, "bound_survived"), color="k", lw=2.2, alpha=0.35, label="best choice (bound)")
+    ax.set_xlabel("impulse magnitude (N)", fontsize=8)
+    ax.grid(alpha=0.3)
 
 
 def make_figures(res: dict[str, np.ndarray], controllers: Sequence[str], out_dir: Path, arm_length_m: float) -> list:
@@ -70,30 +87,22 @@ def make_figures(res: dict[str, np.ndarray], controllers: Sequence[str], out_dir
     fig.savefig(p, dpi=110)
     plt.close(fig)
     paths.append(p)
-    # 2. survival vs magnitude, per direction class
-    dirs = ["all"] + [d for d in DIRECTIONS if (res["direction"] == d).any()]
-    fig, axes = plt.subplots(1, len(dirs), figsize=(3.8 * len(dirs), 3.4), sharey=True, squeeze=False)
-    for ax, d in zip(axes.flat, dirs, strict=True):
-        for c in ctrls:
-            m = res["controller"] == c
-            if d != "all":
-                m = m & (res["direction"] == d)
-            ys = [res["survived"][m & np.isclose(res["magnitude_n"], x)].mean()
-                  if (m & np.isclose(res["magnitude_n"], x)).any() else np.nan for x in mags]
-            ax.plot(mags, ys, **_style(ctrls, c), label=_label(c))
-        m = (res["controller"] == ctrls[0]) & (res["bound_survived"] >= 0)  # one row per episode
-        if d != "all":
-            m = m & (res["direction"] == d)
-        if m.any():
-            ys = [res["bound_survived"][m & np.isclose(res["magnitude_n"], x)].mean()
-                  if (m & np.isclose(res["magnitude_n"], x)).any() else np.nan for x in mags]
-            ax.plot(mags, ys, color="k", lw=2.2, alpha=0.35, label="best choice (bound)")
-        ax.set_title(f"direction: {d}", fontsize=9)
-        ax.set_xlabel("impulse magnitude (N)", fontsize=8)
-        ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("survival rate")
+    # 2. survival vs magnitude, per direction class (top row) and per application point class (bottom row)
+    rows = [("direction", ["all"] + [d for d in DIRECTIONS if (res["direction"] == d).any()])]
+    if "point_class" in res:
+        rows.append(("point", [p for p in POINT_CLASSES if (res["point_class"] == p).any()]))
+    ncol = max(len(r[1]) for r in rows)
+    fig, axes = plt.subplots(len(rows), ncol, figsize=(3.8 * ncol, 3.4 * len(rows)), sharey=True, squeeze=False)
+    for row, (what, classes) in enumerate(rows):
+        column = "direction" if what == "direction" else "point_class"
+        for ax, d in zip(axes[row], classes, strict=False):
+            _magnitude_panel(ax, res, ctrls, mags, None if d == "all" else res[column] == d)
+            ax.set_title(f"{what}: {d}", fontsize=9)
+        for ax in axes[row, len(classes):]:
+            ax.axis("off")
+        axes[row, 0].set_ylabel("survival rate")
     axes[0, 0].set_ylim(-0.03, 1.03)
-    axes[0, -1].legend(fontsize=7, loc="lower left")
+    axes[0, len(rows[0][1]) - 1].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     p = out_dir / "survival_vs_magnitude.png"
     fig.savefig(p, dpi=110)

@@ -1,8 +1,8 @@
 """The sweep's summary (summary.md, and its numbers under "summary" in sweep.json): survival with 95 %
 intervals per controller, crashes and recoveries; flips, false flips (flips where not flipping would
 have survived) and onset -> flip latency against the counterfactual truth, with the per-episode
-best-choice bound; survival by direction, hover altitude and magnitude. :func:`report` also draws the
-figures (figures.py)."""
+best-choice bound; survival by direction class, point class, hover altitude, magnitude and point fraction.
+:func:`report` also draws the figures (figures.py)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from btc_dynamics_sim.impacts import DIRECTIONS, POINT_CLASSES, ImpactsParams, elevation_band, fraction_point_class
 
 from ..params import SweepParams
 from . import store
@@ -134,8 +136,30 @@ def summary_table(res: dict[str, np.ndarray], controllers: Sequence[str]) -> str
     return "\n".join(lines)
 
 
-def breakdown_table(res: dict[str, np.ndarray], controllers: Sequence[str], column: str, title: str) -> str:
-    values = sorted(set(res[column].tolist()))
+def with_point_class(res: dict[str, np.ndarray], ip: ImpactsParams) -> dict[str, np.ndarray]:
+    """``res`` with a ``point_class`` column (impacts.POINT_CLASSES), from each row's point fraction and radius."""
+    if "point_class" in res:
+        return res
+    pc = [fraction_point_class(float(f), float(r), ip) for f, r in zip(res["point_fraction"], res["point_r_m"],
+                                                                      strict=True)]
+    return {**res, "point_class": np.array(pc, dtype=object)}
+
+
+def direction_classes_text(ip: ImpactsParams) -> str:
+    """One line on the direction classes of the impacts version (version 2: their elevation bands)."""
+    if ip.version < 2:
+        return f"Impacts model version {ip.version}: {', '.join(ip.directions)}."
+    bands = ", ".join(f"{k} [{math.degrees(lo):+.0f}, {math.degrees(hi):+.0f}]"
+                      for k in ip.directions for lo, hi in [elevation_band(k, ip)])
+    return (f"Impacts model version {ip.version}: classes by the elevation of the force in the map frame (up = a hit "
+            f"from below), deg: {bands}.")
+
+
+def breakdown_table(res: dict[str, np.ndarray], controllers: Sequence[str], column: str, title: str,
+                    order: Sequence = ()) -> str:
+    """Survival (episodes) per value of ``column`` and controller, and the bound; values in ``order`` first."""
+    present = set(res[column].tolist())
+    values = [v for v in order if v in present] + sorted(present - set(order))
     head = "| controller | " + " | ".join(f"{title} {v:g}" if not isinstance(v, str) else v for v in values) + " |"
     lines = [head, "|---|" + "---:|" * len(values)]
     for c in controllers:
@@ -162,6 +186,7 @@ def write_summary(res: dict[str, np.ndarray], controllers: Sequence[str], path: 
                   sp: SweepParams, model_sha: str | None = None, nums: dict | None = None) -> Path:
     n_ep = len(set(res["episode_id"].tolist()))
     nums = summary_numbers(res, controllers) if nums is None else nums
+    res = with_point_class(res, sp.impacts)
     parts = [
         "# Safety sweep: survival of BTC against the baselines", "",
         f"{n_ep} episodes of {sp.n_episodes} in the design (seed {sp.seed}), every controller on the same "
@@ -179,10 +204,17 @@ def write_summary(res: dict[str, np.ndarray], controllers: Sequence[str], path: 
         "a scanned flip does; `btc_oracle` flips at the earliest such tick. False flips = flips in episodes where "
         "not flipping survives. Latency = first FLIP entry - impulse start over the bound-says-flip episodes.", "",
         decision_table(nums), "",
-        "## Survival by impact direction", "", breakdown_table(res, controllers, "direction", ""), "",
+        "## Survival by impact direction class", "",
+        direction_classes_text(sp.impacts), "",
+        breakdown_table(res, controllers, "direction", "", DIRECTIONS), "",
+        "## Survival by application point class", "",
+        f"centre = within {sp.impacts.centre_radius_m:g} m of the centre of mass, arm = along an arm out to the hub, "
+        "hub = at the rotor hub, tip = on the propeller disc beyond the hub (point fraction above 1).", "",
+        breakdown_table(res, controllers, "point_class", "", POINT_CLASSES), "",
         "## Survival by hover altitude (m)", "", breakdown_table(res, controllers, "hover_altitude_m", ""), "",
         "## Survival by magnitude (N)", "", breakdown_table(res, controllers, "magnitude_n", ""), "",
-        "## Survival by application point (fraction of the arm: 0 = centre of mass, 1 = rotor hub)", "",
+        "## Survival by application point (fraction of the arm: 0 = centre of mass, 1 = rotor hub, above 1 = "
+        "propeller disc)", "",
         breakdown_table(res, controllers, "point_fraction", ""), "",
     ]
     if model_sha:
@@ -203,7 +235,7 @@ def report(out_dir: Path, sp: SweepParams, stats: dict | None = None) -> dict:
 
     from .figures import make_figures
 
-    res = store.read_results(out_dir / store.RESULTS)
+    res = with_point_class(store.read_results(out_dir / store.RESULTS), sp.impacts)
     figs = make_figures(res, sp.controllers, out_dir / FIGURES, load_vehicle_params().arm_length_m)
     meta = store.read_config(out_dir)
     nums = summary_numbers(res, sp.controllers)
