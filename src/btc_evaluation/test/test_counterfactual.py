@@ -29,7 +29,7 @@ from btc_evaluation.sweep.outcomes import FlagsObserver, flight_outcome
 # Pinned by a quick search (80-150 N at the rotor hub from 1-2 m, 8 draws each; re-pinned when the nominal loop
 # was fixed: 80 N oblique hits no longer separate the choices): in episode 7 of 150 N from below at the hub from
 # 1 m not flipping fails, flipping at the onset fails too, and flipping one tick later survives, so the oracle
-# is neither "never" nor the onset tick.
+# is neither "never" nor the onset tick. Drawn from the version-1 impacts model ('below' within 0.2 rad of +z).
 DESIGN = dict(magnitudes_n=(150.0,), point_fractions=(1.0,), directions=("below",), durations_s=(0.15,),
               start_times_s=(1.5,), hover_altitudes_m=(1.0,), replicates=8, time_after_impulse_s=2.0)
 EPISODE = 7
@@ -38,7 +38,8 @@ BRUTE_TICKS = 25  # onset .. onset + 24
 
 @pytest.fixture(scope="module")
 def setup():
-    sp = dataclasses.replace(sweep.load_sweep_params(), **DESIGN)
+    sp0 = sweep.load_sweep_params()
+    sp = dataclasses.replace(sp0, impacts=dataclasses.replace(sp0.impacts, version=1), **DESIGN)
     vp = load_vehicle_params()
     cp, se3 = load_controller_params(), load_se3_params()
     ep = sweep.make_episode(sp, vp, EPISODE)
