@@ -29,7 +29,7 @@ def short_config(tmp_path):
     doc = yaml.safe_load(config_path().read_text())
     g = doc["generate_dataset"]["ros__parameters"]
     g.update(episode_duration_s=[2.0, 2.0], impulse_start_s=[1.2, 1.4], min_time_after_impulse_s=0.8,
-             impulse_magnitude_n=[40.0, 80.0], direction_weights=[1.0, 0.0, 0.0], free_fraction=0.0,
+             impulse_magnitude_n=[40.0, 80.0], direction_weights_v2=[1.0, 0.0, 0.0, 0.0, 0.0], free_fraction=0.0,
              sensor_noise_probability=0.0)
     path = tmp_path / "frontend.yaml"
     path.write_text(yaml.safe_dump(doc))
