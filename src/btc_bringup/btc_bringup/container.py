@@ -2,18 +2,12 @@
 
     ros2 run btc_bringup graph_container [GRAPH] [--nodes sim_node,risk_node,controller_node]
         [--set NODE.PARAM=VALUE] [--namespace NS] [--remap FROM:=TO] [--executor single|events]
-    launch_graph --one-process       # the launcher starts this for the graph's plugin nodes
 
 Builds each node of the graph YAML (default: btc_bringup's config/graph.yaml) that names a ``plugin``
-(its class, ``module:Class``) in one rclpy context and spins them all in one executor
-(btc_common.node_common.run_nodes: the parameter errors, exit codes and SIGINT / SIGTERM handling of every
-BTC node). Each node gets exactly the ``--ros-args`` its own process would get from the launcher (name,
-namespace, params files, overrides, remaps), as node-local arguments, so parameters, names and topics do
-not change; the nodes share one DDS participant, and Fast DDS delivers the messages between them inside
-the process (no transport). The executor is the nodes' ``executor`` parameter (their package YAMLs); they
-must agree; ``--executor`` sets it for every node. One process trades isolation (a node that crashes takes
-the others down; one Python interpreter, one core) for no inter-process hops: bench/bench_graph.py
-measures both.
+(``module:Class``) in one rclpy context and spins them in one executor (btc_common.node_common.run_nodes), each
+with exactly the ``--ros-args`` its own process would get from the launcher, as node-local arguments; Fast DDS
+delivers their messages inside the process. The nodes must agree on ``executor`` (``--executor`` sets it for
+all). The trade-off against separate processes: docs/running.md, "Executors and the one-process graph".
 """
 
 from __future__ import annotations

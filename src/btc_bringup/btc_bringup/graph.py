@@ -1,16 +1,11 @@
 """The node graph description (config/graph.yaml): which executables, params files, overrides, remaps.
 
-One YAML describes the whole graph; the launcher (here) and the standard launch file (launch/, for a
-real Jazzy install) are both built from it. No rclpy import.
-
-Every node of a graph runs in the graph's ``namespace`` (default ``btc``) and uses relative topic names,
-so ``odom`` is /btc/odom; a second vehicle is the same graph under another namespace
-(:meth:`GraphSpec.with_namespace`). ``ready_topics`` are resolved the same way (``/clock`` stays global).
-
-``one_process: true`` runs every node that names its ``plugin`` (the node class, ``module:Class``) in one
-process, btc_bringup's ``graph_container`` (btc_bringup.container: one rclpy context, one executor, like a
-ROS 2 component container); the other nodes keep a process each. Each node keeps its name, namespace, params
-files, overrides and remaps (the same ``--ros-args`` as its own process, as node-local arguments).
+One YAML describes the whole graph; the launcher (here) and the standard launch file (launch/, for a real Jazzy
+install) are both built from it. No rclpy import. Every node runs in the graph's ``namespace`` (default ``btc``)
+with relative topic names, so a second vehicle is the same graph under another namespace
+(:meth:`GraphSpec.with_namespace`); ``ready_topics`` resolve the same way (``/clock`` stays global).
+``one_process: true`` runs the nodes that name a ``plugin`` in one ``graph_container`` process
+(btc_bringup.container), each keeping its name, namespace, params files, overrides and remaps.
 """
 
 from __future__ import annotations

@@ -1,16 +1,11 @@
 """launch_graph: start the BTC node graph from its YAML description, as separate processes.
 
-ros2 launch / launch_ros are not installable from the package index, so this small launcher does what
-they would: it starts each node's installed executable (resolved like `ros2 run`) with its params files,
-parameter overrides and remaps, waits until the node is up (its ready topics are discovered on the
-graph with the node as publisher), forwards SIGINT/SIGTERM, reports a node that dies, and tears the
-whole graph down cleanly (no orphans: each node runs in its own process group). On a real Jazzy
-install, launch/btc_graph.launch.py builds the same graph from the same YAML. Every node runs in the
-graph's namespace (default btc; `--namespace uav2` starts a second vehicle beside the first).
-With `one_process: true` in the graph YAML (or `--one-process`) the nodes that name a plugin run in one
-process, btc_bringup's graph_container (btc_bringup.container), started where the first of them stands in
-the graph; the launcher waits for each of them as for a process of its own. `--executor single|events`
-sets the rclpy executor of every node (its `executor` parameter).
+ros2 launch is not installable from the package index, so this small launcher does what it would: it starts each
+node's installed executable (resolved like `ros2 run`) with its params files, overrides and remaps, waits until
+the node publishes its ready topics, forwards SIGINT/SIGTERM, reports a node that dies and tears the graph down
+with no orphans (one process group per node). `--namespace uav2` starts a second vehicle; `--one-process` (or
+`one_process: true` in the YAML) runs the plugin nodes in one graph_container; `--executor single|events` sets
+every node's executor. On a real Jazzy install launch/btc_graph.launch.py builds the same graph from the YAML.
 """
 
 from __future__ import annotations

@@ -1,18 +1,11 @@
 """replay: publish a bag's topics back onto the graph.
 
-Modes
-- timed: messages go out with their recorded spacing (scaled by `rate`), /clock included, like
-  `ros2 bag play --clock`.
-- lockstep: as fast as the graph accepts. After each message on `step_topic` (the plant state, e.g.
-  odom) the replay waits until the node under test answered it: a message on `gate_topic`
-  (e.g. motor_cmd) whose header.stamp equals the step message's stamp (or `gate_timeout_s` of wall
-  time passes, which is logged). This replaces the lockstep sim when replaying into the risk node and
-  the controller without the plant.
-
-Messages are published raw (the recorded CDR bytes), so what the nodes see is exactly what was recorded.
-Topic parameters are relative to the replay node's namespace or absolute, and are looked up in the bag by
-their fully qualified name (odom in namespace btc plays the bag's /btc/odom; /clock stays /clock).
-The node exits (status 0) when the bag is done, after `linger_s` so the last answers can arrive.
+`mode` timed: the recorded spacing (scaled by `rate`), /clock included, like `ros2 bag play --clock`. lockstep: as
+fast as the graph accepts; after each message on `step_topic` (e.g. odom) it waits for the answer on `gate_topic`
+(e.g. motor_cmd) with the same header.stamp, or `gate_timeout_s` of wall time (logged): this replaces the lockstep
+sim when replaying into the risk node and the controller. Messages go out raw (the recorded CDR bytes). Topic
+parameters are relative to the node's namespace or absolute and are looked up in the bag by their fully qualified
+name (odom in namespace btc plays /btc/odom). The node exits (status 0) when the bag is done, after `linger_s`.
 """
 
 from __future__ import annotations

@@ -1,15 +1,12 @@
 """Standard ROS 2 launch file for a real Jazzy install: the same graph as config/graph.yaml.
 
-    ros2 launch btc_bringup btc_graph.launch.py            # default graph (simulated plant)
-    ros2 launch btc_bringup btc_graph.launch.py graph:=/path/to/my_graph.yaml
-    ros2 launch btc_bringup btc_graph.launch.py namespace:=uav2   # a second vehicle beside the first
-    ros2 launch btc_bringup btc_graph.launch.py one_process:=true # the plugin nodes in one graph_container
+    ros2 launch btc_bringup btc_graph.launch.py [graph:=my_graph.yaml] [namespace:=uav2] [one_process:=true]
 
-The graph YAML is the single description; this file only translates it into launch_ros Node actions
-(params files, overrides, remaps, the graph's namespace). ros2 launch is not installable in this
-repository's CI, where `launch_graph` (btc_bringup.launcher) starts the same executables. launch_ros keys
-the overrides dict by the node's fully qualified name (name and namespace are both given), so they apply
-inside the namespace; a bare `node_name:` key of a params file would only match a node in the root namespace.
+The graph YAML is the single description; this file only translates it into launch_ros Node actions (params
+files, overrides, remaps, the graph's namespace). launch_ros keys the overrides by the node's fully qualified name,
+so they apply inside the namespace (a bare `node_name:` key of a params file would only match a node in the root
+namespace). Where ros2 launch is not installable, `launch_graph` (btc_bringup.launcher) starts the same
+executables.
 """
 
 import yaml

@@ -1,26 +1,11 @@
 """ROS 2 shell helpers shared by every BTC node: parameters, QoS, time and the main() boilerplate.
 
-Parameters: each package's YAML (config/<pkg>.yaml, ROS params-file format) is the single source of
-defaults. A node is created with ``automatically_declare_parameters_from_overrides=True`` so that
-everything given with ``--ros-args --params-file`` / ``-p`` is declared; any override that is not a
-key of the package YAML is an error naming the key, the merged values (YAML defaults + overrides) are
-validated by the core's typed dataclass, and every parameter is then declared with that value and a
-descriptor from the dataclass's field metadata (description and unit, constraints, range; read-only,
-since the nodes read their parameters once at start-up). Invalid parameters make the process exit
-with status 2 and one line on stderr naming the bad key or file: that includes what rcl itself parses
-before any node code runs (the ``--params-file`` files and ``-p`` rules of the command line: a missing
-file, malformed YAML, a list of mixed types), which :func:`run_node` checks first.
-
-The airframe: a node that loads the vehicle (``with_vehicle``) declares ``vehicle.*`` from vehicle.yaml;
-any other node given ``vehicle.*`` overrides (one airframe file passed to every node of a graph) validates
-them through VehicleParams too, so a negative mass is an error naming ``vehicle.mass_kg`` for every node.
-
-The executor: a node whose package YAML has the shell parameter ``executor`` (``single`` | ``events``:
-sim_node, risk_node, controller_node) is spun by :func:`run_node` with that executor, e.g.
-``ros2 run btc_controller controller_node --ros-args -p executor:=single``; ``events`` is
-``rclpy.experimental.EventsExecutor`` driven by a ``spin_once`` loop (:func:`spin`). A node without the key
-spins the SingleThreadedExecutor. Code that needs "run this after the work already pending" uses
-:class:`DeferredCall` (a guard condition, or a task for the EventsExecutor, which has no guard conditions).
+A node declares the keys of its package YAML, with the ``--params-file`` / ``-p`` overrides merged in (an unknown
+key is an error), each with a read-only descriptor from the core dataclass's field metadata; ``with_vehicle`` adds
+``vehicle.*`` from vehicle.yaml, and any other node given ``vehicle.*`` validates them too. Invalid parameters,
+including what rcl itself parses before any node code runs, exit with status 2 and one line naming the key or
+file (:func:`run_node`). :func:`run_node` spins the executor named by the node's ``executor`` shell parameter
+(``single`` | ``events``). See docs/parameters.md and docs/running.md, "Executors and the one-process graph".
 """
 
 from __future__ import annotations

@@ -1,21 +1,12 @@
 """Field metadata of BTC's parameter dataclasses: what each parameter means and which values it accepts.
 
-Each field of a parameter dataclass carries its metadata (the generate_parameter_library schema,
-without the library)::
-
-    @params_dataclass
-    class MpcParams:
-        tilt_max_rad: float = param("tilt limit of the position loop", "rad", gt=0, lt=math.pi / 2)
-
-``param(...)`` is ``field(metadata=meta(...))``. :meth:`ParamSpec.check` validates a value from that
-metadata (bounds ``gt/ge/lt/le``, per element for tuples; ``choices``; ``prefixes``; ``min_len``;
-``ordered``; ``topic``) and raises :class:`ParameterError`, the error of every invalid parameter.
-``@params_dataclass`` applies it on every construction (also ``dataclasses.replace``) before the class's
-own ``__post_init__``, which keeps only the cross-field checks (:func:`require`). The loader
-(btc_common.params_io.dataclass_from_dict) applies the same metadata with the dotted key in every error;
-the nodes turn it into ROS ParameterDescriptors (btc_common.parameter_descriptors).
-
-No rclpy import here: this is core code.
+``tilt_max_rad: float = param("tilt limit of the position loop", "rad", gt=0, lt=math.pi / 2)`` is
+``field(metadata=meta(...))``: generate_parameter_library's schema, without the library. :meth:`ParamSpec.check`
+validates a value from it (bounds, per element for tuples; choices; prefixes; min_len; ordered; topic) and raises
+:class:`ParameterError`, the error of every invalid parameter. ``@params_dataclass`` applies it on every
+construction (``dataclasses.replace`` too) before the class's own ``__post_init__``, which keeps only the
+cross-field checks (:func:`require`). The loader (params_io) and the descriptors (parameter_descriptors) read the
+same metadata. No rclpy import here: this is core code.
 """
 
 from __future__ import annotations

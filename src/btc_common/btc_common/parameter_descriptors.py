@@ -1,18 +1,11 @@
 """ROS ParameterDescriptors from the field metadata of BTC's parameter dataclasses (the ROS side of params_io).
 
-Each leaf parameter of a dataclass (nested blocks flattened to dotted names, as in the YAML) is declared with
-
-- ``description``: the field's one-line description and its unit in brackets (``... [rad]``);
-- ``additional_constraints``: every rule of its :class:`~btc_common.params_io.ParamSpec` in words (bounds
-  with their open/closed ends, per-element rules of arrays, choices, prefixes, cross-field rules);
-- ``floating_point_range`` / ``integer_range`` for a scalar number whose lower and upper bounds are both
-  finite. ROS ranges are inclusive. An exclusive integer bound is exact after the shift (``gt=0`` ->
-  ``from_value=1``); an exclusive float bound is published as the closed interval and the open end is
-  stated in ``additional_constraints``. The loader's validation (which runs before declaration and rejects
-  the open end) is the authority; the range is what ``ros2 param describe`` and GUIs show.
-- ``read_only=True``: every BTC node reads its parameters once, at start-up, into a frozen dataclass; a
-  later ``ros2 param set`` would change nothing, so it is refused instead of silently ignored. Set values
-  with ``--ros-args --params-file`` / ``-p`` (applied at declaration) and restart the node.
+Each leaf parameter (nested blocks flattened to dotted names, as in the YAML) gets its description with the unit
+in brackets, every rule in words (``additional_constraints``), and a ``floating_point_range`` / ``integer_range``
+where both bounds are finite. ROS ranges are inclusive: an open float bound is published closed and stated in the
+text, and the loader, which validates before declaration, is the authority. ``read_only=True``: nodes read their
+parameters once at start-up into frozen dataclasses, so a later ``ros2 param set`` is refused rather than
+silently ignored (set values with ``--params-file`` / ``-p`` and restart the node).
 """
 
 from __future__ import annotations

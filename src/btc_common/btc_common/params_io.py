@@ -1,18 +1,11 @@
 """Strict loading of ROS 2 parameter YAML files into typed, frozen dataclasses.
 
-Every BTC package keeps its parameters in one YAML file under ``config/``, written in the ROS 2
-params-file format (``<node or /**>: ros__parameters: {...}``) so that the same file can be passed
-to a node with ``--ros-args --params-file``. The cores load it through this module; the nodes
-declare the same keys as ROS parameters. Unknown keys, missing keys, wrong types and out-of-range
-values are errors that name the offending key (a typo must never silently become a default).
-
-:func:`dataclass_from_dict` type-checks every value and applies its field's metadata
-(btc_common.param_spec: ``param(...)``, ``@params_dataclass``) with the dotted key in every error.
-Loading raises :class:`ParameterError` (defined in param_spec) for a bad key or value and
-:class:`ParameterFileError` for a file that is unusable as a whole. What rcl itself parses from the
-command line is checked before ROS starts by btc_common.params_file_check.
-
-No rclpy import here: this is core code.
+Each package keeps its parameters in one ``config/`` YAML in params-file format (``<node or /**>:
+ros__parameters: {...}``), so the same file can be passed to a node with ``--ros-args --params-file``; the cores
+load it through this module and the nodes declare the same keys. Unknown keys, missing keys, wrong types and
+out-of-range values are errors naming the dotted key (a typo must never silently become a default):
+:class:`ParameterError` (from param_spec) for a key or value, :class:`ParameterFileError` for an unusable file.
+:func:`dataclass_from_dict` applies each field's metadata. No rclpy import here: this is core code.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Quaternion and rotation helpers (core: numpy only, no rclpy).
 
-Conventions (DESIGN.md section 2): quaternions are scalar-first ``[w, x, y, z]``, Hamilton product,
+Conventions (docs/design.md, "Frames and conventions"): quaternions are scalar-first ``[w, x, y, z]``, Hamilton product,
 and a quaternion ``q`` maps body (base_link, FLU) vectors to world (map, ENU, z up):
 ``v_world = R(q) v_body``. Every function accepts a single quaternion of shape (4,) or a stack of
 shape (..., 4) and broadcasts over the leading axes.

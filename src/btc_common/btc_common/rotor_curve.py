@@ -1,4 +1,4 @@
-"""The signed rotor thrust curve and its inverse (DESIGN.md section 4), shared by the plant, the
+"""The signed rotor thrust curve and its inverse (docs/design.md, "Equation map"), shared by the plant, the
 controller's allocation and the hardware bridges: one implementation (no rclpy).
 
 F = kf(sign Omega) Omega |Omega| with kf(-) = eta_rev kf(+). Arrays of any shape broadcast.

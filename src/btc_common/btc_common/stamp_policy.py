@@ -1,53 +1,12 @@
-"""The stamp policy of every BTC subscriber, in one place (no rclpy; DESIGN.md section 3, "Stamp policy").
+"""The stamp policy of every BTC subscriber, in one place (no rclpy; docs/design.md, "Stamp policy").
 
-A node keeps one :class:`StampGate` per input topic and asks it about every message before using it::
-
-    gate = StampGate("odometry", max_age_s=0.05)
-    v = gate.check(stamp_to_ns(msg.header.stamp), node.get_clock().now().nanoseconds)
-    if not v.accepted:
-        if v.reason: log_throttled(v.reason)   # '' = a silent duplicate (lockstep re-publication)
-        return
-
-Rules, in this order, for a sample stamped ``stamp_ns`` arriving when the node's clock reads ``now_ns``:
-
-1. the stamp must be a finite, non-negative number (floats are accepted so that NaN/inf can be named);
-2. **future**: ``stamp_ns > now_ns + future_tolerance`` is rejected. One future-stamped sample must never
-   become the reference every later valid sample is compared with (issue 12, case 1);
-3. **order**: a stamp older than the last *accepted* one is rejected (out of order); the same stamp again
-   is a duplicate, refused silently (a lockstep sim re-publishes a state it is waiting on). Only accepted
-   samples move the reference, so a rejected sample never locks the stream;
-4. **too old** (optional ``max_age_s``): a sample already older than that when it arrives is rejected.
-
-Staleness is judged against the node's clock, never against the newest stamp seen:
-:meth:`StampGate.age_s` is ``now - reference`` with reference = max(stamp, node clock at arrival) of the
-last accepted sample, i.e. the age since *arrival*: transport and scheduling latency (a sample that
-arrives 20 ms after its stamp under load) does not eat into a consumer's timeout. When the clock lagged
-the sample (lockstep sim: /clock and odometry of one tick arrive in either order; a stamp ahead within
-the tolerance) the stamp is the reference, so lockstep runs stay deterministic. Worst case a consumer
-uses a sample ``max_age_s + timeout`` after its stamp (bounded by rule 4).
-:meth:`StampGate.silence_s` is the steady (monotonic, never sim) time since the last accepted arrival:
-the second watchdog, which still works when /clock stops.
-
-The node clock jumping backwards (a sim restarted under use_sim_time, a bag looping, the wall clock set
-back) by more than ``clock_jump_tolerance_s``: the gate forgets its reference (the new timeline starts
-afresh) and reports ``clock_jumped_back`` once, so the node can log it and reset what it keeps in the old
-timeline. :class:`ClockWatch` gives the same information, and whether the node clock has stopped
-advancing, for nodes that need it without a message (a watchdog).
-
-Tolerance: :data:`DEFAULT_FUTURE_TOLERANCE_S` = 100 ms (ten 10 ms control periods). Measured skew,
-stamp - node clock at arrival, on this 2-core machine (nodes under use_sim_time, /clock from the sim):
-- inside the graph (each gate logs its largest lead at shutdown, :meth:`StampGate.summary`): +10 ms in
-  lockstep (bag replay) and in real time on a quiet machine: /clock and the odometry of one tick travel
-  on two topics and arrive in either order, so a sample can be one period ahead of the clock. Real time
-  under CPU load (bench/bench_soak.py, 2 busy loops and a machine load of 2-11): the controller saw up
-  to +30 ms in 10 min and +50 ms in 3 min; the risk node +10 ms. rclpy's /clock subscription (the node
-  clock) is best effort, depth 1, and lags the reliable odometry when the node is starved;
-- a probe outside the loop: lockstep max +30 ms idle; real time max +10 ms idle, +20 ms under 2x load.
-  A subscriber that lags a lockstep sim running faster than real time on a loaded machine saw up to
-  +240 ms (it drains queued messages newer than its last /clock): such a node (a monitor, a recorder)
-  needs a larger tolerance, a parameter of the gate.
-100 ms is twice the worst in-graph skew measured and bounds what a wrong stamp within the tolerance can
-do: it blocks later valid samples (out of order) for at most 100 ms, i.e. the controller fails safe.
+One :class:`StampGate` per input topic judges every message before it is used:
+``v = gate.check(stamp_ns, node_clock_now_ns)``; ``v.reason`` says why a sample was refused ('' for a silent
+duplicate). Refused: a non-finite or negative stamp, one more than ``future_tolerance_s`` ahead of the node clock,
+one older than the last accepted sample (out of order), and optionally one older than ``max_age_s`` on arrival.
+Only accepted samples move the reference. Ages count from arrival on the node clock (:meth:`StampGate.age_s`),
+:meth:`StampGate.silence_s` on the steady clock; a backward jump of the node clock resets the gate
+(``clock_jumped_back``). :class:`ClockWatch` watches the node clock for nodes that need it without a message.
 """
 
 from __future__ import annotations
@@ -57,6 +16,7 @@ import time
 from dataclasses import dataclass
 
 NS_PER_S = 1_000_000_000
+# Twice the worst stamp lead measured inside the graph (docs/design.md, "Measurements behind the defaults").
 DEFAULT_FUTURE_TOLERANCE_S = 0.1
 DEFAULT_CLOCK_JUMP_TOLERANCE_S = 0.05
 

@@ -33,7 +33,7 @@ Vec4 = tuple[float, float, float, float]
 
 @params_dataclass
 class VehicleParams:
-    """Quadrotor with reversible rotors (DESIGN.md section 4; Table II with kf/km corrected)."""
+    """Quadrotor with reversible rotors (Table II with kf/km corrected: docs/design.md, "Deviations from the paper")."""
 
     mass_kg: float = param("vehicle mass m", "kg", gt=0)
     inertia_diag_kg_m2: Vec3 = param("principal inertia Ixx, Iyy, Izz about the base_link axes", "kg m^2", gt=0,

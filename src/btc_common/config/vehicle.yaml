@@ -11,7 +11,7 @@
       rotor_angles_deg: [45.0, 135.0, 225.0, 315.0]
       spin_directions: [1, -1, 1, -1]
       # Table II lists 3.5611 and 1.1366 unitless and swapped; hover at the paper's ~550 rad/s with
-      # m = 1.4 kg needs kf = 1.1366e-5 (549.6 rad/s), hence these values (DESIGN.md section 4).
+      # m = 1.4 kg needs kf = 1.1366e-5 (549.6 rad/s), hence these values (docs/design.md, "Deviations from the paper").
       kf_n_s2_rad2: 1.1366e-5
       km_nm_s2_rad2: 3.5611e-7
       eta_rev: 0.85

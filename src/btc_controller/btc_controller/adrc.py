@@ -1,15 +1,11 @@
 """Active disturbance rejection control (Han): fhan, fal, tracking differentiator, ESO, NLSEF, channel.
 
-One attitude channel (roll, pitch or yaw) is modelled as y'' = b0 u + f, with y the measured angle, u the
-body moment about that axis, b0 = 1/I and f the total disturbance (coupling, drag, rotor reaction,
-impacts). The third-order extended state observer estimates z1 ~ y, z2 ~ y', z3 ~ f; z3 of the three
-channels are the disturbance estimates d_x, d_y, d_z read by the risk frontend (rad/s^2).
-Two measurement models: ``angle`` (Han's ESO on the angle alone, DESIGN.md section 5) and ``angle_and_rate``
-(the gyro's rate corrects z2 and z3, the angle only z1: :func:`eso_step_rate_aided`). On the angle alone a
-100 Hz observer at w_o = 60 rad/s differentiates the attitude noise twice: with the sweep's 0.005 rad / 0.05
-rad/s sensor noise its z3 is 14.6 rad/s^2 rms (z2 0.67 rad/s, 13x the gyro's own noise) and the moments it
-commands swing the rotors by +-400 rad/s in hover; rate-aided at the same bandwidth, 2.0 rad/s^2 and 0.06 rad/s.
-Scalar Python floats throughout: three channels at 100 Hz, where numpy's per-call overhead would dominate.
+One attitude channel (roll, pitch or yaw) is y'' = b0 u + f: y the measured angle, u the body moment about that
+axis, b0 = 1/I, f the total disturbance (coupling, drag, rotor reaction, impacts). The third-order ESO estimates
+z1 ~ y, z2 ~ y', z3 ~ f; z3 of the three channels are the disturbance estimates d_x, d_y, d_z the risk frontend
+reads (rad/s^2). Two measurement models: ``angle`` (Han's ESO on the angle alone) and ``angle_and_rate`` (the
+default: the gyro's rate corrects z2 and z3, :func:`eso_step_rate_aided`; why: docs/design.md, "Deviations from
+the paper"). Scalar Python floats throughout: three channels at 100 Hz, where numpy's per-call overhead dominates.
 """
 
 from __future__ import annotations

@@ -1,17 +1,12 @@
 """Control allocation for reversible rotors: [T, Mx, My, Mz] = B F, exact inverse, prioritized saturation.
 
-B is computed from the airframe data of btc_dynamics_sim's VehicleParams (RotorPy/PX4 style: a new
-airframe is new data, not new code): row 0 sums the thrusts, rows 1-2 are (r_i x e3) per unit thrust,
-row 3 is the drag-torque ratio -s_i km(sign)/kf(sign) (a rotor's drag torque is -s_i km Omega|Omega| and
-its thrust kf Omega|Omega|, each with its own coefficient when reversed). So B depends on each rotor's
-thrust sign; ``mix`` iterates on the signs. Saturation priority: roll/pitch moment, then collective
-thrust, then yaw moment; a finite ``raise_max`` keeps the collective raised for roll/pitch room at or
-below max(T, raise_max). ``mix_forward_first`` is NOMINAL's recovery thrust on reversible rotors: the
-forward-only range first, the signed range only when that cannot deliver the roll/pitch moment and the
-collective (a rotor then reverses instead of the collective rising to make room).
-Output rotor speeds Omega_i = sign(F_i) sqrt(|F_i| / kf(sign F_i)) and the normalized command
-Omega_i / omega_max in [-1, 1] (PX4 ActuatorMotors semantics, linear in speed: our documented choice;
-the MAVLink bridge maps it to the ESC's curve).
+B is computed from the airframe (btc_common's VehicleParams: a new airframe is new data, not new code): row 0 sums
+the thrusts, rows 1-2 are (r_i x e3) per unit thrust, row 3 the drag-torque ratio -s_i km(sign)/kf(sign), so B
+depends on each rotor's thrust sign and ``mix`` iterates on the signs. Saturation priority: roll/pitch moment,
+then collective thrust, then yaw; a finite ``raise_max`` bounds how far the collective rises for roll/pitch room.
+``mix_forward_first`` is NOMINAL's optional recovery thrust: the signed range only where the forward range cannot
+deliver the roll/pitch moment and the collective. Output: Omega_i = sign(F_i) sqrt(|F_i| / kf(sign F_i)) and
+Omega_i / omega_max in [-1, 1] (PX4 ActuatorMotors semantics; the MAVLink bridge maps it to the ESC's curve).
 """
 
 from __future__ import annotations

@@ -1,30 +1,13 @@
 """The controllers the safety evaluation compares (no rclpy): BTC and the baselines it must beat.
 
-Each is a real controller implementing btc_common.types.Controller (``reset``, ``step(now_s, estimate,
-risk, setpoint)``, ``snapshot``, ``restore``), so btc_dynamics_sim.closed_loop flies and branches any of
-them; where a variant is only a different setting of the BTC core, it is that core with
-``dataclasses.replace``d parameters, not new code:
-
-| name            | controller                             | NOMINAL rotor range         | flips | risk input         |
-|-----------------|----------------------------------------|-----------------------------|-------|--------------------|
-| mpc_adrc_uni    | MPC + ADRC, rotors clamped >= 0        | [f_min, F_max]              | no    | fresh 0 (NOMINAL)  |
-| se3_uni         | geometric SE(3), Lee et al. 2010       | [0, F_max]                  | no    | ignored            |
-| mpc_adrc_signed | MPC + ADRC, recovery thrust            | [f_min, F_max], signed (*)  | no    | fresh 0 (NOMINAL)  |
-| btc_learned     | BTC (MPC + ADRC, flip law, supervisor) | as mpc_adrc_uni; flip: ±    | yes   | learned frontend   |
-| btc_decision    | BTC, supervisor.decision = advantage   | as mpc_adrc_uni; flip: ±    | yes   | 2-output frontend  |
-| btc_oracle      | BTC                                    | as mpc_adrc_uni; flip: ±    | yes   | true future LOC    |
-| btc_rule        | BTC                                    | as mpc_adrc_uni; flip: ±    | yes   | none: rule trigger |
-
-(*) [-eta_rev F_max, F_max] where the forward range cannot deliver the roll/pitch moment and the collective
-(allocation.nominal_allows_reversal, Allocator.mix_forward_first). BTC's NOMINAL phase follows the parameter
-file's allocation.nominal_allows_reversal: off by default (measured better, see btc_controller.yaml), so on an
-episode it does not flip BTC flies mpc_adrc_uni's flight; with it on, mpc_adrc_signed's.
-
-``risk input`` says what the evaluation feeds the supervisor (the risk source of the closed loop):
-the learned frontend's probability of the previous tick's window, the oracle's 0/1 from a no-flip
-rollout of the same episode, or no risk stream at all (so the supervisor runs DEGRADED on its rule on
-tilt and tilt rate). mpc_adrc_signed is the strongest non-flipping use of reversible motors: where BTC
-beats it is where flipping, not merely reversing, pays.
+Each implements btc_common.types.Controller, so btc_dynamics_sim.closed_loop flies and branches any of them; a
+variant that is only another setting of the BTC core is that core with ``dataclasses.replace``d parameters.
+:data:`VARIANTS`: mpc_adrc_uni (MPC + ADRC, forward-only rotors), se3_uni (Lee et al.'s SE(3)), mpc_adrc_signed
+(MPC + ADRC with signed recovery thrust: the strongest non-flipping use of reversible motors), and BTC with four
+risk inputs: btc_learned (the frontend), btc_decision (supervisor.decision = advantage), btc_oracle (the true
+future LOC) and btc_rule (no risk stream: the rule trigger). BTC's NOMINAL follows
+allocation.nominal_allows_reversal (off by default: on an episode it does not flip, BTC flies mpc_adrc_uni's
+flight). The table of rotor ranges and risk inputs: src/btc_controller/README.md.
 """
 
 from __future__ import annotations

@@ -1,22 +1,12 @@
 """BtcController: the 100 Hz backend as one composite core (no rclpy), one ``step`` per tick.
 
-Per tick: 1. validate the inputs -> 2. supervisor (mode, eta) -> 3. the law of the phase ->
-4. signed allocation -> 5. ESO update with what was applied. Laws:
-- NOMINAL: MPC position loop -> U -> (T, phi_d, theta_d) -> ADRC roll/pitch/yaw -> moments; beyond a large
-  tilt (a tumble) Algorithm 1 with eta = +1 rights the vehicle on NOMINAL's rotor range, then MPC + ADRC
-  restart below a smaller tilt (attitude recovery, hysteresis);
-- FLIP / INVERTED: Algorithm 1 (geometric, Hopf charts) with the supervisor's eta;
-- FAILSAFE: the documented safe command (see supervisor.py), computed here.
-The three ADRC observers run in every mode on the measured Euler angles and the moments the rotors were
-commanded to give (optionally through the motor-lag model), mapped to Euler-angle accelerations, so
-d_x, d_y, d_z stay meaningful upright and inverted (near pitch +-90 deg, mid-flip, no Euler angle is).
-Whatever arrives, the motor command is finite and within [-omega_max, omega_max] (normalized in [-1, 1]).
-``snapshot()`` / ``restore()`` cover every piece of internal state (btc_common.types.Controller).
-Risk staleness is counted in the controller's own ticks: the risk node answers the state of each tick,
-so the risk is stale when more than risk_timeout_s worth of this controller's ticks (on valid odometry)
-have gone unanswered. With regular ticks this is exactly ``now - stamp > risk_timeout_s``; after the
-controller itself was starved (a loaded computer skipping ticks) it does not blame the risk stream for
-ticks that were never published, so a single late tick does not enter DEGRADED.
+Per tick: 1. validate the inputs -> 2. supervisor (mode, eta) -> 3. the law of the phase -> 4. signed allocation
+-> 5. ESO update with what was applied. NOMINAL: MPC -> U -> (T, phi_d, theta_d) -> ADRC -> moments, with the
+attitude recovery (Algorithm 1, eta = +1) beyond a large tilt; FLIP / INVERTED: Algorithm 1 with the
+supervisor's eta; FAILSAFE: the safe command of supervisor.py. The ESOs run in every mode on the Euler angles and
+the moments expected to act, so d_x, d_y, d_z stay meaningful upright and inverted. The command is always finite
+and within [-omega_max, omega_max]. Risk staleness counts this controller's own ticks (docs/design.md, "Stamp
+policy"). ``snapshot()`` / ``restore()`` cover every piece of internal state.
 """
 
 from __future__ import annotations
@@ -50,11 +40,9 @@ from .thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 def acting_accel_world(rot_body_to_world: np.ndarray, thrust_n: float, mass_kg: float,
                        g_m_s2: float) -> tuple[float, float, float]:
     """Acceleration (world, gravity excluded as in U) of collective ``thrust_n`` along the body z of the attitude
-    ``rot_body_to_world`` (R): a = T/m R e3 - g e3. The delay compensation's prediction: with the last
-    *commanded* U instead, a velocity bound active at the first MPC step feeds u_k = -(tau / dt_mpc) u_k-1 + ...,
-    a period-2 oscillation at tau = dt_mpc (measured: U_x alternating +3 / -2.4 m/s^2 every tick flying back at
-    v_max after a hit, roll rates of 5 rad/s); the acting acceleration reaches the command only through the
-    attitude and rotor lags."""
+    ``rot_body_to_world`` (R): a = T/m R e3 - g e3, the delay compensation's prediction. It reaches the command only
+    through the attitude and rotor lags; the last *commanded* U in its place closes a period-2 loop when a velocity
+    bound is active (docs/design.md, "Measurements behind the defaults")."""
     k = thrust_n / mass_kg
     zx, zy, zz = rot_body_to_world[:, 2].tolist()
     return k * zx - 0.0, k * zy - 0.0, k * zz - g_m_s2  # (x - 0.0: numpy's k R e3 - g e3, bit for bit)

@@ -1,35 +1,12 @@
-"""controller_node: the 100 Hz BTC backend on the ROS graph.
+"""controller_node: the 100 Hz BTC backend on the ROS graph (thin shell around controller.BtcController).
 
-Thin shell around :class:`btc_controller.controller.BtcController`. One controller tick per odometry
-sample (rate-limited to the control rate), so the command answers the newest state with no timer
-phase lag; a watchdog timer (node clock, honours use_sim_time) keeps ticking when odometry stops, and
-the core then reports FAILSAFE. The risk of the tick answering odometry t_k is the newest risk,
-which the risk node stamps t_k-1 (it needs this tick's ESO estimates for its window).
-
-Inputs pass the one stamp policy (btc_common.stamp_policy, one StampGate per topic): a stamp more than
-``node.future_tolerance_s`` ahead of the node clock, out of order or not finite is rejected with its
-reason (logged, throttled); odometry already older than ``supervisor.odom_timeout_s`` on arrival too.
-Odometry staleness is measured from the arrival of the last accepted sample on the node clock, and
-confirmed once more after the executor has taken what is already waiting (node_common.DeferredCall: a guard
-condition, run after the subscriptions of the same wake-up, or a task behind the delivered events under the
-EventsExecutor): a controller starved by a loaded CPU may wake up to a /clock message before the odometry
-queued behind it, and that odometry gets its chance first (no clock time).
-Two watchdogs: the node-clock one (every /clock message under use_sim_time, else a timer) and a second
-one on the steady clock: with no odometry arrival for ``node.steady_odom_timeout_s`` and no tick
-published, FAILSAFE is computed and published at the control rate even when /clock has stopped (sim
-killed); its messages carry the node clock, which has stopped with /clock, and the FAILSAFE descent
-timer (sim time) does not advance until the clock does. The node clock jumping back (sim restarted) resets
-the core and every gate: a new flight starts.
-Setpoints outside ``node.setpoint_box_min_m .. _max_m`` are rejected; a zero stamp (unstamped) skips the order check.
-
-With `node.sync_risk` (lockstep graphs) the tick for t_k waits until the risk stamped >= t_k-1 has arrived,
-bounded by `node.risk_sync_timeout_s` of wall time.
-
-Names are relative to the node's namespace (``btc`` in the default graph: odom is /btc/odom).
-Topics: sub odom (nav_msgs/Odometry), risk (btc_msgs/RiskEstimate), setpoint (geometry_msgs/PoseStamped,
-map; yaw from its orientation), the global /clock under use_sim_time; pub motor_cmd (btc_msgs/MotorCommands,
-header.stamp = the odometry stamp answered), controller_state (btc_msgs/ControllerState).
-Service: command_flip (btc_msgs/srv/CommandFlip).
+One tick per odometry sample (rate-limited to the control rate), so the command answers the newest state; the risk
+it uses is the newest, stamped t_k-1 (docs/design.md, "Tick contract"). Inputs pass the stamp policy (one
+StampGate per topic); odometry staleness is confirmed after the messages already queued are taken
+(node_executors.DeferredCall). Two watchdogs: the node clock's (``supervisor.odom_timeout_s``) and the steady
+clock's (``node.steady_odom_timeout_s``: FAILSAFE published when /clock stops); the node clock jumping back resets
+the core and the gates. ``node.sync_risk`` (lockstep) waits for the risk of t_k-1. Setpoints outside the
+``node.setpoint_box_*`` geofence are rejected. Topics and service: src/btc_controller/README.md.
 """
 
 from __future__ import annotations

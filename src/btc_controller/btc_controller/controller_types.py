@@ -1,10 +1,10 @@
 """The plain values BtcController (controller.py) returns and keeps: outputs, per-section results, snapshot.
 
-Per-tick values (made every 10 ms tick: ControllerOutput, SectionTimes, Measured, LawResult, and likewise
-SupervisorInput/Output, MpcResult, MixResult, FlipOutput, Se3Output in their modules) are slotted dataclasses,
-not frozen ones: a frozen dataclass's __init__ sets every field through object.__setattr__ (1.7 us for 15
-fields against 0.2 us, measured), ~8 us of a ~150 us tick. They are immutable by convention: nothing
-writes a field after construction (dataclasses.replace makes a new one). The snapshot stays frozen.
+Per-tick values (ControllerOutput, SectionTimes, Measured, LawResult, and likewise SupervisorInput/Output,
+MpcResult, MixResult, FlipOutput, Se3Output in their modules) are slotted dataclasses, not frozen ones: a frozen
+dataclass's __init__ costs microseconds a tick (docs/design.md, "Measurements behind the defaults"). They are
+immutable by convention: nothing writes a field after construction (dataclasses.replace makes a new one). The
+snapshot stays frozen.
 """
 
 from __future__ import annotations

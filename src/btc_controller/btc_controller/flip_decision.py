@@ -1,35 +1,12 @@
-"""The flip decision of the supervisor (``supervisor.decision``, DESIGN.md section 5). No rclpy.
+"""The flip decision of the supervisor (``supervisor.decision``; docs/design.md, "Supervisor modes"). No rclpy.
 
-Two modes, compared in every sweep:
-
-- ``paper`` (default; the source paper's rule, exactly the supervisor as it was): the learned risk
-  (``RiskSample.probability``, a 1-output model's P(roll-over)) >= ``risk_enter`` flips, once per arming;
-  the trigger re-arms only after the risk fell below ``risk_rearm``.
-- ``advantage`` (a 2-output model: ``probability`` = P(LOC | no flip), ``probability_flip`` =
-  P(LOC | flip now)): in NOMINAL, flip when, on every fresh risk sample for ``decision_hold_s``
-  (stamps of the first and the current sample at least that far apart; 0 = a single sample),
-
-      P(LOC | no flip) - P(LOC | flip now) >= flip_margin   and   P(LOC | no flip) >= advantage_risk_floor,
-
-  and the trigger is armed. The debounce is what a one-tick spike of the risk under sensor noise
-  (0.00 -> 0.88 -> 0.00, issue 13) cannot pass; any sample that fails the condition restarts it, a
-  repeated sample (same stamp: the risk node skipped a tick) neither advances nor restarts it, a stale or
-  invalid risk stream (DEGRADED, rule trigger) or leaving NOMINAL restarts it. Arming is the paper's
-  hysteresis on P(LOC | no flip) in both modes: the advantage flip disarms it, so after a flip the next
-  learned flip needs P(LOC | no flip) back below ``risk_rearm`` first (no chattering flip, flip back, flip).
-  While INVERTED the flip-back trigger is the paper rule on P(LOC | no flip) (>= risk_enter while armed):
-  the model is trained on upright flights (features are eta-relative, so inverted hover reads like upright
-  hover) and has no "flip back now" head. DEGRADED's rule-based trigger is the same in both modes.
-
-A 1-output risk stream in ``advantage`` mode (``probability_flip`` NaN: absent): a documented fallback,
-not an error, because the controller node cannot know at start which model the risk node (another
-process, its own ``model_path``) has loaded, and refusing the stream in flight would trade a calibrated
-learned risk for the tilt rule. Each such sample is judged by the paper rule on ``probability`` (what a
-1-output model's number is calibrated for); the transition cause says so, and the controller node warns.
-The oracle and rule risk sources of the evaluation (btc_dynamics_sim.closed_loop ConstantRisk /
-RiskSchedule) are 1-output too and keep working. Where the model is known when the flight is built (the
-closed-loop runner, sweeps), :func:`check_decision_supported` refuses the pairing at start instead, so a
-run labelled ``advantage`` cannot silently fly the paper rule.
+``paper`` (default): the learned risk >= ``risk_enter`` flips, once per arming (re-armed below ``risk_rearm``).
+``advantage`` (a 2-output model): in NOMINAL, flip when P(LOC | no flip) - P(LOC | flip now) >= ``flip_margin``
+and P(LOC | no flip) >= ``advantage_risk_floor`` on every fresh risk sample for ``decision_hold_s`` (a debounce
+that a one-tick spike of the risk under sensor noise cannot pass), while armed; INVERTED and DEGRADED use the
+paper rule. A 1-output stream in advantage mode is judged by the paper rule (a documented fallback: the controller
+node cannot know which model the risk node loaded); where the model is known when a flight is built,
+:func:`check_decision_supported` refuses the pairing instead.
 """
 
 from __future__ import annotations

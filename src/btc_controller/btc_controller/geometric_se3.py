@@ -1,17 +1,13 @@
 """Geometric tracking controller on SE(3) (Lee, Leok, McClamroch, CDC 2010), unidirectional thrust. No rclpy.
 
-The baseline a normal quadrotor flies: forward-only rotors, no flip. With z up (their paper has z down):
-  e_x = x - x_d,  e_v = v - v_d;  F_d = -k_x e_x - k_v e_v + m g e3 + m x''_d         (eq. 11 analogue)
-  f = F_d . R e3, clamped >= 0 (the rotors cannot pull)                                 (eq. 11)
-  b3d = F_d / |F_d|;  b2d = b3d x b1d / |b3d x b1d|;  R_d = [b2d x b3d, b2d, b3d]       (Sec. III-A)
-  e_R = 1/2 (R_d^T R - R^T R_d)^vee;  e_W = W - R^T R_d W_d                             (eq. 10)
-  M = -k_R e_R - k_W e_W + W x J W - J (hat(W) R^T R_d W_d - R^T R_d W_d')              (eq. 12)
-b1d points along the setpoint heading. W_d = (R_d^T R_d')^vee comes from b3d' with F_d' estimated as
--k_x e_v - k_v a, a the acceleration the commanded thrust gives (no accelerometer in the estimate);
-W_d' needs jerk and is taken as 0. Two practical guards (documented where they act): |e_x| is capped
-(a far setpoint must not ask for full tilt) and F_d keeps a minimum upward part and a tilt limit, so
-b3d stays on the upper hemisphere: a unidirectional vehicle never asks to be inverted. The wrench goes
-through the same prioritized allocator as BTC with each rotor in [0, F_max].
+The baseline a normal quadrotor flies (forward-only rotors, no flip), with z up (their paper has z down):
+  F_d = -k_x e_x - k_v e_v + m g e3 + m x''_d;  f = F_d . R e3, clamped >= 0                   (eq. 11)
+  b3d = F_d / |F_d|;  b2d = b3d x b1d / |b3d x b1d|;  R_d = [b2d x b3d, b2d, b3d]              (Sec. III-A)
+  e_R = 1/2 (R_d^T R - R^T R_d)^vee;  e_W = W - R^T R_d W_d                                   (eq. 10)
+  M = -k_R e_R - k_W e_W + W x J W - J (hat(W) R^T R_d W_d - R^T R_d W_d')                    (eq. 12)
+b1d points along the setpoint heading; W_d from b3d' (F_d' from the commanded thrust's acceleration), W_d' = 0.
+Guards: |e_x| is capped, and F_d keeps an upward part and a tilt limit (b3d on the upper hemisphere). The wrench
+goes through BTC's prioritized allocator with each rotor in [0, F_max].
 """
 
 from __future__ import annotations

@@ -6,7 +6,8 @@ S: q = [-b, 1 - c, 0, a] / sqrt(2 (1 - c)) (x) [cos(psib/2), 0, 0, sin(psib/2)] 
 with psib = 2 atan2(a, b) + psi the same rotation on chart S. Both put body z on (a, b, c). The chart in
 use switches with hysteresis (N -> S below c = -0.6, S -> N above +0.6) so it never nears its
 singularity, and the yaw parameter is converted at the switch so R_d is continuous.
-Desired body rates are DESIGN.md's corrected eq. 16 / 23 (checked against finite differences in tests).
+Desired body rates are the paper's eq. 16 / 23 with their sign typos corrected (checked against finite differences
+in tests; docs/design.md, "Equation map").
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def desired_body_rates(
     S: w1 = sin(psib) a' + cos(psib) b' - (a sin(psib) + b cos(psib)) c'/(c-1)
        w2 = cos(psib) a' - sin(psib) b' - (a cos(psib) - b sin(psib)) c'/(c-1)
        w3 = (b a' - a b')/(c-1) + psib'
-    (DESIGN.md section 5: the paper's eq. 16 and 23 with their sign typos corrected.)
+    (the paper's eq. 16 and 23 with their sign typos corrected; docs/design.md, "Equation map".)
     """
     s, co = math.sin(yaw), math.cos(yaw)
     if chart == CHART_N:

@@ -1,31 +1,13 @@
 """MPC position loop: per-axis double integrator [p, v] with input a, condensed QP built once with casadi.
 
-x_{k+1} = [[1, dt], [0, 1]] x_k + [dt^2/2, dt] a_k per axis (x, y, z), horizon N dt >= 0.5 s;
-cost sum_k q_p e_k^2 + q_v v_k^2 + r a_k^2 with the discrete-Riccati cost-to-go as terminal weight
-(the finite horizon then agrees with the infinite-horizon LQR whenever no bound is active);
-box bounds on a (tilt limit for x/y, collective-thrust limits for z) and on v_1..v_N, and (option
-``thrust_tilt_coupling``) the thrust cone |(a_x, a_y)| <= (a_z + g) tan(tilt_max) as an inscribed octagon:
-the horizontal acceleration a tilt-limited thrust vector can give shrinks with the collective, so a plan
-that brakes a climb at minimum thrust knows it has little horizontal authority left (the thrust map
-would otherwise cut the horizontal part the plan relied on).
-Velocity bounds are relaxed to what is reachable from the current velocity by braking, so the QP stays
-feasible after an impact leaves the vehicle faster than v_max; with the cone, the braking rate is the
-largest fraction of the box limits every axis can brake with at once inside the cone.
-
-The QP's numeric data (H, G, A, C of f = 1/2 a'Ha + (G p)'a, g = A a + C p) is derived once from its casadi
-expression and solved by casadi ``conic`` solvers, one per independent block (``qp_blocks``: without the
-thrust cone the three axes are three QPs), each evaluated through casadi's zero-copy numpy buffer (a plain
-call converts numpy to DM at ~25 us per argument). The previous solution, shifted by one step,
-is passed as x0 and multipliers for solvers that take a primal/dual warm start (osqp, proxqp; not daqp).
-Solver choice (default daqp): casadi's daqp interface rebuilds its workspace on every call, so a solve
-is a pure function of the QP data and ``snapshot``/``restore`` branch a flight bit for bit; a cold
-daqp solve is as fast as qpOASES' hot start here (bench/bench_controller.py). qpOASES hot-starts from
-the previous call's active set and factorisation, held inside casadi's solver memory where no snapshot
-reaches: a restored branch then differs from the straight flight by round-off (~1e-14 m/s^2), which
-the closed loop amplifies.
-The buffer path exposes no solver stats, so success is certified independently: finite solution,
-bounds met and a small KKT stationarity residual. On failure the tick falls back to a saturated PD law
-and says so.
+x_{k+1} = [[1, dt], [0, 1]] x_k + [dt^2/2, dt] a_k per axis, horizon N dt >= 0.5 s; cost sum q_p e_k^2 + q_v v_k^2
++ r a_k^2 with the discrete-Riccati cost-to-go as terminal weight; box bounds on a (tilt and collective limits)
+and on v_1..v_N, relaxed to what braking can reach so the QP stays feasible after a hit; optional thrust cone
+(``thrust_tilt_coupling``). The equations are mpc_equations.py's. Solved by casadi ``conic`` plugins, one per
+independent block (three per-axis QPs without the cone), through casadi's zero-copy numpy buffer; osqp and proxqp
+are warm-started with the shifted previous solution. Default daqp: stateless per call, so snapshot/restore branch
+a flight bit for bit (docs/design.md, "Deviations from the paper"). A solution is certified (finite, bounds met,
+small KKT residual); on failure the tick falls back to a saturated PD law and says so.
 """
 
 from __future__ import annotations
@@ -99,8 +81,8 @@ def qp_blocks(n: int, n_cone: int) -> tuple[tuple[tuple[int, int], tuple[int, in
     """Independent blocks of the condensed QP: ((first, end) variable, (first, end) constraint row) each.
 
     Without the thrust cone nothing couples the axes (cost, box and velocity rows are per axis): three QPs
-    of N variables, solved one by one (daqp: ~3 us each against ~31 us for the 3N-variable QP it equals).
-    The cone rows couple x, y and z at every step: then one block of everything."""
+    of N variables, solved one by one, faster than the 3N-variable QP they equal (docs/design.md, "Measurements
+    behind the defaults"). The cone rows couple x, y and z at every step: then one block of everything."""
     if n_cone:
         return (((0, 3 * n), (0, 3 * n + n_cone)),)
     return tuple(((j * n, (j + 1) * n), (j * n, (j + 1) * n)) for j in range(3))
@@ -152,8 +134,8 @@ class PositionMpc:
     def _build(self) -> None:
         """The QP and its numeric data; with a stateless solver (daqp) shared by every PositionMpc of the same
         QP in this process (_QP_CACHE), each instance evaluating it through its own buffers. qpOASES keeps its
-        hot start in state that instances sharing one solver would share (measured: interleaved solves then
-        differ from solves alone by round-off), so the other solvers are built per instance as before."""
+        hot start in state that instances sharing one solver would share (interleaved solves would differ from
+        solves alone by round-off), so the other solvers are built per instance."""
         key = (self.params, self.kappa)
         if self.params.solver not in _STATELESS_SOLVERS:
             qp = self._build_qp()

@@ -32,9 +32,9 @@ ONE = DIMENSIONLESS
 
 @params_dataclass
 class AdrcParams:
-    """Three ADRC attitude channels (roll, pitch, yaw), DESIGN.md section 5."""
+    """Three ADRC attitude channels (roll, pitch, yaw); docs/design.md, "Deviations from the paper"."""
 
-    eso_measurement: str = param("what the ESO measures: angle (Han's ESO, DESIGN.md) or angle_and_rate (the gyro "
+    eso_measurement: str = param("what the ESO measures: angle (Han's ESO, the paper's) or angle_and_rate (the gyro "
                                  "corrects z2, z3)", choices=ESO_MEASUREMENTS)
     eso_nonlinear: bool = param("true: Han's fal-based nonlinear ESO; false: linear ESO with gains by bandwidth")
     observer_bandwidth_rad_s: Vec3 = param("ESO bandwidth w_o per channel (beta1 = 3 w_o, beta2 = 3 w_o^2, beta3 = "

@@ -1,30 +1,13 @@
-"""Mode supervisor: risk hysteresis, flip settling, and faults of the odometry and risk streams.
+"""Mode supervisor: risk hysteresis, flip settling, and faults of the odometry and risk streams (no rclpy).
 
-Flight phases (which law flies): NOMINAL (MPC + ADRC, eta = +1), FLIP (Algorithm 1 toward eta),
-INVERTED (Algorithm 1 holding eta = -1). The reported mode is the phase, except
-- FAILSAFE whenever the odometry is stale (> odom_timeout_s) or invalid (NaN/inf, non-unit quaternion,
-  physically impossible magnitudes);
-- DEGRADED when the risk stream is stale (> risk_timeout_s) or invalid and the phase is a steady one
-  (NOMINAL or INVERTED; ``eta`` tells which): flight goes on and a rule on tilt and tilt rate stands in
-  for the learned risk. A FLIP in progress keeps reporting FLIP (``risk_from_rule`` shows the fault).
-  Hold times, so NOMINAL <-> DEGRADED cannot flap on a jittery risk stream: DEGRADED is entered only
-  once the risk has been stale for risk_timeout_s (the stale test itself), and left only once fresh risk
-  has been back for risk_restore_hold_s. During that hold the mode stays DEGRADED and the trigger uses
-  max(learned risk, rule): a real high risk flips at once, the rule still guards.
-Flip decision (``decision``, flip_decision.py): ``paper`` (default): a hit is risk >= risk_enter while
-armed; it disarms, and re-arms only once the risk is back below risk_rearm. ``advantage``: in NOMINAL a
-hit is P(LOC | no flip) - P(LOC | flip now) >= flip_margin with P(LOC | no flip) >= advantage_risk_floor,
-held on consecutive fresh risk samples for decision_hold_s, while armed (same arming on P(LOC | no flip));
-elsewhere (INVERTED, the rule of DEGRADED) and for a risk stream without P(LOC | flip now) the hit is the
-paper one. A hit in NOMINAL flips to inverted (eta = -1) when flipping is enabled; a hit
-while INVERTED flips back upright (eta = +1); hits during a FLIP are absorbed. A FLIP ends (INVERTED or
-NOMINAL) once |z_b - z_bd| and |e_w| have stayed small for settle_hold_s. ``command_flip`` starts either
-flip explicitly once the risk has stayed below risk_rearm for risk_low_hold_s.
-FAILSAFE command (computed by the controller): each rotor at failsafe_thrust_fraction_of_hover of hover
-thrust, signed by the thrust direction at the fault, for failsafe_descent_s, then zero. Fresh valid
-odometry for failsafe_recover_hold_s during the descent resumes flight (phase chosen by the attitude);
-after the cut the FAILSAFE is latched. Before any odometry has ever arrived the command is zero.
-Every transition is recorded with its cause.
+Phases (which law flies): NOMINAL (MPC + ADRC, eta = +1), FLIP (Algorithm 1 toward eta), INVERTED (Algorithm 1
+holding eta = -1). The reported mode is the phase, except FAILSAFE (odometry stale or invalid) and DEGRADED (the
+risk stream stale or invalid in a steady phase: a rule on tilt and tilt rate stands in, with hold times so
+NOMINAL <-> DEGRADED cannot flap). A flip-decision hit (flip_decision.py) in NOMINAL flips to inverted, one while
+INVERTED flips back upright, hits during a FLIP are absorbed. A FLIP ends once |z_b - z_bd| and |e_w| have stayed
+small for settle_hold_s; ``command_flip`` starts either flip once the risk has stayed below risk_rearm for
+risk_low_hold_s. Every transition is recorded with its cause. The transition table and the FAILSAFE command:
+docs/design.md, "Supervisor modes".
 """
 
 from __future__ import annotations

@@ -1,16 +1,13 @@
-"""Desired accelerations -> collective thrust and roll/pitch references (DESIGN.md section 5, z up).
+"""Desired accelerations -> collective thrust and roll/pitch references (z up; docs/design.md, "Equation map").
 
-With R = Rz(psi) Ry(theta) Rx(phi) and thrust T along z_body, the translational dynamics are
-m p'' = T R e3 - m g e3, so U = p'' gives
+With R = Rz(psi) Ry(theta) Rx(phi) and thrust T along z_body, m p'' = T R e3 - m g e3, so U = p'' gives
 T = m sqrt(Ux^2 + Uy^2 + (Uz + g)^2),
 theta_d = atan((Ux cos psi + Uy sin psi) / (Uz + g)),
 phi_d = atan(cos(theta_d) (Ux sin psi - Uy cos psi) / (Uz + g)).
-The attitude realises the horizontal acceleration only if the collective is the commanded one. When
-more acts (the allocator raised the collective to make room for roll/pitch moments, or the rotors are
-still spinning down), the tilt is computed for the thrust that acts: sin(tilt) = |U_h| / (T_acting/m),
-i.e. Uz + g is replaced by sqrt((T_acting/m)^2 - |U_h|^2) in the angles (the collective command is not).
-Without this, braking a climb at minimum thrust (Uz + g = 2.9 m/s^2) turns a 2 m/s^2 horizontal demand
-into 34 deg of tilt at the raised collective: 5x the planned horizontal acceleration and a limit cycle.
+When more collective acts than was commanded (the allocator raised it for roll/pitch room, or the rotors are
+still spinning down), the tilt is for the thrust that acts: Uz + g is replaced by sqrt((T_acting/m)^2 - |U_h|^2)
+in the angles, so the horizontal acceleration realised is the planned one (docs/design.md, "Measurements behind
+the defaults").
 """
 
 from __future__ import annotations

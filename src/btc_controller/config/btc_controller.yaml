@@ -35,7 +35,7 @@ controller_node:
     rate_hz: 100.0
 
     adrc:
-      # What the ESO measures. angle: Han's third-order ESO on the Euler angle alone (DESIGN.md section 5);
+      # What the ESO measures. angle: Han's third-order ESO on the Euler angle alone, as in the paper;
       # angle_and_rate: the gyro's (Euler) rate corrects z2 and z3, the angle z1 (adrc.eso_step_rate_aided).
       # On the angle alone the 60 rad/s observer differentiates the attitude noise twice: with the sweep's
       # sensor noise its disturbance estimate is 14.6 rad/s^2 rms in hover and the rotors swing +-400 rad/s.
@@ -232,6 +232,6 @@ geometric_se3:
   ros__parameters:
     # rclpy executor the node's process spins: events = rclpy.experimental.EventsExecutor (a spin_once loop),
     # single = SingleThreadedExecutor. events: the lockstep graph runs faster, real-time latency as low
-    # (bench/bench_graph.py, README "Executors"). ros2 run ... --ros-args -p executor:=single;
-    # launch_graph --executor single (every node of the graph).
+    # (bench/bench_graph.py; docs/running.md, "Executors and the one-process graph").
+    # ros2 run ... --ros-args -p executor:=single; launch_graph --executor single (every node of the graph).
     executor: events

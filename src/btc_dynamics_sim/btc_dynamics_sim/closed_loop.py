@@ -3,23 +3,11 @@
     log = fly(plant, controller, hover_flight(plant, (0, 0, 2), duration_s=6.5, impulses=[hit]),
               risk=ConstantRisk(0.0), stop=stop_at_crash)
 
-Tick contract (DESIGN.md section 2), tick k at t_k = t_0 + k tick_s (t_0 = the initial state's time):
-1. the flight ends at t_k, before anything else, when k == n_ticks or ``stop(plant)`` holds; with
-   ``answer_final`` the controller still answers this last state (its row is logged, nothing integrates);
-2. the controller sees the estimate of t_k: the plant state plus the spec's sensor-noise row k (if any),
-   then the optional ``estimate_hook(t_k, estimate)`` (fault injection; it may return None);
-3. it reads ``risk.sample(t_k)``: the learned frontend gives the sample it produced after tick k-1,
-   a constant, schedule or oracle source a value stamped t_k; no risk source = no risk stream;
-4. ``controller.step(t_k, estimate, risk, setpoint in force at t_k)``; row k is logged;
-5. ``risk.observe(t_k, estimate, output)`` (the frontend takes tick k's row), then every observer sees
-   the :class:`Tick`;
-6. the plant integrates tick_s (1 kHz RK4) holding the command.
-
-:class:`ClosedLoop` runs the same loop in pieces (``run(until_tick=k)``) and branches it:
-``snapshot()`` bundles plant, controller, risk source, observers, the log so far and the tick index;
-``restore(snap)`` puts all of it back, and continuing then repeats the unbranched flight bit for bit
-(the same snapshot may be restored any number of times). Hooks and setpoint schedules must be pure
-functions of their arguments for that to hold.
+Tick k at t_k: the controller steps on the estimate of t_k (with the flight's sensor noise and an optional
+``estimate_hook``) and the risk source's sample (the learned frontend's is that of tick k-1), row k is logged,
+the risk source and observers see the tick, then the plant integrates tick_s of 1 kHz RK4 (docs/design.md, "Tick
+contract"). :class:`ClosedLoop` runs the loop in pieces and branches it: continuing after ``restore(snapshot())``
+repeats the unbranched flight bit for bit, as long as hooks and setpoint schedules are pure functions.
 """
 
 from __future__ import annotations

@@ -1,18 +1,11 @@
 """Rigid-body quadrotor dynamics: Newton-Euler with reversible rotors, and fixed-step RK4.
 
-State vector x (17,), all SI (DESIGN.md section 4):
-    x[0:3]   p_world_m       position of the centre of mass in map (ENU, z up)
-    x[3:6]   v_world_m_s     velocity in map
-    x[6:10]  q_wxyz          attitude, body (FLU) -> world, unit
-    x[10:13] w_body_rad_s    body rates
-    x[13:17] omega_rad_s     signed rotor speeds, rotors 1..4
-
-Two transcriptions of the same equations live here:
-- the reference (``state_derivative``): one numpy function per equation, easy to check against the paper;
-- ``ScalarModel``: the same math hand-expanded in Python floats, ~5x faster for one vehicle (numpy's
-  per-call overhead dominates on 3-vectors). The single-episode plant uses it; a unit test checks it
-  against the reference to round-off, as crazyswarm2 does for its fast paths.
-Attitude is a quaternion throughout (never Euler angles: the vehicle flips through 90 deg pitch).
+State x (17,), SI: p_world_m [0:3] (map, ENU), v_world_m_s [3:6], q_wxyz [6:10] (body FLU -> world, unit),
+w_body_rad_s [10:13], omega_rad_s [13:17] (signed rotor speeds, rotors 1..4). Attitude is a quaternion
+throughout (never Euler angles: the vehicle flips through 90 deg pitch). Two transcriptions of the same
+equations: the reference ``state_derivative`` (one numpy function per equation, easy to check against the paper)
+and ``ScalarModel`` (the same math hand-expanded in Python floats, for one vehicle); a unit test holds them
+together (docs/design.md, "Fast paths").
 """
 
 from __future__ import annotations

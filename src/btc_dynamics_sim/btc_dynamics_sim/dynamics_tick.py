@@ -1,35 +1,13 @@
 """A control period of RK4 substeps in one compiled call: ScalarModel's float operations in a casadi SX graph.
 
-The single-episode plant spends most of a closed-loop tick in ``ScalarModel.rk4_step`` (ten 1 kHz substeps
-per 10 ms tick, ~150 Python float operations per derivative). :class:`TickIntegrator` evaluates the same n
-substeps in casadi's SX virtual machine (C, one call per tick, ~7x faster) and returns every substep's
-state, so the plant keeps its per-substep bookkeeping (tilt, altitude loss, ground contact) in Python.
-
-Bit for bit the same numbers as ``ScalarModel.rk4_step`` (test_plant checks it on random states and whole
-flights), because the graph is the same expression tree evaluated one IEEE double operation at a time:
-- every model constant is a symbolic *input*, never a literal, so casadi cannot fold constants across an
-  operation (it rewrites ``jr * ((c - o) * inv_tau)`` as ``(jr * inv_tau) * (c - o)`` otherwise);
-- the reciprocals the transcription multiplies by (1 / m, 1 / |q|) divide a symbolic ``one``, so casadi
-  cannot turn ``x * (1 / y)`` into ``x / y``;
-- the literals left (0.5, 2.0, 1.0) are powers of two, for which any rewrite casadi makes is exact, and its
-  other simplifications (signs, ``x * x`` as ``sq(x)``) are exact too; the VM fuses no operations.
-Scope: no external forces and no spin-through band (the plant uses ScalarModel for a tick with an impulse
-acting or with the ESC reversal model; see Plant.step). casadi is imported lazily: without it the plant
-stays on ScalarModel.
-
-The same call also reduces the tick to a :data:`SUMMARY` the plant's bookkeeping can decide on without
-looking at the substeps (plant_events.EpisodeEvents.tick_is_quiet): whether every substep ends airborne
-(z > 0, NaN is not) and the lowest z, exactly what a Python loop over the substeps would find (a comparison
-and fmin do not round), and the largest hypot(qx, qy), the sine of half the tilt (libm's hypot, within an ulp
-of Python's: the plant only compares it against bounds with a wide margin).
-
-Backends: the Function runs either in casadi's SX virtual machine or, by default, as native code compiled
-from casadi's generated C once per machine and cached (tick_codegen: ~5x faster per call, bit for bit the
-same results up to a NaN's sign, checked when a library is loaded). ``BTC_PLANT_CODEGEN=0`` forces the SX VM; ``1`` (the
-default) the compiled code, falling back to the SX VM with one warning line when no C compiler is found or
-compiling or loading fails. ``BTC_PLANT_CC`` names the compiler (default gcc), ``BTC_PLANT_CACHE_DIR`` the
-cache directory (default ``$XDG_CACHE_HOME/btc/plant_tick`` or ``~/.cache/btc/plant_tick``); see
-tick_codegen. :attr:`TickIntegrator.backend` tells which one an integrator uses.
+:class:`TickIntegrator` evaluates n substeps of ``ScalarModel.rk4_step`` (no external forces, no spin-through
+band: the plant stays on ScalarModel for those ticks) in one call and returns every substep's state, so the plant
+keeps its per-substep bookkeeping, and a :data:`SUMMARY` (all substeps airborne, lowest z, largest sin(tilt/2))
+for plant_events' quiet-tick test. The results equal ``ScalarModel.rk4_step`` bit for bit (test_plant checks it);
+why: the comments at :data:`_CONSTANTS` and docs/design.md, "Fast paths". Backends: casadi's SX VM, or by default
+the C compiled by tick_codegen (``BTC_PLANT_CODEGEN=0`` forces the VM, which is also the fallback, with one
+warning line); :attr:`TickIntegrator.backend` says which. casadi is imported lazily: without it the plant stays
+on ScalarModel.
 """
 
 from __future__ import annotations
@@ -44,7 +22,10 @@ from .dynamics import STATE_SIZE, ScalarModel
 LOG = logging.getLogger(__name__)
 BACKENDS = ("compiled", "sx_vm")  # native code from casadi's generated C, casadi's SX virtual machine
 
-# The constant vector's layout (inputs of the SX function, values from a ScalarModel).
+# The constant vector's layout (inputs of the SX function, values from a ScalarModel). Every model constant is a
+# symbolic input, never a literal, so casadi cannot fold constants across an operation (it would rewrite
+# jr * ((c - o) * inv_tau) as (jr * inv_tau) * (c - o)); reciprocals divide the symbolic "one", so x * (1 / y) stays
+# as written; the literals left (0.5, 2.0, 1.0) are powers of two, for which casadi's rewrites are exact.
 _CONSTANTS = ("inv_tau", "jr", "s1", "s2", "s3", "s4", "kfp", "kfn", "kmp", "kmn", "rx0", "rx1", "rx2", "rx3",
               "ry0", "ry1", "ry2", "ry3", "k1", "k2", "k3", "k4", "k5", "k6", "mg", "inv_m", "ixx", "iyy", "izz",
               "izz_iyy", "ixx_izz", "iyy_ixx", "h", "hh", "h6", "one")

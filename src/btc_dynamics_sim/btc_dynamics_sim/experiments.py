@@ -1,4 +1,4 @@
-"""The paper's experiments as data (DESIGN.md section 4), and the flight spec that flies each (no rclpy).
+"""The paper's experiments as data, and the flight spec that flies each (no rclpy).
 
 Both start at rest in hover at (0, 0, 2) m, heading 0; the hit is a force along +z world (from below)
 at the centre of arm 1 (r = 0.1125 m along that arm) for 0.1 s at t = 5 s: 10 N in Exp 1 (rejected

@@ -20,16 +20,15 @@ ANGULAR_DRAG_FORMS = ("direct", "paper_eq2")
 
 @params_dataclass
 class PlantModelParams:
-    """Model-honesty knobs of the plant (DESIGN.md section 4; issue 13). All off: the plant as it always was.
+    """Model-honesty knobs of the plant, all off by default (docs/design.md, "Deviations from the paper").
 
     - 3D ESC thrust reversal: a rotor whose speed passes through zero is held at zero for
       ``reversal_dead_time_s`` (the ESC stops, re-syncs and restarts the motor the other way) before its
       lag resumes; optionally |Omega| < ``spin_through_band_rad_s`` is a band of slowed response (sensorless
       commutation is poor near zero speed), the lag's time constant there times ``spin_through_lag_factor``.
-    - ``angular_drag_form``: ``direct`` damps roll/pitch/yaw with K4, K5, K6 (N m s/rad, the units the
-      vehicle file states); ``paper_eq2`` is the paper's eq. 2 literally, l K4, l K5, K6 (about 4.4x less
-      roll/pitch damping). ``direct`` is the default: with K4..K6 in one unit, eq. 2's l K4 and K6 cannot
-      both be torques, so the form that keeps the three dimensionally alike is taken as meant.
+    - ``angular_drag_form``: ``direct`` (the default) damps roll/pitch/yaw with K4, K5, K6 (N m s/rad, the units
+      the vehicle file states); ``paper_eq2`` is the paper's eq. 2 literally, l K4, l K5, K6 (about 4.4x less
+      roll/pitch damping; with K4..K6 in one unit, l K4 and K6 cannot both be torques).
     """
 
     reversal_dead_time_s: float = param(
@@ -51,7 +50,7 @@ class PlantModelParams:
                                                     and self.spin_through_lag_factor != 1.0)
 
 
-# Every knob off: the plant of DESIGN.md section 4 as it was before the knobs (Plant's default model).
+# Every knob off: the ideal plant (Plant's default model).
 IDEAL_PLANT_MODEL = PlantModelParams(reversal_dead_time_s=0.0, spin_through_band_rad_s=0.0,
                                      spin_through_lag_factor=1.0, angular_drag_form="direct")
 

@@ -6,23 +6,8 @@
     plant.schedule_impulse(Impulse((0, 0, 10.0), arm_centre_point_body_m(vp, 1), start_s=5.0, duration_s=0.1))
     state = plant.step(omega_cmd_rad_s, duration_s=0.01)
 
-``step`` holds the rotor-speed command for ``duration_s`` and integrates it with fixed RK4 substeps of
-1/physics_rate_hz (DESIGN.md section 4). Timing rules:
-- an impulse acts on every substep whose midpoint lies in [start_s, start_s + duration_s), so edges are
-  rounded to the nearest substep (exact when they are multiples of the substep);
-- the force is constant in the world over a substep, its point fixed in the body (the moment turns with R);
-- ground z = 0: after each substep, z <= 0 means contact: z is clamped to 0 and downward velocity removed
-  (the floor is frictionless; drag slows sliding). The first contact after being airborne is a touchdown:
-  it is a crash if the speed exceeds ``crash_speed_m_s`` (1 m/s); being inverted (tilt > 90 deg) while in
-  contact is a crash too. After a crash the airframe is frozen where it hit (time and rotor speeds go on).
-- loss of control (LOC, the frontend's label) is the first of: tilt > 90 deg, touchdown, or altitude more
-  than ``loc_altitude_loss_m`` (1 m) below the reference altitude (the altitude at reset by default).
-- model-honesty knobs (params.PlantModelParams, all off by default; ``model=`` here is the default of every
-  episode, ``reset(..., model=)`` sets one episode's): the angular drag form, and the 3D ESC reversal. With
-  the latter a rotor whose speed reaches or passes zero at the end of a substep is clamped to 0 and held
-  there (it tracks 0) for round(reversal_dead_time_s / h) substeps, whatever it is commanded meanwhile, then
-  follows its lag again; a rotor that starts at rest spins up at once. Hold counters are plant state (in
-  snapshots; ``reversal_hold_steps``); reset clears them.
+``step`` holds the command for ``duration_s`` in fixed RK4 substeps of 1/physics_rate_hz. The rules of impulse
+timing, ground contact, loss of control, the crash and the ESC reversal model: src/btc_dynamics_sim/README.md.
 """
 
 from __future__ import annotations
@@ -376,7 +361,7 @@ class Plant:
     def rotor_reaction_torques_nm(
         self, omega_rad_s: Sequence[float] | None = None, omega_cmd_rad_s: Sequence[float] | None = None
     ) -> np.ndarray:
-        """Per-rotor torque on the body about z_body, -s km(sign) O|O| - s Jr dO/dt (DESIGN.md section 4).
+        """Per-rotor torque on the body about z_body, -s km(sign) O|O| - s Jr dO/dt (rotors.py).
 
         dO/dt is the motor lag towards ``omega_cmd_rad_s`` (default: the command held by the last step), or
         towards 0 for a rotor the ESC holds.

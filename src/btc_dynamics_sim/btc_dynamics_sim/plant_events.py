@@ -1,17 +1,11 @@
 """The single-episode plant's per-substep bookkeeping: outcome, ground contact and the crash rule (no rclpy).
 
-Split from plant.py (whose module doc states the rules; outcome.py names them). After every substep, in
-this order (:meth:`EpisodeEvents.after_substep`): the peak tilt; the largest altitude loss below the
-reference; the first loss of control (tilt > 90 deg is looked at before altitude loss); then, at z <= 0,
-ground contact: z clamped to 0 and downward velocity removed, a touchdown if airborne before (the first
-contact's speed, LOC, the crash-speed rule), the inverted-at-ground crash, and a crashed airframe frozen.
-
-A compiled tick (dynamics_tick.TickIntegrator) hands over its SUMMARY as well as its substeps' states.
-:meth:`EpisodeEvents.tick_is_quiet` tells from it alone when none of those rules can fire on any substep:
-all of them airborne, none tilted beyond the peak so far, and (before LOC) none tilted beyond 90 deg or
-lower than the altitude-loss limit. Then the per-substep loop would only raise the altitude-loss maximum
-(to reference - min z: rounding is monotone) and set the airborne flag, and :meth:`note_quiet_tick` does
-just that; any other tick goes through the loop, so both give the same bits.
+After every substep, in this order (:meth:`EpisodeEvents.after_substep`): the peak tilt; the largest altitude loss
+below the reference; the first loss of control (tilt > 90 deg before altitude loss); then, at z <= 0, ground
+contact (z clamped, downward velocity removed; a touchdown's speed, LOC and the crash rules; a crashed airframe
+frozen). :meth:`EpisodeEvents.tick_is_quiet` tells from a compiled tick's SUMMARY alone when none of these rules
+can fire on any substep; :meth:`note_quiet_tick` then does what the loop would (raise the altitude-loss maximum,
+set the airborne flag), so both give the same bits. The rules: src/btc_dynamics_sim/README.md.
 """
 
 from __future__ import annotations

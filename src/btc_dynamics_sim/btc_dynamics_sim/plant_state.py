@@ -1,6 +1,6 @@
 """The plant's value types: PlantState, Impulse (and the substeps it acts on), the impact point (no rclpy).
 
-Split from plant.py (which re-exports them); the semantics are plant.py's module doc.
+Split from plant.py (which re-exports them); the semantics: src/btc_dynamics_sim/README.md, "The plant's rules".
 """
 
 from __future__ import annotations

@@ -1,21 +1,12 @@
 """px4_standin: a stand-in PX4 flight controller (v1.16 px4_msgs over DDS) flying the BTC plant core.
 
-It is sim_node (the same plant, /clock, lockstep, impulses, rotor_state, sim_status; its parameters are
-sim_node's, from config/btc_dynamics_sim.yaml) that speaks the PX4 uXRCE-DDS topics with PX4's QoS instead of
-BTC's: it publishes ``/fmu/out/vehicle_odometry`` (NED / FRD, timestamps in microseconds of its clock),
-``/fmu/out/vehicle_status_v1`` and ``/fmu/out/vehicle_command_ack`` (best effort, transient local) and takes
-``/fmu/in/actuator_motors``, ``/fmu/in/offboard_control_mode`` and ``/fmu/in/vehicle_command`` (best effort).
-Its own ground truth goes to ``truth/odom``; nothing of it is on ``odom`` / ``motor_cmd`` (the bridge's).
-
-PX4 behaviour emulated (:class:`Px4Emulator`, no rclpy): DO_SET_MODE(custom, main mode 6) enters offboard only
-with a fresh OffboardControlMode proof of life (direct_actuator); COMPONENT_ARM_DISARM arms only in offboard;
-every command is acknowledged (ACCEPTED / TEMPORARILY_REJECTED / DENIED / UNSUPPORTED). Armed in offboard, motor
-slot k (CA_ROTORk = rotor k+1 of vehicle.yaml, the px4_bridge's default motor_order) spins at
-control[k] * omega_max (THR_MDL_FAC = 0, reversible: CA_R_REV bit k), NaN = stopped; disarmed, or the offboard
-signal older than COM_OF_LOSS_T, every motor stops. Lockstep: the state at t_k advances once PX4 is armed and an
-ActuatorMotors with timestamp_sample = t_k arrives; unanswered, a PX4 that has been armed runs on after
-lockstep_timeout_s (its clock does not wait for the companion); one never armed keeps re-publishing t_0 (on its stand).
-Independent of btc_hardware's conversions on purpose: it is what the bridge is tested against.
+It is sim_node (the same plant, /clock, lockstep, impulses, rotor_state, sim_status; sim_node's parameters from
+config/btc_dynamics_sim.yaml) speaking PX4's uXRCE-DDS topics with PX4's QoS: pub /fmu/out/vehicle_odometry
+(NED / FRD, microsecond timestamps), /fmu/out/vehicle_status_v1, /fmu/out/vehicle_command_ack; sub
+/fmu/in/actuator_motors, /fmu/in/offboard_control_mode, /fmu/in/vehicle_command; its ground truth on truth/odom.
+:class:`Px4Emulator` (no rclpy) emulates PX4's offboard entry, arming, command acks, motor outputs and the stop on
+offboard loss, and lockstep on ActuatorMotors.timestamp_sample. Independent of btc_hardware's conversions on
+purpose: it is what the bridge is tested against. Behaviour in detail: src/btc_dynamics_sim/README.md.
 """
 
 from __future__ import annotations

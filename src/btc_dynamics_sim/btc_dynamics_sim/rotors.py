@@ -1,4 +1,4 @@
-"""Reversible-rotor model, one function per equation (DESIGN.md section 4).
+"""Reversible-rotor model, one function per equation (docs/design.md, "Equation map").
 
 Rotor speeds are signed (rad/s): positive is the rotor's forward sense, which spins counter-clockwise
 seen from above for s_i = +1 and clockwise for s_i = -1, and gives thrust along +z_body. All functions

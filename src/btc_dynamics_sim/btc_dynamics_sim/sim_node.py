@@ -1,24 +1,11 @@
-"""sim_node: the bidirectional quadrotor plant on the ROS graph.
+"""sim_node: the bidirectional quadrotor plant on the ROS graph (thin shell around plant.Plant).
 
-Thin shell around :class:`btc_dynamics_sim.plant.Plant`: it owns sim time (/clock), converts messages,
-validates motor commands and impulses, and never lets bad input reach the plant.
-
-Modes
-- real time: a wall timer advances the plant one odometry period per tick (scaled by real_time_factor)
-  with the latest valid command.
-- lockstep: the state at t_k is published, and the plant advances to t_k+1 only after the command
-  answering t_k (header.stamp == t_k) arrived; runs as fast as the graph answers. A command that is
-  invalid still counts as the answer (the last valid one is held) so a bad controller cannot stall
-  the graph; while no answer comes, the state is re-published every lockstep_timeout_s.
-
-Names are relative to the node's namespace (``btc`` in the default graph: odom is /btc/odom).
-Topics: sub motor_cmd (btc_msgs/MotorCommands), impulse (btc_msgs/Impulse);
-pub odom (nav_msgs/Odometry: pose in map ENU, twist in base_link FLU), rotor_state,
-ext_wrench (geometry_msgs/WrenchStamped, ground truth; force and torque in base_link),
-markers (visualization_msgs/MarkerArray), sim_status (btc_msgs/SimStatus: the episode outcome, published
-at once when crashed / loss of control / ground contact changes and every STATUS_PERIOD_S of sim time
-otherwise), and the global /clock.
-Service: inject_impulse (btc_msgs/srv/InjectImpulse).
+It owns sim time (/clock), converts messages, and validates motor commands and impulses, so bad input never
+reaches the plant. Real time: a wall timer advances the plant one odometry period per tick (scaled by
+real_time_factor) with the latest valid command. Lockstep: the state at t_k is published and the plant advances to
+t_k+1 only after the command answering t_k arrived; an invalid command still counts as the answer (the last valid
+one is held), and an unanswered state is re-published every lockstep_timeout_s (docs/design.md, "Tick contract").
+Names are relative to the node's namespace. Topics and service: src/btc_dynamics_sim/README.md.
 """
 
 from __future__ import annotations

@@ -1,32 +1,13 @@
 """The compiled tick as native code: casadi's C code generation, compiled once per machine, cached, loaded.
 
-dynamics_tick.TickIntegrator evaluates its casadi SX Function either in casadi's SX virtual machine or, by
-default, as C: :func:`compiled_function` generates the Function's C source (casadi.CodeGenerator), compiles
-it with the system C compiler into a shared library, and loads it with ``casadi.external``; the result is a
-casadi Function of the same signature, evaluated through the same zero-copy buffer (~5x faster per call).
-
-Environment:
-- ``BTC_PLANT_CODEGEN``: ``0`` evaluates in the SX VM; ``1`` (or unset) the compiled C when it can be had,
-  else the SX VM after one warning line (the plant never fails for want of a compiler).
-- ``BTC_PLANT_CC``: the C compiler command (default ``gcc``).
-- ``BTC_PLANT_CACHE_DIR``: where the libraries are kept (default ``$XDG_CACHE_HOME/btc/plant_tick``, else
-  ``~/.cache/btc/plant_tick``).
-
-Cache: one library per (generated C source, compiler path and ``--version``, flags, machine), named
-``<function>_<sha256 of all that>.so``, so a changed model, compiler or flag set compiles afresh and never
-loads a stale library. Each library is compiled to a temporary file in the cache directory and published
-with ``os.replace`` (atomic), under an advisory lock so that sweep workers starting together compile once
-and the rest load. A library is trusted only after a load check: it must load and give, bit for bit, the
-SX VM's results on reference inputs (ordinary, extreme, NaN), and a file is handed to the dynamic loader
-only if it ends with the SHA-256 of its contents, appended when it was built; a cached file that fails any
-of this (corrupt, truncated, foreign) is rebuilt, and a fresh build that fails falls back to the VM.
-
-Bit-identical to the VM because the generated C performs the same IEEE double operations in the same order
-(one C statement per SX instruction; comparisons, if_else, fabs, sqrt, hypot, fmin, fmax as in the VM, the
-last three from the same libm) and the compiler may not rewrite them: see :data:`CFLAGS`. Every number is
-the same bit pattern, signed zeros, subnormals and infinities included; a NaN is a NaN in the same places,
-but its sign bit may differ (x86's invalid-operation NaN is negative, and which operand's NaN a binary op
-passes on depends on the operand order the compiler picks for a commutative op): the plant only tests isnan.
+:func:`compiled_function` generates the C source of dynamics_tick's Function, compiles it with the system C
+compiler (``BTC_PLANT_CC``, default gcc) under :data:`CFLAGS` into a shared library, loads it with
+``casadi.external`` and returns a Function of the same signature. Cache (``BTC_PLANT_CACHE_DIR``, default
+``$XDG_CACHE_HOME/btc/plant_tick`` or ``~/.cache/btc/plant_tick``): one library per hash of (C source, compiler and
+its version, flags, machine), published atomically under an advisory lock, so workers starting together compile
+once. A library is used only if it ends with the SHA-256 of its contents and reproduces the SX VM bit for bit on
+reference inputs; otherwise it is rebuilt, and a failed build falls back to the VM. Why the results are
+bit-identical (a NaN's sign bit aside): :data:`CFLAGS` and docs/design.md, "Fast paths".
 """
 
 from __future__ import annotations

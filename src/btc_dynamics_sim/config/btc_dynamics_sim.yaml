@@ -16,7 +16,8 @@ sim_node:
     frame_world: map
     frame_body: base_link
     publish_markers: true
-    # Model-honesty knobs (issue 13), all off by default: the plant of DESIGN.md section 4 unchanged.
+    # Model-honesty knobs, all off by default (the ideal plant): a 3D ESC's slow reversal through zero, and the
+    # paper's angular drag form (docs/design.md, "Deviations from the paper").
     plant_model:
       # 3D ESC thrust reversal: a rotor passing through zero speed stays at zero this long (rounded to the
       # physics step) before spinning up the other way; 0 = the plain first-order lag through zero.
@@ -35,6 +36,6 @@ sim_node:
   ros__parameters:
     # rclpy executor the node's process spins: events = rclpy.experimental.EventsExecutor (a spin_once loop),
     # single = SingleThreadedExecutor. events: the lockstep graph runs faster, real-time latency as low
-    # (bench/bench_graph.py, README "Executors"). ros2 run ... --ros-args -p executor:=single;
-    # launch_graph --executor single (every node of the graph).
+    # (bench/bench_graph.py; docs/running.md, "Executors and the one-process graph").
+    # ros2 run ... --ros-args -p executor:=single; launch_graph --executor single (every node of the graph).
     executor: events

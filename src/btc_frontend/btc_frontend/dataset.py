@@ -1,28 +1,12 @@
 """Episode files (npz, versioned) and the labelled windows cut from them. No rclpy.
 
-File format ``btc_frontend.episodes`` version 1: one ``.npz`` (``numpy.savez_compressed``, no pickled
-objects) holding E closed-loop episodes; a data set is one file or a directory of such files (the
-generator's shards ``shard_NNNNN.npz``, read in name order). Keys:
-
-- ``format`` (str) = ``btc_frontend.episodes``, ``version`` (int) = 1, ``config_json`` (str): the
-  generator's parameters, seed and the vehicle/controller parameters used, as JSON.
-- Per tick, concatenated over episodes (N ticks), tick k of an episode = the state at t_k and the
-  controller's answer to it (features.py):
-  ``t_s`` float64 (N,), ``p_world_m`` float32 (N, 3), ``q_wxyz`` float32 (N, 4) body->world,
-  ``d_rad_s2`` float32 (N, 3) ESO z3 of roll/pitch/yaw, ``eta`` int8 (N,) thrust direction.
-- ``episode_offsets`` int64 (E + 1,): episode e owns ticks offsets[e]:offsets[e+1].
-- Per episode (E,) metadata, ``meta_<name>``: see :data:`META_FIELDS` (impulse parameters, outcome,
-  time of loss of control; NaN / '' where not applicable).
-- Optional, all four or none (:data:`DECISION_FIELDS`): the flip decision's labels, per tick, for the window
-  whose newest row is that tick (a 2-output model, train_decision.py): ``y_no_flip`` and ``y_flip`` float32
-  (N,) in [0, 1], loss of control (1) or not (0) if the vehicle does not flip / flips now (soft labels
-  allowed), and ``mask_no_flip``, ``mask_flip`` bool (N,): which of them is known (a masked-out label is
-  ignored whatever its value, NaN included). Counterfactual branches (btc_evaluation.counterfactual) give
-  them: labels.decision_columns puts the branch at tick k on row k - 1 (the risk of row k - 1 is what the
-  controller reads at tick k).
-
-An episode ends at the tick where loss of control is first seen (later windows are excluded from
-training anyway) or at its planned duration.
+Format ``btc_frontend.episodes`` version 1: one ``.npz`` (no pickled objects) of E closed-loop episodes, or a
+directory of such shards read in name order. Per tick (N ticks, episodes concatenated, split by
+``episode_offsets``): ``t_s``, ``p_world_m``, ``q_wxyz``, ``d_rad_s2`` (ESO z3), ``eta``; per episode the
+:data:`META_FIELDS`; optionally all four :data:`DECISION_FIELDS` (the flip decision's counterfactual labels and
+their masks; the branch at tick k labels row k - 1). ``config_json`` holds the generator's parameters. An episode
+ends at its first loss of control or at its planned duration. Key by key: src/btc_frontend/README.md, "File
+formats".
 """
 
 from __future__ import annotations

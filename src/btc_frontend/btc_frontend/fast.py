@@ -1,29 +1,12 @@
 """Fast inference for the risk node: the model file's ONNX graph in ONNX Runtime, one thread. No rclpy.
 
-Eager torch runs the 100-step GRU in ~1.5 ms per window on this CPU (per-op dispatch dominates at batch
-1); ONNX Runtime runs the same graph in well under 0.1 ms (bench/bench_predictor.py). A window's hidden
-states start from zero at its oldest sample, so a sliding one-step GRU update would compute a different
-model; the full window is evaluated every tick instead. On construction the graph is checked against the
-file's weights on probe windows (|difference| <= MATCH_TOLERANCE = 1e-5 in probability, and in logit relative
-to max(1, |logit|)), so a file whose ONNX graph does not match its weights is refused.
-
-The reference of that check is the model evaluated in float64 on one thread, not torch's float32 eager path:
-it then measures the ONNX graph's own float32 error (4.6e-7 on the shipped model), whatever float32 kernels
-torch picks in the process. With the float32 eager reference the check was not reproducible: intermittently
-(about one node start in four where it was first seen; once in about 250 processes on the 2-core test
-machine under CPU load) it measured 2.02e-4 instead of 4.9e-7 on the same file. That figure is what the probe
-gives when the GRU's recurrent (hidden-to-hidden) GEMM has both operands rounded to a 10-bit mantissa
-(TF32-like; 2.024e-4 simulated, against 8.9e-4 for the input projection and 4e-3..1e-2 for bf16): one float32
-GEMM took a reduced-precision kernel. Not the cause, measured: the intra-op thread count (torch 1..16, ONNX
-Runtime 1..8), OMP/MKL thread variables, the import order (rclpy, onnxruntime, torch), flushing denormals,
-the rounding mode (directed rounding gives 3..5e-6), malloc perturbation, torch's fp32-precision switches
-(tf32 is a no-op on this CPU). test_risk_node, which holds the node's ONNX Runtime outputs to 1e-5 of torch's,
-never needed loosening, which points at the eager side; a float64 reference takes it out of the check.
-
-Outputs: a 1-output model gives one probability per window (P(roll-over)); a 2-output model two,
-[P(LOC | no flip), P(LOC | flip now)] (models.py). :meth:`FastRiskPredictor.__call__` returns the first
-(what RiskEstimate.probability carries either way), :meth:`FastRiskPredictor.predict` both (the second NaN
-for a 1-output model); the start-up check covers every output.
+The full window is evaluated every tick (a window's hidden states start from zero at its oldest sample, so a
+sliding one-step GRU update would be another model). On construction the graph is checked on probe windows
+against the file's weights evaluated in float64 on one thread (|difference| <= MATCH_TOLERANCE in probability, and
+in logit relative to max(1, |logit|)), so a file whose ONNX graph does not match its weights is refused (why
+float64: docs/design.md, "Measurements behind the defaults"). A 1-output model gives P(roll-over), a 2-output
+model [P(LOC | no flip), P(LOC | flip now)]: ``__call__`` returns the first, :meth:`FastRiskPredictor.predict`
+both (the second NaN for a 1-output model); the start-up check covers every output.
 """
 
 from __future__ import annotations

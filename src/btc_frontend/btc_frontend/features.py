@@ -1,34 +1,13 @@
-"""The risk model's input: per-tick rows and 1-s windows of 9 channels (DESIGN.md section 6). No rclpy.
+"""The risk model's input: per-tick rows and 1-s windows of 9 channels (docs/design.md, "The frontend"). No rclpy.
 
-One *tick* k of the 100 Hz loop gives one raw row: the state at t_k (position p_world_m, attitude q_wxyz)
-and the controller's answer to that state (ESO disturbance estimates d_k = z3 of the roll, pitch and yaw
-channels, and the thrust direction eta_k). The dataset generator and the risk node both turn ticks into
-features with the functions below, so training and inference see exactly the same numbers.
-
-Per-tick row (``tick_rows``), channels ``x, y, z, roll, pitch, yaw, d_x, d_y, d_z``:
-- x, y, z: position in map (m);
-- roll, pitch, yaw: ZYX Euler angles (rad) of the attitude *relative to the hover attitude of the current
-  thrust direction*: q itself when eta = +1, q (x) q_x(pi) when eta = -1. Inverted hover on reversed
-  thrust is then (0, 0, yaw), i.e. it looks like upright hover to the model, as it should: the risk is
-  about losing the current equilibrium, not about being upside down. The risk node reads eta from
-  /btc/controller_state of the same stamp;
-- d_x, d_y, d_z: the controller's ESO z3 of roll, pitch, yaw (rad/s^2), as published.
-
-Window (``window_features``), rows k-(W-1)s .. k for W samples at stride s (W = 100, s = 1: 1 s at 10 ms;
-W = 20, s = 5: 1 s at 50 ms). Made invariant to what cannot matter for losing control:
-- x, y are the horizontal displacement from the window's newest sample, rotated into the heading frame of
-  that sample (x forward, y left): where the vehicle is and which way it faces are irrelevant, how it
-  moves relative to its heading is not;
-- yaw is unwrapped along the window and taken relative to its newest sample (so 0 at the newest row): a
-  heading near +-pi never jumps by 2 pi inside a window, and the absolute heading drops out;
-- z stays absolute (height above the ground matters: touching it is loss of control); roll, pitch and the
-  disturbances are used as they are.
-Everything is causal: a window uses rows up to and including its newest one and nothing later.
-
-Safe for any input: ``window_features`` clips positions to +-FEATURE_POSITION_LIMIT_M and the
-disturbances to +-FEATURE_DISTURBANCE_LIMIT before any arithmetic (far beyond anything a flight produces,
-so real windows are untouched, bit for bit), so an absurd finite value can neither overflow float32 nor
-warn; NaN stays NaN (the risk node refuses non-finite and out-of-envelope samples before they get here).
+Tick k gives one row, channels ``x, y, z, roll, pitch, yaw, d_x, d_y, d_z``: the position in map, the ZYX Euler
+angles of the attitude relative to the hover attitude of the current thrust direction (inverted hover reads like
+upright hover), and the controller's ESO z3. A window (W rows at stride s: 100 x 10 ms or 20 x 50 ms) is made
+invariant to what cannot matter: x, y relative to the newest sample in its heading frame, yaw unwrapped and
+relative to the newest sample; z stays absolute. Causal (rows up to the newest only) and safe for any input
+(positions and disturbances clipped far beyond any flight before arithmetic; NaN stays NaN). The data generator
+and the risk node both use these functions, so training and inference see the same numbers. Channel by channel:
+src/btc_frontend/README.md.
 """
 
 from __future__ import annotations

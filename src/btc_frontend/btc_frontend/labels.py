@@ -1,18 +1,10 @@
-"""Window labels: loss of control (LOC) within a horizon after the window's end (DESIGN.md section 6). No rclpy.
+"""Window labels: loss of control (LOC) within a horizon after the window's end (docs/design.md, "The frontend").
 
-A window ending at tick time t (its newest row is the state at t) gets, for an episode whose first LOC
-(tilt > 90 deg, ground contact, or altitude loss > 1 m; ``EpisodeOutcome.loc_time_s`` of the plant) is at
-t_loc:
-- ``EXCLUDED`` if t >= t_loc: the window already contains or follows loss of control;
-- ``POSITIVE`` if t_loc - horizon <= t < t_loc: control is lost within the horizon after the window end;
-- ``NEGATIVE`` otherwise, and for every window of an episode without LOC.
-One refinement, because an impact cannot be foreseen: a window that ends at or before the onset of the
-impulse that caused the LOC (t <= onset, the state at t is still untouched by it) would be a positive
-with no trace of its cause in the data; such windows are ``EXCLUDED`` instead of being labelled positive
-(irreducible label noise) or negative (wrong). Pre-impact windows farther than the horizon from LOC stay
-negatives. The label depends on the window's end time and on the episode outcome only, never on rows
-after the window's end. Time ties are resolved with a 1 ns tolerance (tick times are multiples of 10 ms,
-LOC times multiples of the physics step).
+A window ending at t, in an episode whose first LOC (tilt > 90 deg, ground contact or altitude loss > 1 m) is at
+t_loc, is ``EXCLUDED`` if t >= t_loc, ``POSITIVE`` if t_loc - horizon <= t < t_loc, else ``NEGATIVE`` (so is every
+window of an episode without LOC). A window ending at or before the onset of the impulse that caused the LOC is
+``EXCLUDED`` too: an impact cannot be foreseen, so it would be a positive with no trace of its cause. A label
+depends on the window's end time and the episode's outcome only; time ties use a 1 ns tolerance.
 """
 
 from __future__ import annotations

@@ -1,22 +1,10 @@
 """The risk model file: one small torch file with weights, normalisation, calibration, config and ONNX graph.
 
 Format ``btc_frontend.risk_model`` version 1, written with ``torch.save`` and read with
-``torch.load(weights_only=True)`` (plain containers, tensors and bytes only: no pickled classes, so a file
-loads without the training code and cannot run code). Keys:
-
-- ``format`` (str), ``version`` (int);
-- ``config``: :class:`btc_frontend.models.ModelConfig` as a dict (architecture, window_steps, stride,
-  sizes, label horizon, the 9 channel names, ``outputs``: 1 = P(roll-over), 2 = [P(LOC | no flip),
-  P(LOC | flip now)]). ``outputs`` was added within version 1: a file without it (the shipped
-  models/*.pt) is a 1-output model and loads as before, bit for bit; code older than the key refuses a
-  file that has it (unknown config key), which is the right answer for a 2-output file;
-- ``state_dict``: the module's tensors, including the buffers ``feature_mean``/``feature_std`` (fitted on
-  the training split only), ``prior_offset`` and ``temperature`` (calibration fitted on validation;
-  scalars for 1 output, one per head for 2);
-- ``onnx``: the same model exported to ONNX (input ``window`` (batch, W, 9) float32 of raw features,
-  outputs ``logit`` and ``probability``: (batch,) for 1 output, (batch, 2) for 2), the risk node's fast
-  path (fast.py);
-- ``info``: JSON text (how it was trained: command, seed, data set, per-epoch history, metrics).
+``torch.load(weights_only=True)`` (plain containers only: a file loads without the training code and cannot run
+code). Keys: ``format``, ``version``, ``config`` (models.ModelConfig as a dict; a file without ``outputs`` is a
+1-output model), ``state_dict`` (with the normalisation and calibration buffers), ``onnx`` (the same model, for
+fast.py), ``info`` (JSON: how it was trained). Key by key: src/btc_frontend/README.md, "File formats".
 """
 
 from __future__ import annotations

@@ -1,23 +1,12 @@
 """Risk models (torch; no rclpy): the paper's GRU + temporal attention, and the CNN-LSTM-attention baseline.
 
-Both map a window (batch, W, 9) of raw features (features.window_features) to logits of loss of control.
-``outputs`` (ModelConfig) says which:
-- 1 (the paper's frontend): one logit (batch,), P(roll-over) = P(LOC within the horizon after the window end);
-- 2 (the flip decision, DESIGN.md section 5): two logits (batch, 2), two independent sigmoids:
-  [P(LOC | no flip), P(LOC | flip now)] (counterfactual labels, train_decision.py), each head calibrated
-  on its own (prior_offset and temperature are then 2-vectors).
-The train-set standardisation (mean/std per channel) and the calibration (a prior
-correction and a temperature, train.py) are buffers of the module, so a model file carries everything
-needed to go from features to a probability, and the exported ONNX graph does the same arithmetic.
-
-    z = asinh((x - mean) / std)   (train-set standardisation; asinh keeps |z| < 1 linear and compresses the
-                                   10-100 sigma of an impact logarithmically instead of saturating the gates)
-    GRU:      h_1..h_W = GRU(z)                       (one layer, hidden H)
-    CNN-LSTM: h_1..h_W' = LSTM(maxpool(relu(conv1d(z))))   (reference [11] of the paper)
-    attention (one head, additive, queried by the newest state h_W):
-              e_t = v^T tanh(W_h h_t + W_q h_W),  a = softmax(e),  c = sum_t a_t h_t
-    raw logit = W [c; h_W] + b                       (W: outputs x 2H)
-    calibrated logit = (raw logit - prior_offset) / temperature,  p = sigmoid(calibrated logit)   (per head)
+Both map a window (batch, W, 9) of raw features to logits of loss of control; ``outputs`` 1 is P(roll-over), 2 is
+[P(LOC | no flip), P(LOC | flip now)] (the flip decision, docs/design.md "Supervisor modes"), each head calibrated
+on its own. Standardisation and calibration are buffers, so the file and its ONNX graph go from raw features to
+a probability (why asinh: src/btc_frontend/README.md):
+    z = asinh((x - mean) / std);  GRU: h = GRU(z)  |  CNN-LSTM: h = LSTM(maxpool(relu(conv1d(z))))
+    e_t = v^T tanh(W_h h_t + W_q h_W),  a = softmax(e),  c = sum_t a_t h_t;  logit = W [c; h_W] + b
+    p = sigmoid((logit - prior_offset) / temperature)   (per head)
 """
 
 from __future__ import annotations

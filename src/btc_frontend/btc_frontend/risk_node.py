@@ -1,23 +1,11 @@
-"""risk_node: the learned frontend on the ROS graph (thin shell around window.RiskPipeline + fast.py).
+"""risk_node: the learned frontend on the ROS graph (thin shell around window.RiskPipeline and fast.py).
 
-Subscribes odom (nav_msgs/Odometry) and controller_state (btc_msgs/ControllerState, whose
-header.stamp is the odometry stamp it answered; disturbance_x/y/z and eta are read), pairs them by exact
-stamp, keeps the causal window and publishes risk (btc_msgs/RiskEstimate, header.stamp = the
-newest sample's stamp t_k) for every paired tick once the window is full: ``probability`` (P(roll-over) of a
-1-output model, P(LOC | no flip) of a 2-output one) and ``probability_flip`` (P(LOC | flip now) of a
-2-output model, NaN for a 1-output one).
-Both inputs pass the stamp policy first (btc_common.stamp_policy): a stamp more than
-``future_tolerance_s`` ahead of the node clock, not finite or out of order is dropped with its reason
-(logged, throttled) and the window is kept (a dropped sample is a gap, bridged if short). Invalid values
-(non-finite, outside the envelope ``envelope_*``) are logged and restart the window; nothing is published
-until the window is full again. Short gaps (up to ``max_bridge_gap_s``) are bridged (window.py). The
-node clock jumping back (sim restarted) forgets the stream.
-
-Parameters (config/btc_frontend.yaml, section risk_node): model_path ('' = the shipped model
-<share>/btc_frontend/models/gru_attention.pt). A missing model file, or one that is not a 9-channel
-risk model, stops the node at start-up with exit status 2 and the reason.
-
-Names are relative to the node's namespace (``btc`` in the default graph: odom is /btc/odom).
+Pairs odom and controller_state (stamped with the odometry it answered) by exact stamp, keeps the causal window and,
+once it is full, publishes risk (btc_msgs/RiskEstimate, stamped t_k) for every paired tick: ``probability`` and,
+from a 2-output model, ``probability_flip`` (NaN otherwise). Inputs pass the stamp policy first (a dropped sample
+is a gap, bridged if short); invalid values restart the window; the node clock jumping back forgets the stream.
+``model_path`` '' is the shipped <share>/btc_frontend/models/gru_attention.pt; a missing file, or one that is not a
+9-channel risk model, exits with status 2. Names are relative to the node's namespace.
 """
 
 from __future__ import annotations

@@ -1,28 +1,13 @@
 """Train a risk model on generated episodes (CLI ``train``; core code, no rclpy).
 
-    train --data data/frontend/v1 --out src/btc_frontend/models/gru_attention.pt
-    train --data data/frontend/v1 --architecture cnn_lstm_attention --out src/btc_frontend/models/cnn_lstm_attention.pt
+    train --data data/frontend/v1 --out src/btc_frontend/models/gru_attention.pt [--architecture cnn_lstm_attention]
     train --data DECISION_DATA --outputs 2 --out src/btc_frontend/models/gru_decision.pt   (train_decision.py)
 
-``outputs`` 1 (default) is the recipe below; 2 trains the flip decision's two heads on counterfactual
-labels (btc_frontend.train_decision).
-
-Recipe (defaults in config/btc_frontend.yaml, section ``train``):
-- split by episode (dataset.split_of: a fixed function of the episode id), windows labelled by labels.py;
-- standardisation mean/std fitted on the training windows only, stored in the model;
-- each epoch: every positive training window (at most max_positives_per_epoch) and a fresh random draw of
-  r = negatives_per_positive times as many negatives; BCE-with-logits with class weighting
-  pos_weight = r ** class_weight_power (1: both classes weigh the same); Adam, gradient clipping;
-- early stopping on the validation loss (same class weighting, every val positive and every
-  val_negative_stride-th negative weighted by the stride); the best epoch's weights are kept;
-- calibration on validation: subsampling negatives and weighting positives multiply the training odds
-  by pos_weight * N_neg / (r N_pos), so prior_offset = log(N_neg / N_pos) - (1 - power) log r (N of the
-  training windows) is subtracted from the logit, then one temperature is fitted by minimising the
-  validation NLL (natural class mix). The smaller that offset, the less a finite logit of a clear
-  positive is pulled down by it: a fully balanced objective (power 1, r = 8: offset 5.4) left the
-  model's clear positives at p ~ 0.5-0.7 (val recall at 0.8 of 12 %); r = 20 with power 0 (offset 2.4)
-  beat power 0.5 (offset 3.9) on validation Brier, PR-AUC and recall/precision at 0.8, hence the defaults;
-- deterministic from ``seed``: numpy and torch seeded, torch.use_deterministic_algorithms, fixed threads.
+Recipe (defaults: config/btc_frontend.yaml, section ``train``): split by episode; standardisation fitted on the
+training windows; each epoch every positive and r times as many fresh negatives, BCE with class weighting
+r ** class_weight_power, Adam, early stopping on the validation loss; calibration on validation (the prior offset
+that sampling and weighting put on the logit, then one temperature); deterministic from ``seed``. Step by step:
+src/btc_frontend/README.md; why these defaults: docs/design.md, "Measurements behind the defaults".
 """
 
 from __future__ import annotations

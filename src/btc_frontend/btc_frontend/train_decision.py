@@ -2,29 +2,12 @@
 
     train --data DECISION_DATA --outputs 2 --out src/btc_frontend/models/gru_decision.pt [--set calibration=platt]
 
-Heads (models.py, ``outputs = 2``): [P(LOC | no flip), P(LOC | flip now)], two logits, two sigmoids, each
-calibrated on its own. What supervisor.decision = advantage needs (btc_controller/flip_decision.py).
-
-Recipe (the ``train`` section of config/btc_frontend.yaml; the keys of the 1-output recipe that mean
-nothing here: horizon_s, negatives_per_positive, max_positives_per_epoch, val_negative_stride):
-- data: episode files with decision labels (dataset.DECISION_FIELDS: y_no_flip, y_flip and their masks,
-  from counterfactual branching; labels.decision_columns); the windows are the full windows whose newest
-  row has at least one known label (dataset.build_decision_windows); split by episode as in train.py;
-- standardisation mean/std fitted on the training windows only;
-- loss (:func:`masked_bce`): per head, the mean BCE-with-logits over the windows of the batch whose label
-  of that head is known, positives weighted by pos_weight_h = (#neg_h / #pos_h of the training labels) **
-  class_weight_power; summed over the heads. A head with no known label in the batch adds nothing, and a
-  masked-out label never enters, whatever its value (NaN included);
-- each epoch: every training window, reshuffled; Adam, gradient clipping; early stopping on the validation
-  loss (same loss, every validation window); the best epoch's weights are kept;
-- calibration per head on the validation windows that know that head's label: ``temperature``:
-  prior_offset_h = log pos_weight_h (undoes the class weighting), then T_h minimising the NLL; ``platt``:
-  sigmoid(a_h z + b_h) minimising the NLL (Newton, Platt's smoothed targets), stored as prior_offset = -b/a,
-  temperature = 1/a, so the model file's arithmetic (models.py) is the same for both;
-- metrics per head on validation after calibration (ROC-AUC, PR-AUC, Brier, ECE, label counts), and of the
-  decision on windows with both labels known: ROC-AUC of the advantage p_no_flip - p_flip for "only
-  flipping survives" (y_no_flip = 1, y_flip = 0), and how many such windows there are;
-- deterministic from ``seed`` (train.set_determinism).
+Heads [P(LOC | no flip), P(LOC | flip now)] (models.py): what ``supervisor.decision = advantage`` needs. The
+windows are the full windows whose newest row has a known counterfactual label (dataset.DECISION_FIELDS); the loss
+(:func:`masked_bce`) is per head the mean BCE over the known labels, positives weighted by (#neg / #pos) **
+class_weight_power; calibration per head (``temperature`` or ``platt``, stored in the same two buffers);
+validation metrics per head and of the decision (ROC-AUC of p_no_flip - p_flip for "only flipping survives").
+Step by step: src/btc_frontend/README.md.
 """
 
 from __future__ import annotations
@@ -107,7 +90,8 @@ def fit_platt(logit: np.ndarray, y: np.ndarray, weight: np.ndarray | None = None
 
 
 def calibrate(raw: np.ndarray, y: np.ndarray, method: str, pos_weight: float) -> dict:
-    """(prior_offset, temperature) of one head from validation raw logits and labels (module docstring).
+    """(prior_offset, temperature) of one head from validation raw logits and labels (the recipe:
+    src/btc_frontend/README.md, "Training recipes").
 
     Labels of one class only (e.g. not flipping survives every validation window) say nothing about the
     scale: the NLL then falls without bound toward the temperature search's edge (T = 0.05 sharpened every

@@ -1,36 +1,12 @@
-"""The risk node's core (no rclpy): pair odometry with controller state by stamp, keep the causal window,
-validate every input, and evaluate the model once the window is full.
+"""The risk node's core (no rclpy): stamp pairing, the causal window, input checks, the model on a full window.
 
-Stream contract (the lead's timing contract, same as generate_dataset): the controller answers the
-odometry of stamp t_k with a ControllerState stamped t_k (its ESO disturbances d_k and eta_k). The pair
-with equal stamps is tick k's row (features.tick_rows); the risk of the window ending at row k is
-published with stamp t_k. Stamps are compared as integer nanoseconds.
-
-Rejected input (logged by the node with the reason returned here), and what happens to the window:
-- non-finite odometry or controller fields, a zero quaternion, eta not +-1, or values outside the
-  plausible envelope (:class:`InputEnvelope`: |x|, |y| and the altitude range of a flying vehicle, the
-  ESO estimates' magnitude): the message is dropped and the window restarts (garbage would give a
-  made-up risk);
-- a stamp older than the last one of its topic (out of order): dropped, window restarts (the risk node
-  judges stamps with btc_common.stamp_policy first: there such a sample is dropped, the window kept);
-- the same stamp again (a re-published message): ignored, window kept;
-- consecutive rows up to ``max_gap_s`` apart: appended as they are (the gap-free stream of the tick
-  contract, as the data generator produced it: bit-identical features);
-- a short gap, up to ``max_bridge_gap_s`` (ticks missed by a loaded computer): *bridged*, not a 1-s
-  restart. One row per missed tick period (round(gap / 10 ms) - 1 rows), so the window keeps its 10 ms
-  grid. What a missing row is made of: when the controller skipped a tick the odometry of that tick
-  usually did arrive (it waits unpaired): the row then has the measured pose and only the ESO estimates
-  are interpolated between the neighbouring rows (eta held from the row before); when the odometry is
-  missing too, the whole row is interpolated (positions, pitch and the ESO estimates linearly, roll and
-  yaw along the shorter arc). Interpolation rather than hold: the rows are bridged only once the newer
-  row has arrived, so both ends are known, and a held row would show the model a frozen vehicle
-  followed by a jump. Gap-free streams never reach this code: their features are unchanged;
-- a longer gap: the window restarts at the new row.
-Nothing is produced until the window is full again (warm-up: W samples at the model's stride).
-
-Predictor: a callable window (W, 9) -> probability (float). One that also has ``predict(window) ->
-(probability, probability_flip)`` (fast.FastRiskPredictor) delivers both numbers of a 2-output model
-(P(LOC | no flip), P(LOC | flip now)); otherwise probability_flip is NaN (absent), as for a 1-output model.
+The odometry and controller state with equal stamps (integer ns) are tick k's row; the risk of the window ending at
+row k is stamped t_k (docs/design.md, "Tick contract"). Invalid values (non-finite, outside :class:`InputEnvelope`)
+and out-of-order stamps restart the window; a repeated stamp is ignored. A gap of up to ``max_bridge_gap_s`` is
+bridged with one interpolated row per missed tick (with the measured pose where that tick's odometry did arrive;
+interpolation rather than hold, because both ends are known); a longer gap restarts the window. Gap-free streams
+give the data generator's features bit for bit. A predictor with ``predict`` gives both numbers of a 2-output
+model. The rules one by one: src/btc_frontend/README.md.
 """
 
 from __future__ import annotations

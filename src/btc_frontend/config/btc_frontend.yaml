@@ -16,7 +16,7 @@ risk_node:
     # row in 3 min at 2x CPU load, 53 in 10 min with the machine at a load of 6-10.
     max_bridge_gap_s: 0.25
     # Stamp policy (btc_common.stamp_policy): odometry / controller state stamped more than this ahead of
-    # the node clock are rejected (measured skew in the graph: <= +50 ms, see stamp_policy.py).
+    # the node clock are rejected (measured skew in the graph: <= +50 ms; docs/design.md, "Measurements behind the defaults").
     future_tolerance_s: 0.1
     # Plausibility envelope of the model's inputs: beyond it a sample is refused and the window restarts.
     envelope_position_m: 10000.0
@@ -59,7 +59,8 @@ train:
     patience: 8
     # Class weighting: each epoch keeps every positive and 20 random negatives per positive (the natural
     # ratio is ~230), and pos_weight = 20 ** class_weight_power on top (1: both classes weigh the same).
-    # Chosen on validation (Brier, PR-AUC, recall/precision at 0.8): power 0 over 0.5 and 1 (README).
+    # Chosen on validation (Brier, PR-AUC, recall/precision at 0.8): power 0 over 0.5 and 1 (docs/design.md,
+    # "Measurements behind the defaults").
     negatives_per_positive: 20.0
     class_weight_power: 0.0
     max_positives_per_epoch: 8000
@@ -71,6 +72,6 @@ train:
   ros__parameters:
     # rclpy executor the node's process spins: events = rclpy.experimental.EventsExecutor (a spin_once loop),
     # single = SingleThreadedExecutor. events: the lockstep graph runs faster, real-time latency as low
-    # (bench/bench_graph.py, README "Executors"). ros2 run ... --ros-args -p executor:=single;
-    # launch_graph --executor single (every node of the graph).
+    # (bench/bench_graph.py; docs/running.md, "Executors and the one-process graph").
+    # ros2 run ... --ros-args -p executor:=single; launch_graph --executor single (every node of the graph).
     executor: events

@@ -1,29 +1,11 @@
 """mavlink_bridge: motor_cmd -> MAVLink 2 motor outputs, flight-controller telemetry -> ROS.
 
-Thin ROS shell around btc_hardware's cores: ``mavlink_commands`` (conversion, validation),
-``mavlink_frames`` (NED/FRD <-> ENU/FLU), ``bridge_safety`` (the arming / failsafe state machine),
-``mavlink_link`` (the connection and the vehicle's messages out of it), ``bridge_signing`` (on
-``mavlink_signing``) and ``params``. One pymavlink connection (UDP, TCP or serial), polled
-non-blocking from a timer on the executor thread, so sending and receiving never race on pymavlink's
-state (sequence numbers, signing timestamps) and nothing blocks the executor.
-
-- Out: HEARTBEAT (onboard controller) at heartbeat_rate_hz; every valid command while armed as
-  SET_ACTUATOR_CONTROL_TARGET (controls[0..3]) or COMMAND_LONG MAV_CMD_DO_SET_ACTUATOR; the disarmed
-  value while disarmed or in failsafe.
-- In: the vehicle HEARTBEAT (link up/down); ATTITUDE_QUATERNION + HIGHRES_IMU / SCALED_IMU -> imu;
-  LOCAL_POSITION_NED or ODOMETRY -> fc_odom; all converted from NED/FRD to ENU/FLU.
-- ~/arm, ~/disarm (std_srvs/Trigger); bridge_status (btc_msgs/BridgeStatus).
-- Names are relative to the node's namespace (``btc`` in the default graph: imu is /btc/imu), the
-  command_topic parameter included (default motor_cmd).
-- MAVLink 2 signing with a key read from signing.key_file; the signing timestamps (local, and the last accepted
-  one of every incoming stream) persisted in signing.state_file, so a recording replayed after a restart is
-  still a replay (bridge_signing).
-- UDP: the bridge reads the socket itself, one datagram at a time, so every message is known with its sender
-  address; it sends to one address only (udpout: the destination; udpin: the source of the accepted vehicle
-  heartbeats, see mavlink_signing.UdpPeer), never to every sender as pymavlink's udpin does (mavlink_link).
-
-Safety timing uses the monotonic wall clock (a paused or replayed sim clock must never hold motors on);
-message stamps use the node clock (use_sim_time honoured).
+Thin shell around btc_hardware's cores: mavlink_commands (conversion, validation), mavlink_frames (NED/FRD <->
+ENU/FLU), bridge_safety (arming and failsafe), mavlink_link (the connection), bridge_signing and params. One
+pymavlink connection (UDP, TCP or serial), polled non-blocking from a timer on the executor thread, so sending and
+receiving never race on pymavlink's state (sequence numbers, signing timestamps) and nothing blocks the executor.
+Safety timing uses the monotonic clock (a paused or replayed sim clock must never hold motors on); message stamps
+use the node clock. Topics, MAVLink messages, services, signing and the UDP peer rule: docs/mavlink_bridge.md.
 """
 
 from __future__ import annotations

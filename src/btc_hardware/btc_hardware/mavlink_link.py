@@ -1,16 +1,11 @@
 """The MAVLink link of the bridge (no rclpy): one pymavlink connection and the vehicle's messages out of it.
 
-:class:`MavlinkLink` opens the connection (UDP, TCP or serial; MAVLink 2, which signing needs) and yields,
-per :meth:`~MavlinkLink.receive`, the messages of the vehicle (``target_system``, and ``target_component``
-unless 0) that arrived since the last call, without blocking. Corrupt data is counted and logged, never
-passed on.
-
-- UDP: the link reads the socket itself, one datagram at a time, so every message is known with its sender
-  address; it sends to one address only (udpout: the destination; udpin: the source of the accepted vehicle
-  heartbeats, see mavlink_signing.UdpPeer), never to every sender as pymavlink's udpin does.
-- TCP / serial: one peer by construction; pymavlink's non-blocking receive.
-
-``log`` is the node's logger (``info`` / ``warning``, with ``throttle_duration_sec``).
+:class:`MavlinkLink` opens the connection (UDP, TCP or serial; MAVLink 2, which signing needs) and yields, per
+:meth:`~MavlinkLink.receive`, the vehicle's messages (``target_system``, and ``target_component`` unless 0) that
+arrived since the last call, without blocking; corrupt data is counted and logged, never passed on. UDP: the link
+reads the socket itself, one datagram at a time, so every message is known with its sender, and it sends to one
+address only (mavlink_signing.UdpPeer), never to every sender as pymavlink's udpin does. TCP and serial have one
+peer by construction. ``log`` is the node's logger (``info`` / ``warning``, with ``throttle_duration_sec``).
 """
 
 from __future__ import annotations

@@ -1,17 +1,12 @@
 """MAVLink 2 signing and UDP peer authentication of the bridge (no rclpy, no pymavlink import).
 
 - :func:`load_signing_key`: the secret, read from a file named by a parameter, never from a parameter itself.
-- :class:`SignatureCheck`: the incoming-signature rules of the MAVLink 2 signing spec
-  (https://mavlink.io/en/guide/message_signing.html), installed in place of pymavlink's ``check_signature``:
-  the signature is verified *first*; only then is the timestamp compared with the last accepted one of its
-  stream (link id, system id, component id): not newer -> replay, rejected. A stream never seen must be at
-  most one minute (6,000,000 x 10 us) behind the local timestamp. Only an accepted message moves a stream's
-  timestamp and raises the local one (pymavlink 2.4.50 stores the timestamp before it checks the signature,
-  so a forgery with a far-future timestamp could lock a genuine stream out).
-- :class:`SigningState`, :func:`load_signing_state`, :func:`save_signing_state`: the local timestamp and the
-  last accepted timestamp of every stream, persisted so that a replay is still a replay after a restart
-  (the spec: store the timestamp regularly; on start-up use the larger of the system clock and the stored
-  one). One JSON file, written atomically (temporary file, fsync, rename, fsync of the directory).
+- :class:`SignatureCheck`: the spec's incoming-signature rules (https://mavlink.io/en/guide/message_signing.html)
+  in place of pymavlink's ``check_signature``: the signature first, then the timestamp against its stream's last
+  accepted one (a new stream at most one minute behind the local one); only an accepted message moves timestamps
+  (pymavlink 2.4.50 stores them before the check, so a forged far-future timestamp could lock a stream out).
+- :class:`SigningState`, :func:`load_signing_state`, :func:`save_signing_state`: the local and per-stream
+  timestamps, persisted atomically, so a replay is still a replay after a restart.
 - :class:`UdpPeer`: which UDP address the bridge sends to and listens to.
 """
 
