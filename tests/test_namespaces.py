@@ -22,7 +22,7 @@ from btc_common.node_common import status_qos
 from btc_common.odometry import odometry_to_estimate
 from btc_msgs.msg import ControllerState, SimStatus
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]  # two closed-loop graphs: 22 s
 
 # Initial hover points and setpoints (map, m): different in all three axes, so a vehicle that heard the
 # other's setpoint, or started from the package default (0, 0, 2), cannot pass.

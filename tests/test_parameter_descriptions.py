@@ -81,7 +81,7 @@ def _nodes(tmp_path):
                             {"": ControllerParams, "node": ControllerNodeParams, "vehicle": VehicleParams,
                              SHELL: ShellParams}),
         "risk_node": ("btc_frontend", {}, {"": RiskNodeParams, SHELL: ShellParams}),
-        "mocap_node": ("btc_hardware", {}, {"": MocapNodeParams}),
+        "mocap_node": ("btc_hardware", {}, {"": MocapNodeParams, "vehicle": VehicleParams}),
         "mavlink_bridge": ("btc_hardware", {"connection_url": f"udpin:127.0.0.1:{_free_udp_port()}"},
                            {"": MavlinkBridgeParams, "vehicle": VehicleParams}),
         "px4_bridge": ("btc_hardware", {}, {"": Px4BridgeParams, "vehicle": VehicleParams}),
