@@ -1,10 +1,10 @@
 """Record the committed replay fixture: Exp 2 through the real graph, inputs and outputs only, 7 s.
 
-    source tools/env.sh && python tools/make_replay_fixture.py [--out src/btc_bringup/test/data]
+    source tools/env.sh && python tools/make_replay_fixture.py [--out tests/data]
 
 The bag holds the replay inputs (/clock, /btc/odom, /btc/setpoint) and the nodes' outputs (/btc/risk,
 /btc/motor_cmd, /btc/controller_state): the graph's relative names under its default namespace btc.
-src/btc_bringup/test/test_bag_replay.py replays the inputs into
+tests/test_bag_replay.py replays the inputs into
 risk_node + controller_node and compares. Re-record it whenever the controller, the model or the messages change.
 """
 
@@ -25,7 +25,7 @@ TOPICS = ["/clock", "odom", "setpoint", "risk", "motor_cmd", "controller_state"]
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="src/btc_bringup/test/data",
+    ap.add_argument("--out", default="tests/data",
                     help="folder of the fixture bag (default: %(default)s)")
     ap.add_argument("--t-end", type=float, default=7.0, help="sim seconds (default: %(default)s)")
     args = ap.parse_args()

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shutil
 import subprocess
 import sys
 import textwrap
@@ -20,14 +19,11 @@ import pytest
 from btc_common.vehicle import load_vehicle_params
 from btc_dynamics_sim import dynamics_tick, tick_codegen
 from btc_dynamics_sim.dynamics import ScalarModel, VehicleConstants
-from btc_dynamics_sim.dynamics_tick import TickIntegrator, casadi_available
+from btc_dynamics_sim.dynamics_tick import TickIntegrator
 from btc_dynamics_sim.plant import Plant
 
 H = 1e-3
 VP = load_vehicle_params()
-pytestmark = [pytest.mark.skipif(not casadi_available(), reason="casadi not installed"),
-              pytest.mark.skipif(shutil.which(os.environ.get(tick_codegen.ENV_CC) or tick_codegen.DEFAULT_CC) is None,
-                                 reason="no C compiler")]
 SPECIALS = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e308, -1e308, 5e-324, -5e-324, 1e-300, 1e154, -1e154])
 
 

@@ -20,7 +20,7 @@ from btc_controller.baselines import CONTROLLER_NAMES
 from btc_evaluation import sweep
 from btc_evaluation.sweep.cli import main as sweep_main
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 # 3 magnitudes x 2 points x 1 direction x 2 durations x 1 start x 2 altitudes = 24 episodes, 6 controllers:
 # hard, short hits from below near the rotors at low altitude, where a tumble ends on the ground.
