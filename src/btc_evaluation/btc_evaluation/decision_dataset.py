@@ -46,7 +46,7 @@ from btc_frontend.labels import decision_columns
 from .counterfactual import Counterfactual, training_labels
 from .generate_dataset import episodes_to_set, measured_rows
 from .params import SweepParams, load_sweep_params
-from .sweep.design import make_episode
+from .sweep.design import design_index, make_episode
 
 GENERATOR_NAME = "btc_evaluation.decision_dataset v1"
 WINDOW_S = 1.0  # the frontend's window (btc_frontend.yaml model.window_length_s): free labels start after it
@@ -63,6 +63,43 @@ class LabelPlan:
     def __post_init__(self):
         if not (self.window_s >= 0 and self.stride_ticks >= 1 and self.free_stride_ticks >= 1):
             raise ValueError("window_s >= 0, stride_ticks >= 1 and free_stride_ticks >= 1 needed")
+
+
+@dataclasses.dataclass(frozen=True)
+class AdaptivePlan:
+    """Stage 2: further draws of the design cells where the choice matters, each weighted 1 / draws of its cell.
+
+    A cell whose stage-1 episode has a row where only flipping survives gets ``only_flip_draws`` more draws;
+    one whose no-flip flight failed, or survived a tumble past ``boundary_tilt_rad``, ``boundary_draws``.
+    """
+
+    only_flip_draws: int = 0
+    boundary_draws: int = 0
+    boundary_tilt_rad: float = math.pi / 2
+
+    def __post_init__(self):
+        if not (self.only_flip_draws >= 0 and self.boundary_draws >= 0 and 0 < self.boundary_tilt_rad <= math.pi):
+            raise ValueError("only_flip_draws >= 0, boundary_draws >= 0 and 0 < boundary_tilt_rad <= pi needed")
+
+    @property
+    def active(self) -> bool:
+        return self.only_flip_draws > 0 or self.boundary_draws > 0
+
+    def extra_draws(self, eps) -> np.ndarray:
+        """Further draws per episode of a stage-1 set (0 for impulse-free episodes)."""
+        t = eps.ticks
+        only = t["mask_flip"] & t["mask_no_flip"] & (t["y_no_flip"] == 1) & (t["y_flip"] == 0)
+        lost = t["mask_no_flip"] & (t["y_no_flip"] == 1)
+        out = np.zeros(eps.n_episodes, dtype=int)
+        for i in range(eps.n_episodes):
+            if eps.meta["kind"][i] != "impulse":
+                continue
+            s = eps.episode_slice(i)
+            if only[s].any():
+                out[i] = self.only_flip_draws
+            elif lost[s].any() or eps.meta["peak_tilt_rad"][i] > self.boundary_tilt_rad:
+                out[i] = self.boundary_draws
+        return out
 
 
 def decision_episode(sp: SweepParams, ep, controller, plant, plan: LabelPlan) -> tuple[dict, dict]:
@@ -135,11 +172,16 @@ def _worker_init(sp_json: str) -> None:
                    controller=BtcController(btc_params(load_controller_params()), vp))
 
 
-def _run_shard(shard_path: str, episode_ids: list[int], plan: dict, config_json: str) -> dict:
+def _run_shard(shard_path: str, episode_ids: list[int], plan: dict, config_json: str,
+               cells: list | None = None, weights: list | None = None) -> dict:
     sp, vp, plant, ctrl = _WORKER["sp"], _WORKER["vp"], _WORKER["plant"], _WORKER["controller"]
     t0 = time.time()
     lp = LabelPlan(**plan)
-    results = [decision_episode(sp, make_episode(sp, vp, i), ctrl, plant, lp) for i in episode_ids]
+    cells = cells or [None] * len(episode_ids)
+    results = [decision_episode(sp, make_episode(sp, vp, i, None if c is None else tuple(c)), ctrl, plant, lp)
+               for i, c in zip(episode_ids, cells, strict=True)]
+    for (_, meta), w in zip(results, weights or [1.0] * len(results), strict=True):
+        meta["design_weight"] = float(w)
     save_episodes(shard_path, episodes_to_set(results, config_json))  # every tick array, labels included
     return {"episodes": len(results), "no_flip_lost": sum(not r[1]["_no_flip_survived"] for r in results),
             "only_flip_rows": sum(r[1]["_only_flip"] for r in results),
@@ -148,8 +190,9 @@ def _run_shard(shard_path: str, episode_ids: list[int], plan: dict, config_json:
 
 
 def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | None, workers: int, shard_size: int,
-             single_file: bool = False, quiet: bool = False) -> dict:
-    """Write the design's first ``episodes`` episodes (all: None) as shards under ``out`` (or one file)."""
+             single_file: bool = False, quiet: bool = False, adaptive: AdaptivePlan = AdaptivePlan()) -> dict:
+    """Write the design's first ``episodes`` episodes (all: None) as shards under ``out`` (or one file), then
+    the adaptive stage's further draws (``adaptive``), ids from the design's size on."""
     from btc_controller.baselines import btc_params
     from btc_controller.params import load_controller_params
 
@@ -157,30 +200,35 @@ def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | 
     n = sp.n_episodes if episodes is None else min(episodes, sp.n_episodes)
     shard_dir = Path(tempfile.mkdtemp(prefix="btc_decision_shards_")) if single_file else out
     shard_dir.mkdir(parents=True, exist_ok=True)
-    config_json = json.dumps({"name": GENERATOR_NAME, "format": FORMAT, "version": VERSION, "seed": sp.seed,
-                              "design": json.loads(sp.to_json()), "labels": dataclasses.asdict(plan),
-                              "controller": dataclass_to_dict(btc_params(load_controller_params())),
-                              "tick_period_s": TICK_PERIOD_S}, sort_keys=True)
+    config = {"name": GENERATOR_NAME, "format": FORMAT, "version": VERSION, "seed": sp.seed,
+              "design": json.loads(sp.to_json()), "labels": dataclasses.asdict(plan),
+              "controller": dataclass_to_dict(btc_params(load_controller_params())), "tick_period_s": TICK_PERIOD_S}
+    if adaptive.active:
+        config["adaptive"] = dataclasses.asdict(adaptive)
+    config_json = json.dumps(config, sort_keys=True)
     stamp = shard_dir / "generator.json"
     if stamp.exists() and stamp.read_text() != config_json:
         raise SystemExit(f"{shard_dir} holds shards of another configuration or seed; use a new --out")
     stamp.write_text(config_json)
-    shards = [(shard_dir / f"shard_{j:05d}.npz", list(range(j * shard_size, min(n, (j + 1) * shard_size))))
-              for j in range(math.ceil(n / shard_size))]
-    todo = [(str(p), ids) for p, ids in shards if not p.exists()]
     stats = {"episodes": 0, "no_flip_lost": 0, "only_flip_rows": 0, "branches": 0, "flown_ticks": 0}
     t0 = time.time()
-    if todo:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(sp.to_json(),)) as pool, \
-                tqdm(total=n, initial=n - sum(len(i) for _, i in todo), unit="episode", disable=quiet,
-                     desc="decision episodes") as bar:
-            futures = [pool.submit(_run_shard, path, ids, dataclasses.asdict(plan), config_json) for path, ids in todo]
-            for fut in as_completed(futures):
-                r = fut.result()
-                for k in stats:
-                    stats[k] += r[k]
-                bar.update(r["episodes"])
-                bar.set_postfix(lost=stats["no_flip_lost"], only_flip=stats["only_flip_rows"])
+    stage1 = [(shard_dir / f"shard_{j:05d}.npz", list(range(j * shard_size, min(n, (j + 1) * shard_size))), None,
+               None) for j in range(math.ceil(n / shard_size))]
+    _run_shards(stage1, sp, plan, config_json, workers, quiet, stats, "decision episodes")
+    if adaptive.active:
+        first = [p for p, *_ in stage1]
+        base = load_episodes_from(first)
+        extra = adaptive.extra_draws(base)
+        parents = np.repeat(np.arange(base.n_episodes), extra)
+        ids = sp.n_episodes + np.arange(len(parents))  # beyond the design's own ids
+        cells = [design_index(sp, int(base.meta["episode_id"][i])) for i in parents]
+        weights = [1.0 / (1 + extra[i]) for i in parents]
+        stage2 = [(shard_dir / f"shard_a{j:05d}.npz", ids[j * shard_size:(j + 1) * shard_size].tolist(),
+                   cells[j * shard_size:(j + 1) * shard_size], weights[j * shard_size:(j + 1) * shard_size])
+                  for j in range(math.ceil(len(parents) / shard_size))]
+        _run_shards(stage2, sp, plan, config_json, workers, quiet, stats, "adaptive draws")
+        reweight_stage1(first, base, extra)
+        stats["adaptive_draws"] = int(len(parents))
     stats["seconds"] = time.time() - t0
     if single_file:
         save_episodes(out, load_episodes(shard_dir))
@@ -189,6 +237,46 @@ def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | 
     stats.update(total_episodes=eps.n_episodes, total_ticks=eps.n_ticks, files=len(episode_files(out)),
                  known_no_flip=int(eps.ticks["mask_no_flip"].sum()), known_flip=int(eps.ticks["mask_flip"].sum()))
     return stats
+
+
+def _run_shards(shards: list, sp: SweepParams, plan: LabelPlan, config_json: str, workers: int, quiet: bool,
+                stats: dict, desc: str) -> None:
+    """Fly the shards not yet on disk on a process pool, adding their counts to ``stats``."""
+    todo = [(str(p), ids, cells, w) for p, ids, cells, w in shards if not p.exists()]
+    if not todo:
+        return
+    total = sum(len(ids) for _, ids, _, _ in shards)
+    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(sp.to_json(),)) as pool, \
+            tqdm(total=total, initial=total - sum(len(i) for _, i, _, _ in todo), unit="episode", disable=quiet,
+                 desc=desc) as bar:
+        futures = [pool.submit(_run_shard, path, ids, dataclasses.asdict(plan), config_json, cells, w)
+                   for path, ids, cells, w in todo]
+        for fut in as_completed(futures):
+            r = fut.result()
+            for k in stats:
+                stats[k] += r[k]
+            bar.update(r["episodes"])
+            bar.set_postfix(lost=stats["no_flip_lost"], only_flip=stats["only_flip_rows"])
+
+
+def load_episodes_from(files: list[Path]):
+    from btc_frontend.dataset import EpisodeSet, load_episode_file
+
+    return EpisodeSet.concatenate([load_episode_file(f) for f in files])
+
+
+def reweight_stage1(files: list[Path], base, extra: np.ndarray) -> None:
+    """Give each stage-1 episode the weight 1 / draws of its cell (rewrites only the shards that change)."""
+    from btc_frontend.dataset import load_episode_file
+
+    i0 = 0
+    for f in files:
+        shard = load_episode_file(f)
+        w = 1.0 / (1 + extra[i0:i0 + shard.n_episodes])
+        i0 += shard.n_episodes
+        if not np.array_equal(shard.meta["design_weight"], w):
+            shard.meta["design_weight"] = w
+            save_episodes(f, shard)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -206,6 +294,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stride-ticks", type=int, default=LabelPlan.stride_ticks, help="ticks between branches")
     ap.add_argument("--free-stride-ticks", type=int, default=LabelPlan.free_stride_ticks,
                     help="ticks between no-flip labels of impulse-free episodes")
+    ap.add_argument("--only-flip-draws", type=int, default=0,
+                    help="adaptive stage: further draws of a cell with a row where only flipping survives")
+    ap.add_argument("--boundary-draws", type=int, default=0,
+                    help="adaptive stage: further draws of a cell whose no-flip flight failed or tumbled past "
+                         "--boundary-tilt-rad")
+    ap.add_argument("--boundary-tilt-rad", type=float, default=AdaptivePlan.boundary_tilt_rad,
+                    help="tilt of a 'hard' no-flip survival (default: %(default).4f)")
     ap.add_argument("--config", default=None, help="btc_evaluation.yaml to read the safety_sweep design from")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
     ap.add_argument("--shard-size", type=int, default=20, help="episodes per shard file (the unit of resuming)")
@@ -221,11 +316,14 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--replicates, --episodes, --shard-size and --workers must be >= 1")
     try:
         plan = LabelPlan(args.window_s, args.stride_ticks, args.free_stride_ticks)
+        adaptive = AdaptivePlan(args.only_flip_draws, args.boundary_draws, args.boundary_tilt_rad)
     except ValueError as exc:
         raise SystemExit(str(exc)) from exc
     sp = design_params(args.seed, args.replicates, not args.no_gusts, not args.no_sensor_noise, args.config)
-    st = generate(args.out, sp, plan, args.episodes, args.workers, args.shard_size, args.single_file, args.quiet)
-    print(f"{st['episodes']} episodes in {st['seconds']:.1f} s ({st['branches']} flip branches, "
+    st = generate(args.out, sp, plan, args.episodes, args.workers, args.shard_size, args.single_file, args.quiet,
+                  adaptive)
+    print(f"{st['episodes']} episodes ({st.get('adaptive_draws', 0)} adaptive draws) in {st['seconds']:.1f} s "
+          f"({st['branches']} flip branches, "
           f"{st['flown_ticks']} ticks flown); no-flip lost in {st['no_flip_lost']}; {st['only_flip_rows']} rows "
           f"where only flipping survives; data set: {st['total_episodes']} episodes, {st['total_ticks']} ticks, "
           f"{st['known_no_flip']} no-flip and {st['known_flip']} flip labels")

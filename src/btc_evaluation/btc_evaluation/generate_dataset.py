@@ -58,7 +58,16 @@ from btc_dynamics_sim.impacts import (
     uniform,
 )
 from btc_dynamics_sim.plant import Impulse, Plant, PlantState
-from btc_frontend.dataset import FORMAT, VERSION, EpisodeSet, empty_meta, episode_files, load_episodes, save_episodes
+from btc_frontend.dataset import (
+    FORMAT,
+    OPTIONAL_META,
+    VERSION,
+    EpisodeSet,
+    empty_meta,
+    episode_files,
+    load_episodes,
+    save_episodes,
+)
 from btc_frontend.features import TICK_PERIOD_S
 
 from .params import GeneratorParams, load_generator_params
@@ -208,7 +217,7 @@ def episodes_to_set(results: list[tuple[dict, dict]], config_json: str) -> Episo
     for i, (ticks, m) in enumerate(results):
         offsets[i + 1] = offsets[i] + len(ticks["t_s"])
         for k in meta:
-            meta[k][i] = m[k]
+            meta[k][i] = m.get(k, OPTIONAL_META[k]) if k in OPTIONAL_META else m[k]
     ticks = {k: np.concatenate([r[0][k] for r in results]) for k in results[0][0]}
     return EpisodeSet(ticks, offsets, meta, config_json)
 

@@ -35,8 +35,8 @@ META_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "impulse_magnitude_n": (np.float64, ()),
     "impulse_start_s": (np.float64, ()),
     "impulse_duration_s": (np.float64, ()),
-    "impulse_direction": (np.str_, ()),  # "below", "oblique", "lateral" or ""
-    "impulse_point_kind": (np.str_, ()),  # "arm1".."arm4", "off_arm" or ""
+    "impulse_direction": (np.str_, ()),  # the impacts model's direction class, or "" (no impact)
+    "impulse_point_kind": (np.str_, ()),  # its point class (v2: centre/arm/hub/tip; v1: arm1..arm4/off_arm) or ""
     "n_gusts": (np.int64, ()),
     "manoeuvre": (np.bool_, ()),
     "hover_altitude_m": (np.float64, ()),
@@ -47,7 +47,11 @@ META_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "crashed": (np.bool_, ()),
     "peak_tilt_rad": (np.float64, ()),
     "max_altitude_loss_m": (np.float64, ()),
+    # Probability of the episode under the design over its probability under the sampling (an adaptive data
+    # set draws some design cells more often): weight rates by it to report them for the design.
+    "design_weight": (np.float64, ()),
 }
+OPTIONAL_META = {"design_weight": 1.0}  # files written before the field existed: this value
 SPLITS = ("train", "val", "test")
 DECISION_FIELDS = {"y_no_flip": np.float32, "y_flip": np.float32, "mask_no_flip": np.bool_, "mask_flip": np.bool_}
 
@@ -135,7 +139,7 @@ def empty_meta(n: int) -> dict[str, np.ndarray]:
         if dtype is np.str_:
             out[name] = np.full((n, *shape), "", dtype="U32")
         elif dtype is np.float64:
-            out[name] = np.full((n, *shape), np.nan)
+            out[name] = np.full((n, *shape), OPTIONAL_META.get(name, np.nan))
         else:
             out[name] = np.zeros((n, *shape), dtype=dtype)
     return out
@@ -169,7 +173,8 @@ def load_episode_file(path: str | Path) -> EpisodeSet:
             raise DatasetFormatError(f"{path}: not a {FORMAT} file")
         if int(z["version"]) != VERSION:
             raise DatasetFormatError(f"{path}: version {int(z['version'])}, this code reads version {VERSION}")
-        missing = [k for k in [*TICK_FIELDS, *("meta_" + m for m in META_FIELDS), "episode_offsets"] if k not in z]
+        missing = [k for k in [*TICK_FIELDS, *("meta_" + m for m in META_FIELDS if m not in OPTIONAL_META),
+                               "episode_offsets"] if k not in z]
         if missing:
             raise DatasetFormatError(f"{path}: missing arrays {missing}")
         ticks = {k: z[k] for k in TICK_FIELDS}
@@ -178,7 +183,8 @@ def load_episode_file(path: str | Path) -> EpisodeSet:
             raise DatasetFormatError(f"{path}: decision labels need all of {list(DECISION_FIELDS)}, has {present}")
         ticks.update({k: z[k].astype(dtype) for k, dtype in DECISION_FIELDS.items() if present})
         offsets = z["episode_offsets"].astype(np.int64)
-        meta = {k: z["meta_" + k] for k in META_FIELDS}
+        n_eps = len(z["episode_offsets"]) - 1
+        meta = {k: z["meta_" + k] if "meta_" + k in z else np.full(n_eps, OPTIONAL_META[k]) for k in META_FIELDS}
         config_json = str(z["config_json"])
     n = int(offsets[-1])
     if offsets[0] != 0 or np.any(np.diff(offsets) < 0) or any(len(v) != n for v in ticks.values()):

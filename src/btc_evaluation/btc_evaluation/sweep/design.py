@@ -77,12 +77,19 @@ def episode_duration_s(start_s: float, impulse_s: float, after_s: float) -> floa
     return math.ceil(round(total / TICK_S, 6)) * TICK_S
 
 
-def make_episode(sp: SweepParams, vp, episode_id: int) -> Episode:
-    """Episode ``episode_id`` of the design (a fixed function of the parameters and the id)."""
-    if not 0 <= episode_id < sp.n_episodes:
+def make_episode(sp: SweepParams, vp, episode_id: int, cell: tuple[int, ...] | None = None) -> Episode:
+    """Episode ``episode_id`` of the design (a fixed function of the parameters and the id).
+
+    ``cell``: fly the grid cell of these indices (design_index) instead, with the draws of ``episode_id``
+    (any id >= 0): a further draw of a cell, as the decision data set's adaptive stage samples them.
+    """
+    if cell is None and not 0 <= episode_id < sp.n_episodes:
         raise ValueError(f"episode id {episode_id} outside the design (0..{sp.n_episodes - 1})")
+    if cell is not None and (episode_id < 0 or len(cell) != len(sp.grid_shape)
+                             or not all(0 <= c < n for c, n in zip(cell, sp.grid_shape, strict=True))):
+        raise ValueError(f"cell {cell} outside the grid {sp.grid_shape} or episode id {episode_id} < 0")
     ip = sp.impacts
-    im, ip_, idr, idu, ist, ial, rep = design_index(sp, episode_id)
+    im, ip_, idr, idu, ist, ial, rep = design_index(sp, episode_id) if cell is None else cell
     rng = np.random.default_rng([sp.seed, episode_id])
     mag = sp.magnitudes_n[im]
     frac = sp.point_fractions[ip_]
