@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass
+from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, rule
+
+# The YAML's empty value is a placeholder every run overrides; the node checks it (check_rule).
+MUST_BE_SET = rule("must be set (the YAML holds an empty placeholder: no default)")
 
 PACKAGE = "btc_bringup"
 REPLAY_MODES = ("timed", "lockstep")
@@ -12,7 +15,7 @@ REPLAY_MODES = ("timed", "lockstep")
 class RecorderParams:
     """Settings of the recorder (topics -> rosbag2 MCAP bag)."""
 
-    output_dir: str = param("bag directory to create (must not exist yet)", constraints="must be set (no default)")
+    output_dir: str = param("bag directory to create (must not exist yet)", rule=MUST_BE_SET)
     topics: tuple[str, ...] = param("topics to record, relative to the recorder's namespace or absolute", min_len=1,
                                     topic=True)
 
@@ -21,7 +24,7 @@ class RecorderParams:
 class ReplayParams:
     """Settings of replay (bag -> topics, timed or in lockstep with the node under test)."""
 
-    bag: str = param("bag directory to replay", constraints="must be set (no default)")
+    bag: str = param("bag directory to replay", rule=MUST_BE_SET)
     topics: tuple[str, ...] = param("topics to publish (others in the bag are ignored)", min_len=1, topic=True)
     mode: str = param("timed: recorded spacing / rate; lockstep: each step waits for the gate answer",
                       choices=REPLAY_MODES)

@@ -22,6 +22,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import WriterError
 
 from btc_common.node_common import load_node_parameters, run_node, typed_parameters
+from btc_common.param_spec import check_rule
 from btc_common.params_io import ParameterError
 
 from .bag_io import BagWriter
@@ -65,8 +66,7 @@ class Recorder(Node):
         super().__init__("recorder", automatically_declare_parameters_from_overrides=True)
         values = load_node_parameters(self, PACKAGE, "recorder", schema=RecorderParams)
         self.p: RecorderParams = typed_parameters(values, RecorderParams)
-        if not self.p.output_dir:
-            raise ParameterError("output_dir", "must name the bag directory to create")
+        check_rule(self.p, "output_dir", bool(self.p.output_dir), "got ''")
         out = Path(self.p.output_dir)
         if out.exists():
             raise ParameterError("output_dir", f"{out} exists already (a bag is never overwritten)")

@@ -20,6 +20,7 @@ from rosbags.rosbag2 import ReaderError
 
 from btc_common.node_common import control_qos, load_node_parameters, run_node, typed_parameters
 from btc_common.odometry import stamp_to_ns
+from btc_common.param_spec import check_rule
 from btc_common.params_io import ParameterError
 
 from .bag_io import bag_topics, read_bag
@@ -32,8 +33,7 @@ class Replay(Node):
         super().__init__("replay", automatically_declare_parameters_from_overrides=True)
         values = load_node_parameters(self, PACKAGE, "replay", schema=ReplayParams)
         self.p: ReplayParams = typed_parameters(values, ReplayParams)
-        if not self.p.bag:
-            raise ParameterError("bag", "must name the bag directory to replay")
+        check_rule(self.p, "bag", bool(self.p.bag), "got ''")
         available = _bag_topics_or_error(self.p.bag)
         topics = [self.resolve_topic_name(t) for t in self.p.topics]
         self.step_topic = self.resolve_topic_name(self.p.step_topic)

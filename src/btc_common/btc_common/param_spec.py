@@ -2,11 +2,10 @@
 
 ``tilt_max_rad: float = param("tilt limit of the position loop", "rad", gt=0, lt=math.pi / 2)`` is
 ``field(metadata=meta(...))``: generate_parameter_library's schema, without the library. :meth:`ParamSpec.check`
-validates a value from it (bounds, per element for tuples; choices; prefixes; min_len; ordered; topic) and raises
-:class:`ParameterError`, the error of every invalid parameter. ``@params_dataclass`` applies it on every
-construction (``dataclasses.replace`` too) before the class's own ``__post_init__``, which keeps only the
-cross-field checks (:func:`require`). The loader (params_io) and the descriptors (parameter_descriptors) read the
-same metadata. No rclpy import here: this is core code.
+validates a value (bounds, per element for tuples; choices; prefixes; min_len; ordered; topic); a cross-field
+:class:`Rule` (``rule=below("risk_enter")``) is its words and its predicate in one declaration. Both raise
+:class:`ParameterError`. ``@params_dataclass`` applies them on every construction (``dataclasses.replace`` too).
+The loader (params_io) and the ROS descriptors (parameter_descriptors) read the same metadata. No rclpy here.
 """
 
 from __future__ import annotations
@@ -14,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
+from collections.abc import Callable
 from typing import Any
 
 
@@ -40,6 +40,57 @@ def _num(v: float) -> str:
 
 
 @dataclasses.dataclass(frozen=True)
+class Rule:
+    """A cross-field rule of one parameter: its words and its predicate, declared once (see :func:`rule`).
+
+    ``holds(params, value)`` sees the whole dataclass and the field's own value; ``got(params, value)`` words
+    the values an error shows. ``holds=None``: a rule on values outside the dataclass, checked by the code
+    that has them (:func:`check_rule`).
+    """
+
+    text: str
+    holds: Callable[[Any, Any], bool] | None = None
+    got: Callable[[Any, Any], str] | None = None
+
+    def check(self, params: Any, value: Any, key: str) -> None:
+        if self.holds is not None and not self.holds(params, value):
+            raise ParameterError(key, f"{self.text} ({self.got(params, value) if self.got else f'got {value!r}'})")
+
+
+def rule(text: str, holds: Callable[[Any, Any], bool] | None = None,
+         got: Callable[[Any, Any], str] | None = None) -> Rule:
+    """``param(..., rule=rule("must sum to 1", lambda p, v: abs(sum(v) - 1) < 1e-9))``."""
+    return Rule(text, holds, got)
+
+
+def _relation(op: str, test: Callable[[Any, Any], bool], other: str, wording: str) -> Rule:
+    def value_of(p: Any) -> Any:
+        for part in other.split("."):
+            p = getattr(p, part)
+        return p
+
+    return Rule(f"must be {op} {wording or other}", lambda p, v: test(v, value_of(p)),
+                lambda p, v: f"got {v!r}, {other} = {value_of(p)!r}")
+
+
+def below(other: str, wording: str = "") -> Rule:
+    """value < the field ``other`` (a dotted path into the dataclass); ``wording`` replaces its name in text."""
+    return _relation("<", lambda a, b: a < b, other, wording)
+
+
+def above(other: str, wording: str = "") -> Rule:
+    return _relation(">", lambda a, b: a > b, other, wording)
+
+
+def at_least(other: str, wording: str = "") -> Rule:
+    return _relation(">=", lambda a, b: a >= b, other, wording)
+
+
+def at_most(other: str, wording: str = "") -> Rule:
+    return _relation("<=", lambda a, b: a <= b, other, wording)
+
+
+@dataclasses.dataclass(frozen=True)
 class ParamSpec:
     """What one parameter means and which values it accepts (see :func:`meta`)."""
 
@@ -54,7 +105,8 @@ class ParamSpec:
     min_len: int | None = None
     ordered: bool = False
     topic: bool = False
-    constraints: str = ""
+    constraints: str = ""  # the older form: the rule in words here, its check in __post_init__ (require)
+    cross_rules: tuple[Rule, ...] = ()
 
     @property
     def lower(self) -> tuple[float, bool]:
@@ -99,6 +151,7 @@ class ParamSpec:
             out.append("values must be non-decreasing ([min, max] with min <= max)")
         if self.constraints:
             out.append(self.constraints)
+        out.extend(r.text for r in self.cross_rules)
         return out
 
     def check(self, value: Any, key: str) -> None:
@@ -133,7 +186,7 @@ class ParamSpec:
 def meta(description: str, unit: str = "", *, gt: float | None = None, ge: float | None = None,
          lt: float | None = None, le: float | None = None, choices: tuple[str, ...] = (),
          prefixes: tuple[str, ...] | str = (), min_len: int | None = None, ordered: bool = False,
-         topic: bool = False, constraints: str = "") -> dict[str, ParamSpec]:
+         topic: bool = False, constraints: str = "", rule: Rule | tuple[Rule, ...] = ()) -> dict[str, ParamSpec]:
     """Field metadata of a parameter: ``field(metadata=meta("tilt limit", "rad", gt=0, lt=pi / 2))``.
 
     ``description``: one line; ``unit``: SI symbol (``DIMENSIONLESS`` = "1" for ratios and counts, "" for
@@ -141,16 +194,18 @@ def meta(description: str, unit: str = "", *, gt: float | None = None, ge: float
     tuple they hold for each element. ``choices``: allowed strings (each element of a tuple of strings);
     ``prefixes``: a string (each element) must start with one of them; ``min_len``: shortest tuple (or
     1 for a non-empty string); ``ordered``: elements non-decreasing (a [min, max] range); ``topic``: a
-    topic name (:data:`TOPIC_RULE`, each element of a tuple);
-    ``constraints``: the cross-field rules checked in ``__post_init__``, in words.
+    topic name (:data:`TOPIC_RULE`, each element of a tuple); ``rule``: cross-field :class:`Rule` (s), the
+    words shown in ROS ``additional_constraints`` and errors, checked after every field's own rules.
+    ``constraints`` (words only, checked by :func:`require` in ``__post_init__``) is the older form.
     """
     if not description or "\n" in description:
         raise ValueError("a parameter needs a one-line description")
     if (gt is not None and ge is not None) or (lt is not None and le is not None):
         raise ValueError("give one lower bound (gt or ge) and one upper bound (lt or le)")
     prefixes = (prefixes,) if isinstance(prefixes, str) else tuple(prefixes)
+    rules = (rule,) if isinstance(rule, Rule) else tuple(rule)
     return {SPEC_KEY: ParamSpec(description, unit, gt, ge, lt, le, tuple(choices), prefixes, min_len, ordered,
-                                topic, constraints)}
+                                topic, constraints, rules)}
 
 
 def param(description: str, unit: str = "", **rules: Any) -> Any:
@@ -163,16 +218,26 @@ def spec_of(f: dataclasses.Field) -> ParamSpec | None:
 
 
 def check_fields(obj: Any) -> None:
-    """Apply every field's :class:`ParamSpec` to the values of dataclass instance ``obj``."""
-    for f in dataclasses.fields(obj):
-        spec = spec_of(f)
-        if spec is not None:
-            spec.check(getattr(obj, f.name), f.name)
+    """Apply every field's :class:`ParamSpec` to the values of dataclass instance ``obj``, then its rules."""
+    specs = [(f.name, spec) for f in dataclasses.fields(obj) if (spec := spec_of(f)) is not None]
+    for name, spec in specs:
+        spec.check(getattr(obj, name), name)
+    for name, spec in specs:
+        for r in spec.cross_rules:
+            r.check(obj, getattr(obj, name), name)
+
+
+def check_rule(obj: Any, name: str, ok: bool, got: str, prefix: str = "") -> None:
+    """Unless ``ok``: raise for ``prefix + name`` with the words of field ``name``'s context rule (``holds=None``)."""
+    spec = spec_of(next(f for f in dataclasses.fields(obj) if f.name == name))
+    text = next(r.text for r in spec.cross_rules if r.holds is None)
+    if not ok:
+        raise ParameterError(prefix + name, f"{text} ({got})")
 
 
 @typing.dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, param))
 def params_dataclass(cls: type) -> type:
-    """``@dataclass(frozen=True)`` whose construction first checks the field metadata, then ``__post_init__``."""
+    """``@dataclass(frozen=True)`` whose construction checks the field metadata and rules, then ``__post_init__``."""
     own_post_init = cls.__dict__.get("__post_init__")
 
     def __post_init__(self) -> None:
@@ -200,6 +265,6 @@ def parameter_specs(cls: type, prefix: str = "") -> dict[str, tuple[Any, ParamSp
 
 
 def require(cond: bool, key: str, message: str) -> None:
-    """Raise :class:`ParameterError` for ``key`` unless ``cond``; used in ``__post_init__``."""
+    """Raise :class:`ParameterError` for ``key`` unless ``cond`` (the older form of a :class:`Rule`)."""
     if not cond:
         raise ParameterError(key, message)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .param_spec import DIMENSIONLESS, param, params_dataclass, require
+from .param_spec import DIMENSIONLESS, below, param, params_dataclass, rule
 from .params_io import (
     ParameterError,
     dataclass_from_dict,
@@ -31,20 +31,40 @@ Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 
 
+def _triangle(p, v) -> bool:
+    ixx, iyy, izz = v
+    return ixx + iyy >= izz and iyy + izz >= ixx and izz + ixx >= iyy
+
+
+def _authority(p, v) -> bool:
+    """Thrust, roll and pitch from the four thrusts: rows 1, y_i, -x_i have rank 3 (rotors on a line or on one
+    spot leave an axis without authority; the allocation would be singular)."""
+    r = p.rotor_positions_body_m
+    return np.linalg.matrix_rank(np.vstack([np.ones(4), r[:, 1], -r[:, 0]]), tol=1e-6 * p.arm_length_m) == 3
+
+
+def _closest_rotor_axes_m(p) -> float:
+    r = p.rotor_positions_body_m
+    return min(float(np.linalg.norm(r[i] - r[j])) for i in range(4) for j in range(i + 1, 4))
+
+
 @params_dataclass
 class VehicleParams:
     """Quadrotor with reversible rotors (Table II with kf/km corrected: docs/design.md, "Deviations from the paper")."""
 
     mass_kg: float = param("vehicle mass m", "kg", gt=0)
     inertia_diag_kg_m2: Vec3 = param("principal inertia Ixx, Iyy, Izz about the base_link axes", "kg m^2", gt=0,
-                                     constraints="must obey the triangle inequality (Ixx + Iyy >= Izz, ...)")
+                                     rule=rule("must obey the triangle inequality of a rigid body (Ixx + Iyy >= "
+                                               "Izz, ...)", _triangle))
     arm_length_m: float = param("distance l from the centre to each rotor axis", "m", gt=0)
     rotor_angles_deg: Vec4 = param("position angle of rotor i from +x_body, counter-clockwise (X: 45, 135, ...)",
                                    "deg", ge=-360, le=360,
-                                   constraints="the rotors must give roll and pitch authority (not all on one line)")
+                                   rule=rule("the rotors must give roll and pitch authority (not all on one line)",
+                                             _authority))
     spin_directions: tuple[int, int, int, int] = param(
         "spin direction s_i: +1 counter-clockwise seen from above, -1 clockwise", DIMENSIONLESS, ge=-1, le=1,
-        constraints="each must be +1 or -1, two of each (the reaction torques cancel)")
+        rule=rule("each must be +1 or -1, two of each (the reaction torques cancel)",
+                  lambda p, v: all(s in (-1, 1) for s in v) and sum(v) == 0))
     kf_n_s2_rad2: float = param("forward thrust coefficient kf(+): F = kf Omega |Omega|", "N s^2/rad^2", gt=0)
     km_nm_s2_rad2: float = param("forward drag-torque coefficient km(+): tau = km Omega |Omega|", "N m s^2/rad^2",
                                  gt=0)
@@ -53,34 +73,20 @@ class VehicleParams:
     rotor_inertia_kg_m2: float = param("rotor + motor bell inertia Jr about the spin axis", "kg m^2", ge=0)
     motor_time_constant_s: float = param("first-order motor lag tau_m", "s", gt=0)
     omega_max_rad_s: float = param("rotor speed limit |Omega| <= omega_max", "rad/s", gt=0,
-                                   constraints="must give 4 kf omega_max^2 > m g (the rotors can lift the vehicle)")
+                                   rule=rule("must give 4 kf omega_max^2 > m g (the rotors can lift the vehicle)",
+                                             lambda p, v: p.max_total_thrust_n > p.mass_kg * p.gravity_m_s2,
+                                             lambda p, v: f"got {p.max_total_thrust_n:.4g} N for a weight of "
+                                                          f"{p.mass_kg * p.gravity_m_s2:.4g} N"))
     esc_dead_band_rad_s: float = param("commands with |Omega_cmd| below this give Omega = 0 (ESC dead band)", "rad/s",
-                                       ge=0, constraints="must be < omega_max_rad_s")
+                                       ge=0, rule=below("omega_max_rad_s"))
     prop_diameter_m: float = param("propeller diameter", "m", gt=0,
-                                   constraints="must be < the distance between neighbouring rotor axes (no overlap)")
+                                   rule=rule("must be < the distance between neighbouring rotor axes (no overlap)",
+                                             lambda p, v: v < _closest_rotor_axes_m(p),
+                                             lambda p, v: f"got {v:g} m, closest rotor axes "
+                                                          f"{_closest_rotor_axes_m(p):.3g} m apart"))
     drag_linear_n_s_m: Vec3 = param("linear drag K1..K3 (world frame)", "N s/m", ge=0)
     drag_angular_nm_s_rad: Vec3 = param("angular drag K4..K6 (body frame)", "N m s/rad", ge=0)
     gravity_m_s2: float = param("gravitational acceleration g", "m/s^2", gt=0)
-
-    def __post_init__(self):
-        ixx, iyy, izz = self.inertia_diag_kg_m2
-        require(ixx + iyy >= izz and iyy + izz >= ixx and izz + ixx >= iyy, "inertia_diag_kg_m2",
-                "violates the triangle inequality of a rigid body")
-        require(all(s in (-1, 1) for s in self.spin_directions), "spin_directions", "each must be +1 or -1")
-        require(sum(self.spin_directions) == 0, "spin_directions", "must cancel (two +1, two -1)")
-        require(self.esc_dead_band_rad_s < self.omega_max_rad_s, "esc_dead_band_rad_s",
-                "must be in [0, omega_max_rad_s)")
-        require(self.max_total_thrust_n > self.mass_kg * self.gravity_m_s2, "omega_max_rad_s",
-                "the rotors cannot lift the vehicle (4 kf omega_max^2 <= m g)")
-        r = self.rotor_positions_body_m
-        # Thrust, roll and pitch from the four thrusts: rows 1, y_i, -x_i must have rank 3 (rotors on a line
-        # or on one spot leave an axis without authority; the allocation would be singular).
-        mix = np.vstack([np.ones(4), r[:, 1], -r[:, 0]])
-        require(np.linalg.matrix_rank(mix, tol=1e-6 * self.arm_length_m) == 3, "rotor_angles_deg",
-                "the rotors lie on one line: no roll or pitch authority")
-        gap = min(float(np.linalg.norm(r[i] - r[j])) for i in range(4) for j in range(i + 1, 4))
-        require(self.prop_diameter_m < gap, "prop_diameter_m",
-                f"propellers of {self.prop_diameter_m:g} m overlap (closest rotor axes {gap:.3g} m apart)")
 
     # Derived quantities (one place, so nobody re-derives them differently).
     @property

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from btc_common.param_spec import meta, param, parameter_specs, params_dataclass, require
+from btc_common.param_spec import below, check_rule, meta, param, parameter_specs, params_dataclass, require, rule
 from btc_common.params_file_check import check_ros_parameter_override, check_ros_params_file
 from btc_common.params_io import ParameterError, ParameterFileError, dataclass_from_dict
 from btc_common.vehicle import load_vehicle_params, vehicle_from_section
@@ -27,21 +27,30 @@ class Inner:
 @params_dataclass
 class Outer:
     rate_hz: float = param("control rate", "Hz", ge=10)
-    low: float = param("lower threshold", "1", ge=0, lt=1, constraints="must be < high")
+    low: float = param("lower threshold", "1", ge=0, lt=1, rule=below("high"))
     high: float = param("upper threshold", "1", gt=0, le=1)
     url: str = param("endpoint", prefixes=("udpin:", "/dev/"))
     topics: tuple[str, ...] = param("topics", min_len=1, topic=True)
     span_s: tuple[float, float] = param("a [min, max] range", "s", ge=0, ordered=True)
     frame: str = param("frame id", min_len=1)
-    inner: Inner = param("a nested block")
+    inner: Inner = param("a nested block", rule=rule("steps must be < 100 at rate_hz < 20",
+                                                     lambda p, v: p.rate_hz >= 20 or v.steps < 100))
+    note: str = param("checked where its context is known", rule=rule("must name rate_hz in the caller's words"))
+
+
+@params_dataclass
+class Legacy:
+    """The older form: the rule's words in ``constraints``, its check by ``require`` in ``__post_init__``."""
+
+    low: float = param("lower threshold", "1", constraints="must be < 1")
 
     def __post_init__(self):
-        require(self.low < self.high, "low", "must be < high")
+        require(self.low < 1, "low", "must be < 1")
 
 
 def good() -> dict:
     return {"rate_hz": 100.0, "low": 0.3, "high": 0.8, "url": "udpin:127.0.0.1:14540", "topics": ["/clock", "odom"],
-            "span_s": [0.5, 1.5], "frame": "map",
+            "span_s": [0.5, 1.5], "frame": "map", "note": "",
             "inner": {"tilt_max_rad": 0.6, "gains": [1.0, 2.0, 3.0], "steps": 12, "solver": "qpoases"}}
 
 
@@ -111,15 +120,29 @@ def test_unknown_and_missing_keys_name_the_dotted_key():
     assert error_of({**good(), "typo": 1}).key == "typo"
 
 
-def test_cross_field_checks_stay_in_post_init():
-    assert str(error_of({**good(), "low": 0.9})) == "parameter 'low': must be < high"
+def test_a_rule_is_one_declaration_its_words_and_its_check():
+    assert str(error_of({**good(), "low": 0.9})) == "parameter 'low': must be < high (got 0.9, high = 0.8)"
+    e = error_of({**good(), "rate_hz": 10.0, "inner": {**good()["inner"], "steps": 100}})
+    assert str(e).startswith("parameter 'inner': steps must be < 100 at rate_hz < 20 (got Inner(")
+    _, spec = parameter_specs(Outer)["note"]
+    assert spec.rules() == ["must name rate_hz in the caller's words"]  # holds=None: no check on construction
+    p = dataclass_from_dict(Outer, good())
+    check_rule(p, "note", True, "")
+    with pytest.raises(ParameterError, match=r"^parameter 'x.note': must name rate_hz in the caller's words \(got 3\)$"):
+        check_rule(p, "note", False, "got 3", prefix="x.")
+
+
+def test_the_older_constraints_and_require_form_still_works():
+    assert parameter_specs(Legacy)["low"][1].rules() == ["must be < 1"]
+    with pytest.raises(ParameterError, match="^parameter 'low': must be < 1$"):
+        Legacy(low=2.0)
 
 
 def test_construction_and_replace_validate_too():
     p = dataclass_from_dict(Outer, good())
     with pytest.raises(ParameterError, match=r"'tilt_max_rad': must be in \(0, 1.5708\]"):
         dataclasses.replace(p.inner, tilt_max_rad=-1.0)
-    with pytest.raises(ParameterError, match="'low': must be < high"):
+    with pytest.raises(ParameterError, match="'low': must be < high \\(got 0.85, high = 0.8\\)"):
         dataclasses.replace(p, low=0.85)
     assert dataclasses.replace(p, rate_hz=50.0).rate_hz == 50.0
 
@@ -228,11 +251,11 @@ def test_command_line_overrides_rcl_accepts_pass():
 
 @pytest.mark.parametrize(("changes", "pattern"), [
     ({"mass_kg": -1.0}, r"'vehicle.mass_kg': must be > 0"),
-    ({"inertia_diag_kg_m2": [0.01, 0.01, 0.05]}, r"'vehicle.inertia_diag_kg_m2': violates the triangle"),
-    ({"mass_kg": 5.0}, r"'vehicle.omega_max_rad_s': the rotors cannot lift"),
+    ({"inertia_diag_kg_m2": [0.01, 0.01, 0.05]}, r"'vehicle.inertia_diag_kg_m2': must obey the triangle"),
+    ({"mass_kg": 5.0}, r"'vehicle.omega_max_rad_s': .* can lift the vehicle\) \(got 45.46 N for a weight of 49.05 N\)"),
     ({"rotor_angles_deg": [45.0, 45.0, 225.0, 225.0]}, r"'vehicle.rotor_angles_deg': .* one line"),
-    ({"prop_diameter_m": 0.4}, r"'vehicle.prop_diameter_m': propellers of 0.4 m overlap"),
-    ({"spin_directions": [1, 1, 1, -1]}, r"'vehicle.spin_directions': must cancel"),
+    ({"prop_diameter_m": 0.4}, r"'vehicle.prop_diameter_m': .* \(no overlap\) \(got 0.4 m, closest rotor axes 0.318 m apart\)"),
+    ({"spin_directions": [1, 1, 1, -1]}, r"'vehicle.spin_directions': .* two of each \(the reaction torques cancel\)"),
 ])
 def test_physically_impossible_airframes_name_the_vehicle_key(changes, pattern):
     vp = load_vehicle_params()

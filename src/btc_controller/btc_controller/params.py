@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
+from btc_common.param_spec import DIMENSIONLESS, below, param, params_dataclass, rule
 from btc_common.params_io import (
     ParameterError,
     dataclass_from_dict,
@@ -36,7 +36,9 @@ class AdrcParams:
 
     eso_measurement: str = param("what the ESO measures: angle (Han's ESO, the paper's) or angle_and_rate (the gyro "
                                  "corrects z2, z3)", choices=ESO_MEASUREMENTS)
-    eso_nonlinear: bool = param("true: Han's fal-based nonlinear ESO; false: linear ESO with gains by bandwidth")
+    eso_nonlinear: bool = param("true: Han's fal-based nonlinear ESO; false: linear ESO with gains by bandwidth",
+                                rule=rule("must be false with eso_measurement angle_and_rate (the rate-aided ESO is "
+                                          "linear)", lambda p, v: not (v and p.eso_measurement == "angle_and_rate")))
     observer_bandwidth_rad_s: Vec3 = param("ESO bandwidth w_o per channel (beta1 = 3 w_o, beta2 = 3 w_o^2, beta3 = "
                                            "w_o^3), roll, pitch, yaw", "rad/s", gt=0)
     eso_fal_alpha: Vec2 = param("fal exponents of the z2 and z3 corrections of the nonlinear ESO", ONE, gt=0, le=1)
@@ -46,14 +48,9 @@ class AdrcParams:
     td_filter_factor: float = param("TD filter factor: h0 = factor * dt", ONE, ge=1)
     nlsef_gain_p: Vec3 = param("NLSEF proportional gain beta4 per channel", "1/s^2", gt=0)
     nlsef_gain_d: Vec3 = param("NLSEF derivative gain beta5 per channel", "1/s", gt=0)
-    nlsef_alpha: Vec2 = param("NLSEF fal exponents (a1, a2)", ONE, gt=0, constraints="must satisfy 0 < a1 < 1 < a2")
+    nlsef_alpha: Vec2 = param("NLSEF fal exponents (a1, a2)", ONE, gt=0,
+                              rule=rule("must satisfy 0 < a1 < 1 < a2", lambda p, v: v[0] < 1 < v[1]))
     nlsef_delta: float = param("linear zone half-width of the NLSEF's fal", "rad", gt=0)
-
-    def __post_init__(self):
-        a1, a2 = self.nlsef_alpha
-        require(a1 < 1 < a2, "nlsef_alpha", "must satisfy 0 < a1 < 1 < a2")
-        require(not (self.eso_nonlinear and self.eso_measurement == "angle_and_rate"), "eso_nonlinear",
-                "must be false with eso_measurement angle_and_rate (the rate-aided ESO is linear)")
 
 
 @params_dataclass
@@ -63,7 +60,9 @@ class MpcParams:
     solver: str = param("casadi conic (QP solver) plugin", choices=QP_SOLVERS)
     dt_s: float = param("MPC step", "s", gt=0)
     horizon_steps: int = param("horizon length in MPC steps", ONE, ge=1,
-                               constraints="must make the horizon dt_s * horizon_steps >= 0.5 s")
+                               rule=rule("must make the horizon dt_s * horizon_steps >= 0.5 s",
+                                         lambda p, v: p.dt_s * v >= 0.5 - 1e-9,
+                                         lambda p, v: f"got {v} steps of {p.dt_s:g} s"))
     max_iterations: int = param("QP solver iteration limit", ONE, ge=1)
     weight_position: Vec3 = param("stage weight on position error, x y z", "1/m^2", gt=0)
     weight_velocity: Vec3 = param("stage weight on velocity error, x y z", "s^2/m^2", ge=0)
@@ -88,9 +87,6 @@ class MpcParams:
                                           "along the measured body z) or commanded (the last U)",
                                           choices=("acting", "commanded"))
 
-    def __post_init__(self):
-        require(self.dt_s * self.horizon_steps >= 0.5 - 1e-9, "horizon_steps", "horizon dt_s * steps must be >= 0.5 s")
-
 
 @params_dataclass
 class FlipParams:
@@ -113,11 +109,7 @@ class FlipParams:
                                                    "rights the vehicle instead of the Euler-angle ADRC (pi: never)",
                                                    "rad", gt=0, le=math.pi)
     nominal_recovery_exit_tilt_rad: float = param("... and MPC + ADRC take over again below this tilt", "rad", gt=0,
-                                                  lt=math.pi, constraints="must be < nominal_recovery_enter_tilt_rad")
-
-    def __post_init__(self):
-        require(self.nominal_recovery_exit_tilt_rad < self.nominal_recovery_enter_tilt_rad,
-                "nominal_recovery_exit_tilt_rad", "must be < nominal_recovery_enter_tilt_rad")
+                                                  lt=math.pi, rule=below("nominal_recovery_enter_tilt_rad"))
 
 
 @params_dataclass
@@ -151,7 +143,7 @@ class SupervisorParams:
     risk_enter: float = param("flip when the risk reaches this (paper; while INVERTED: flip back, both modes)",
                               ONE, gt=0, le=1)
     risk_rearm: float = param("re-arm the flip trigger only after the risk fell below this", ONE, ge=0,
-                              constraints="must be < risk_enter")
+                              rule=below("risk_enter"))
     risk_low_hold_s: float = param("an explicit command_flip needs the risk below risk_rearm this long", "s", ge=0)
     odom_timeout_s: float = param("no odometry for longer than this: FAILSAFE", "s", gt=0)
     risk_timeout_s: float = param("no risk for longer than this: DEGRADED with the rule-based trigger", "s", gt=0)
@@ -170,9 +162,6 @@ class SupervisorParams:
     failsafe_descent_s: float = param("FAILSAFE descent duration before the rotors stop", "s", ge=0)
     failsafe_recover_hold_s: float = param("fresh valid odometry this long ends FAILSAFE (descent phase only)", "s",
                                            ge=0)
-
-    def __post_init__(self):
-        require(self.risk_rearm < self.risk_enter, "risk_rearm", "must be in [0, risk_enter)")
 
 
 @params_dataclass
@@ -214,11 +203,9 @@ class ControllerNodeParams:
                                          "published) gives FAILSAFE at the control rate, even when /clock stops",
                                          "s", gt=0, le=10)
     setpoint_box_min_m: Vec3 = param("geofence: setpoints below this corner (map x y z) are rejected", "m")
-    setpoint_box_max_m: Vec3 = param("geofence: setpoints above this corner (map x y z) are rejected", "m")
-
-    def __post_init__(self):
-        require(all(lo < hi for lo, hi in zip(self.setpoint_box_min_m, self.setpoint_box_max_m, strict=True)),
-                "setpoint_box_max_m", "must be > setpoint_box_min_m on every axis")
+    setpoint_box_max_m: Vec3 = param("geofence: setpoints above this corner (map x y z) are rejected", "m",
+                                     rule=rule("must be > setpoint_box_min_m on every axis", lambda p, v: all(
+                                         lo < hi for lo, hi in zip(p.setpoint_box_min_m, v, strict=True))))
 
 
 def controller_params_from_section(section: dict) -> ControllerParams:

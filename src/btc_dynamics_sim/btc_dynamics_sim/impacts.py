@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
+from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, rule
 from btc_common.types import StateEstimate
 
 from .plant import Impulse, PlantState
@@ -50,7 +50,8 @@ class ImpactsParams:
                                              le=math.pi / 2)
     elevation_bands_rad: Range = param("version 2: |force elevation| edges lateral | oblique_* and oblique_* | "
                                        "below / above", "rad", gt=0, lt=math.pi / 2, ordered=True,
-                                       constraints="min < max")
+                                       rule=rule("min < max (every class a band of the sphere)",
+                                                 lambda p, v: v[0] < v[1]))
     centre_radius_m: float = param("version 2 'centre' points: within this distance of the centre of mass "
                                    "(in the rotor plane)", "m", gt=0)
     tip_radius_fraction: Range = param("version 2 'tip' points: distance from the rotor axis as a fraction of the "
@@ -65,10 +66,6 @@ class ImpactsParams:
     noise_velocity_m_s: float = param("sensor noise std per axis: velocity (map)", "m/s", ge=0)
     noise_attitude_rad: float = param("sensor noise std per axis of a body rotation vector: attitude", "rad", ge=0)
     noise_rate_rad_s: float = param("sensor noise std per axis: body rates", "rad/s", ge=0)
-
-    def __post_init__(self):
-        require(self.elevation_bands_rad[0] < self.elevation_bands_rad[1], "elevation_bands_rad",
-                "must be [min, max] with 0 < min < max < pi/2 (every class a band of the sphere)")
 
     @property
     def directions(self) -> tuple[str, ...]:

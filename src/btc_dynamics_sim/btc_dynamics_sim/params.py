@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
+from btc_common.param_spec import DIMENSIONLESS, at_most, check_rule, param, params_dataclass, rule
 from btc_common.params_io import (
     dataclass_from_dict,
     node_section,
@@ -32,11 +32,11 @@ class PlantModelParams:
     """
 
     reversal_dead_time_s: float = param(
-        "3D ESC: a rotor whose speed passes through zero is held at zero this long before spinning up the other "
-        "way (0: no reversal model)", "s", ge=0, le=1.0, constraints="rounded to whole physics steps")
+        "3D ESC: a rotor whose speed passes through zero is held at zero this long (rounded to whole physics "
+        "steps) before spinning up the other way (0: no reversal model)", "s", ge=0, le=1.0)
     spin_through_band_rad_s: float = param(
         "3D ESC: |Omega| below this is the slow spin-through band (0: none)", "rad/s", ge=0,
-        constraints="must be < vehicle.omega_max_rad_s")
+        rule=rule("must be < vehicle.omega_max_rad_s"))
     spin_through_lag_factor: float = param(
         "3D ESC: motor time constant multiplier inside the spin-through band", DIMENSIONLESS, ge=1, le=100)
     angular_drag_form: str = param(
@@ -59,8 +59,9 @@ def validate_plant_model(model: PlantModelParams, vp: VehicleParams) -> PlantMod
     """``model`` if it fits the airframe ``vp`` (ParameterError naming the ``plant_model.`` key otherwise)."""
     if not isinstance(model, PlantModelParams):
         raise TypeError(f"model must be a PlantModelParams, got {type(model).__name__}")
-    require(model.spin_through_band_rad_s < vp.omega_max_rad_s, "plant_model.spin_through_band_rad_s",
-            f"must be < vehicle.omega_max_rad_s ({vp.omega_max_rad_s:g})")
+    check_rule(model, "spin_through_band_rad_s", model.spin_through_band_rad_s < vp.omega_max_rad_s,
+               f"got {model.spin_through_band_rad_s:g}, vehicle.omega_max_rad_s = {vp.omega_max_rad_s:g}",
+               prefix="plant_model.")
     return model
 
 
@@ -74,8 +75,11 @@ class SimNodeParams:
     """Settings of sim_node (the ROS shell around the plant core)."""
 
     physics_rate_hz: float = param("RK4 integration rate", "Hz", ge=100)
-    odom_rate_hz: float = param("odometry publication rate", "Hz", gt=0,
-                                constraints="must be <= physics_rate_hz, which must be a whole multiple of it")
+    odom_rate_hz: float = param("odometry publication rate", "Hz", gt=0, rule=(
+        at_most("physics_rate_hz"),
+        rule("must divide physics_rate_hz (a whole number of physics steps per odometry sample)",
+             lambda p, v: abs(p.physics_rate_hz / v - round(p.physics_rate_hz / v)) < 1e-9,
+             lambda p, v: f"got {v:g} Hz, physics_rate_hz = {p.physics_rate_hz:g}")))
     lockstep: bool = param("advance one control period only after the command for the latest state arrived")
     lockstep_timeout_s: float = param("lockstep: wall time to wait for a command before holding (and warning)", "s",
                                       gt=0)
@@ -87,19 +91,13 @@ class SimNodeParams:
     command_timeout_s: float = param("sim time without a valid command before the rotors are commanded to zero", "s",
                                      gt=0)
     initial_position_m: Vec3 = param("initial position in the world frame (ground at z = 0)", "m",
-                                     constraints="z must be >= 0 (ground at z = 0)")
+                                     rule=rule("z must be >= 0 (ground at z = 0)", lambda p, v: v[2] >= 0))
     initial_yaw_rad: float = param("initial heading", "rad")
     start_at_hover: bool = param("rotors start at hover speed (else at rest)")
     frame_world: str = param("world frame id of odometry and markers", min_len=1)
     frame_body: str = param("body frame id (odometry child frame)", min_len=1)
     publish_markers: bool = param("publish visualisation markers")
     plant_model: PlantModelParams = param("model-honesty knobs of the plant (3D ESC reversal, angular drag form)")
-
-    def __post_init__(self):
-        require(self.odom_rate_hz <= self.physics_rate_hz, "odom_rate_hz", "must be in (0, physics_rate_hz]")
-        ratio = self.physics_rate_hz / self.odom_rate_hz
-        require(abs(ratio - round(ratio)) < 1e-9, "odom_rate_hz", "physics_rate_hz must be a multiple of it")
-        require(self.initial_position_m[2] >= 0, "initial_position_m", "z must be >= 0 (ground at z = 0)")
 
 
 def default_config_path() -> Path:

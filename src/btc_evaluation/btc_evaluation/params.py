@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
+from btc_common.param_spec import DIMENSIONLESS, above, at_least, param, params_dataclass, rule
 from btc_common.params_io import (
     ParameterError,
     dataclass_from_dict,
@@ -24,6 +24,20 @@ PACKAGE = "btc_evaluation"
 IMPACTS_SECTION = "impacts"  # the one impacts block both tools read
 Range = tuple[float, float]
 ONE = DIMENSIONLESS
+
+
+def _weights(classes: tuple[str, ...]):
+    return rule(f"{len(classes)} weights ({', '.join(classes)}) with a positive sum",
+                lambda p, v: len(v) == len(classes) and sum(v) > 0)
+
+
+def _controllers_error(names) -> str | None:
+    from btc_controller.baselines import CONTROLLER_NAMES  # not at import: btc_controller is heavier
+
+    unknown = [c for c in names if c not in CONTROLLER_NAMES]
+    if unknown:
+        return f"unknown {unknown[0]!r} (known: {', '.join(CONTROLLER_NAMES)})"
+    return "duplicates" if len(set(names)) != len(names) else None
 
 
 @params_dataclass
@@ -48,12 +62,13 @@ class GeneratorParams:
     impulse_start_s: Range = param("impulse start time, uniform in [min, max]", "s", ge=1.0, le=600, ordered=True)
     direction_weights_v2: tuple[float, ...] = param("impacts version 2: weights of the direction classes below, "
                                                     "oblique_below, lateral, oblique_above, above", ONE, ge=0,
-                                                    constraints="five, with a positive sum")
+                                                    rule=_weights(DIRECTION_CLASSES[2]))
     point_weights_v2: tuple[float, ...] = param("impacts version 2: weights of the point classes centre, arm, hub, "
-                                                "tip", ONE, ge=0, constraints="four, with a positive sum")
+                                                "tip", ONE, ge=0, rule=_weights(POINT_CLASSES))
     direction_weights: tuple[float, float, float] = param("impacts version 1: weights of the direction classes "
                                                           "below, oblique, lateral", ONE, ge=0,
-                                                          constraints="must have a positive sum")
+                                                          rule=rule("must have a positive sum",
+                                                                    lambda p, v: sum(v) > 0))
     off_arm_fraction: float = param("impacts version 1: share of impacts at a random point of the airframe disc "
                                     "instead of on an arm", ONE, ge=0, le=1)
     arm_fraction: Range = param("impacts version 1, along an arm: distance from the centre as a fraction of the arm "
@@ -72,13 +87,6 @@ class GeneratorParams:
     manoeuvre_yaw_step_rad: float = param("largest heading setpoint step", "rad", ge=0)
     impacts: ImpactsParams = param("the impacts section: directions, point height, gusts, sensor noise")
 
-    def __post_init__(self):
-        require(sum(self.direction_weights) > 0, "direction_weights", "must be >= 0 with a positive sum")
-        for key, classes in (("direction_weights_v2", DIRECTION_CLASSES[2]), ("point_weights_v2", POINT_CLASSES)):
-            w = getattr(self, key)
-            require(len(w) == len(classes) and sum(w) > 0, key,
-                    f"must be {len(classes)} weights >= 0 ({', '.join(classes)}) with a positive sum")
-
     @property
     def direction_weights_of_version(self) -> tuple[float, ...]:
         """The weights of the direction classes of the impacts section's version, in its order."""
@@ -90,15 +98,11 @@ class EvaluateParams:
     """Settings of the frontend evaluation (btc_evaluation.evaluate_frontend)."""
 
     alarm_threshold: float = param("risk counted as an alarm at or above this (the supervisor's flip threshold)", ONE,
-                                   gt=0, le=1, constraints="must be > rearm_threshold")
+                                   gt=0, le=1, rule=above("rearm_threshold"))
     rearm_threshold: float = param("an alarm is counted again only after the risk fell below this", ONE, gt=0, lt=1)
     n_bins: int = param("reliability diagram / ECE bins", ONE, ge=2)
     timing_windows: int = param("single-window calls timed per model", ONE, ge=10)
     example_episodes: int = param("test episodes drawn in the predicted-vs-truth figure", ONE, ge=1)
-
-    def __post_init__(self):
-        require(self.rearm_threshold < self.alarm_threshold, "alarm_threshold",
-                "must satisfy 0 < rearm_threshold < alarm_threshold <= 1")
 
 
 def config_path() -> Path:
@@ -143,21 +147,28 @@ class SweepParams:
 
     seed: int = param("seed of every random draw of the design", ONE)
     controllers: tuple[str, ...] = param("controllers that fly every episode", min_len=1,
-                                         constraints="each one of btc_controller.baselines.CONTROLLER_NAMES, once")
+                                         rule=rule("each one of btc_controller.baselines.CONTROLLER_NAMES, once",
+                                                   lambda p, v: _controllers_error(v) is None,
+                                                   lambda p, v: _controllers_error(v)))
     magnitudes_n: tuple[float, ...] = param("design axis: impulse magnitude (0 = no impulse, the control group)", "N",
                                             ge=0, min_len=1)
     point_fractions: tuple[float, ...] = param(
         "design axis: application point as a fraction of the arm length (1 = hub, above: on the propeller disc)", ONE,
-        ge=0, min_len=1, constraints="version 1: <= 1; version 2: <= 1 + blade radius / arm length (per episode)")
+        ge=0, min_len=1, rule=rule("<= 1 (the rotor hub) with impacts version 1; version 2: <= 1 + blade radius "
+                                   "/ arm length (per episode)",
+                                   lambda p, v: p.impacts.version > 1 or max(v) <= 1.0))
     directions: tuple[str, ...] = param("design axis: impact direction class", choices=DIRECTIONS, min_len=1,
-                                        constraints="each a class of the impacts version")
+                                        rule=rule("each a class of the impacts version",
+                                                  lambda p, v: set(v) <= set(p.impacts.directions),
+                                                  lambda p, v: f"got {list(v)}, impacts version {p.impacts.version}"
+                                                               f": {', '.join(p.impacts.directions)}"))
     durations_s: tuple[float, ...] = param("design axis: impulse duration", "s", gt=0, min_len=1)
     start_times_s: tuple[float, ...] = param("design axis: impulse start (the frontend's 1-s window must be full)",
                                              "s", ge=1.0, min_len=1)
     hover_altitudes_m: tuple[float, ...] = param("design axis: hover altitude", "m", ge=1.0, le=10.0, min_len=1)
     replicates: int = param("episodes per design point (different random draws)", ONE, ge=1)
     time_after_impulse_s: float = param("flight after the impulse ends", "s", ge=0,
-                                        constraints="must be >= control_hold_s")
+                                        rule=at_least("control_hold_s"))
     gusts: bool = param("gusts of the impacts model in every episode")
     sensor_noise: bool = param("sensor noise of the impacts model on what the controllers and the frontend see")
     impacts: ImpactsParams = param("the impacts section: directions, point height, gusts, sensor noise")
@@ -178,21 +189,6 @@ class SweepParams:
     model_path: str = param("frontend model file; empty: the shipped model (btc_frontend models/gru_attention.pt)")
     decision_model_path: str = param("btc_decision's 2-output frontend model file; empty: the shipped one "
                                      "(btc_frontend models/gru_decision.pt)")
-
-    def __post_init__(self):
-        from btc_controller.baselines import CONTROLLER_NAMES
-
-        for c in self.controllers:
-            require(c in CONTROLLER_NAMES, "controllers", f"unknown '{c}' (known: {', '.join(CONTROLLER_NAMES)})")
-        require(len(set(self.controllers)) == len(self.controllers), "controllers", "duplicates")
-        require(self.time_after_impulse_s >= self.control_hold_s, "time_after_impulse_s",
-                "must be >= control_hold_s")
-        classes = self.impacts.directions
-        for d in self.directions:
-            require(d in classes, "directions",
-                    f"'{d}' is no class of impacts version {self.impacts.version} ({', '.join(classes)})")
-        require(self.impacts.version > 1 or max(self.point_fractions) <= 1.0, "point_fractions",
-                "must be <= 1 (the rotor hub) with impacts version 1")
 
     @property
     def grid_shape(self) -> tuple[int, ...]:

@@ -153,9 +153,9 @@ def test_the_generator_draws_version_2_classes_as_labels():
 def test_each_version_accepts_only_its_own_classes():
     sp = sweep.load_sweep_params()
     v1 = dataclasses.replace(sp.impacts, version=1)
-    with pytest.raises(ParameterError, match="no class of impacts version 1"):
-        dataclasses.replace(sp, impacts=v1)  # the default axes name version 2's classes
-    with pytest.raises(ParameterError, match="no class of impacts version 2"):
+    with pytest.raises(ParameterError, match="'directions': each a class .*version 1: below, oblique, lateral"):
+        dataclasses.replace(sp, impacts=v1, point_fractions=(0.0, 1.0))  # the default axes name version 2's
+    with pytest.raises(ParameterError, match=r"'directions': .* \(got \['oblique'\], impacts version 2: below,"):
         dataclasses.replace(sp, directions=("oblique",))
     with pytest.raises(ParameterError, match="point_fractions"):
         dataclasses.replace(sp, impacts=v1, directions=("below",), point_fractions=(1.1,))

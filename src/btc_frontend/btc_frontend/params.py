@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
+from btc_common.param_spec import DIMENSIONLESS, at_least, param, params_dataclass, rule
 from btc_common.params_io import (
     ParameterError,
     dataclass_from_dict,
@@ -36,22 +36,20 @@ class RiskNodeParams:
     max_sample_gap_s: float = param("consecutive paired stamps up to this far apart are appended as they are", "s",
                                     gt=0, lt=1)
     max_bridge_gap_s: float = param("a gap up to this is bridged (missing rows interpolated), a longer one restarts "
-                                    "the window", "s", gt=0, lt=1, constraints="must be >= max_sample_gap_s")
+                                    "the window", "s", gt=0, lt=1, rule=at_least("max_sample_gap_s"))
     future_tolerance_s: float = param("stamp policy: inputs stamped further ahead of the node clock are rejected",
                                       "s", ge=0, le=1)
     envelope_position_m: float = param("odometry with |x| or |y| above this is refused (window restarts)", "m", gt=0)
     envelope_altitude_m: tuple[float, float] = param("odometry with z outside [min, max] is refused", "m",
-                                                     ordered=True)
+                                                     rule=rule("must be [min, max] with min < max",
+                                                               lambda p, v: v[0] < v[1]))
     envelope_disturbance_rad_s2: float = param("controller state with an ESO |d| above this is refused", "rad/s^2",
                                                gt=0)
-    max_pending: int = param("unpaired messages kept per topic while waiting for the other topic's stamp", ONE, ge=1)
+    max_pending: int = param("unpaired messages kept per topic while waiting for the other topic's stamp", ONE, ge=1,
+                             rule=rule("must hold the odometry of a bridged gap: max_pending * 10 ms >= "
+                                       "max_bridge_gap_s", lambda p, v: v * 0.01 >= p.max_bridge_gap_s,
+                                       lambda p, v: f"got {v}, max_bridge_gap_s = {p.max_bridge_gap_s:g}"))
     frame_id: str = param("header.frame_id of the risk estimates")
-
-    def __post_init__(self):
-        require(self.max_bridge_gap_s >= self.max_sample_gap_s, "max_bridge_gap_s", "must be >= max_sample_gap_s")
-        require(self.max_pending * 0.01 >= self.max_bridge_gap_s, "max_pending",
-                "must hold the odometry of a bridged gap: max_pending * 10 ms >= max_bridge_gap_s")
-        require(self.envelope_altitude_m[0] < self.envelope_altitude_m[1], "envelope_altitude_m", "needs min < max")
 
 
 @params_dataclass
@@ -62,7 +60,9 @@ class TrainParams:
     outputs: int = param("1: P(roll-over) on LOC-within-horizon labels (train.py); 2: P(LOC | no flip), P(LOC | "
                          "flip now) on counterfactual decision labels (train_decision.py)", ONE, ge=1, le=2)
     calibration: str = param("per-head calibration fitted on validation: temperature (1 output: after the prior "
-                             "offset) or platt (affine, 2 outputs only)", choices=CALIBRATIONS)
+                             "offset) or platt (affine, 2 outputs only)", choices=CALIBRATIONS,
+                             rule=rule("platt needs outputs = 2 (1 output keeps the prior offset + temperature "
+                                       "recipe)", lambda p, v: p.outputs == 2 or v == "temperature"))
     window_steps: int = param("samples per input window", ONE, ge=2)
     stride: int = param("sample stride of the window (1 = 10 ms)", ONE, ge=1)
     horizon_s: float = param("label: loss of control within this time after the window end", "s", gt=0)
@@ -74,7 +74,8 @@ class TrainParams:
     input_squash: str = param("asinh: compress impact-sized standardised inputs; none: linear", choices=INPUT_SQUASHES)
     split_seed: int = param("seed of the train / val / test split by episode", ONE)
     split_fractions: tuple[float, float, float] = param("train, val and test shares of the episodes", ONE, ge=0,
-                                                        constraints="must sum to 1")
+                                                        rule=rule("must sum to 1",
+                                                                  lambda p, v: abs(sum(v) - 1) < 1e-9))
     seed: int = param("training seed (weights, sampling)", ONE)
     threads: int = param("torch threads", ONE, ge=1)
     batch_size: int = param("windows per batch", ONE, ge=1)
@@ -88,11 +89,6 @@ class TrainParams:
                                       ONE, ge=0, le=1)
     max_positives_per_epoch: int = param("positive windows per epoch at most", ONE, ge=1)
     val_negative_stride: int = param("validation keeps every n-th negative window (weighted by n)", ONE, ge=1)
-
-    def __post_init__(self):
-        require(abs(sum(self.split_fractions) - 1) < 1e-9, "split_fractions", "must be >= 0 and sum to 1")
-        require(self.outputs == 2 or self.calibration == "temperature", "calibration",
-                "platt is for outputs = 2 (1 output keeps the prior offset + temperature recipe)")
 
 
 def config_path() -> Path:

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
+from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, rule
 from btc_common.params_io import (
-    ParameterError,
     dataclass_from_dict,
     node_section,
     package_config_path,
@@ -26,6 +25,14 @@ ONE = DIMENSIONLESS
 IMU_SOURCES = ("highres_imu", "scaled_imu")
 ODOMETRY_SOURCES = ("local_position_ned", "odometry", "none")
 CONNECTION_PREFIXES = ("udpin:", "udpout:", "tcp:", "tcpin:", "/dev/")
+
+
+def _address_error(text: str) -> str | None:
+    try:
+        parse_address(text)
+    except ValueError as exc:
+        return str(exc)
+    return None
 
 
 @params_dataclass
@@ -70,15 +77,12 @@ class SigningParams:
 
     enabled: bool = param("sign outgoing messages and reject unsigned / wrongly signed incoming ones")
     key_file: str = param("path of the 32-byte secret (raw, or 64 hex characters); the key is never a parameter",
-                          constraints="must be set when signing is enabled")
+                          rule=rule("must be set when signing is enabled", lambda p, v: not p.enabled or bool(v)))
     link_id: int = param("MAVLink 2 signing link id of this link", ONE, ge=0, le=255)
     state_file: str = param("path of the persisted signing timestamps (local, and the last accepted one of every "
                             "incoming stream); empty = the key file's path + '.state'")
     state_save_period_s: float = param("the signing state is written at most this often while it changes, and at "
                                        "shutdown", "s", gt=0, le=60)
-
-    def __post_init__(self):
-        require(not self.enabled or bool(self.key_file), "key_file", "signing is enabled but no key file is given")
 
 
 @params_dataclass
@@ -100,7 +104,10 @@ class MavlinkBridgeParams:
     best_effort_commands: bool = param("subscribe the motor commands best effort (real-time links)")
     heartbeat_rate_hz: float = param("own HEARTBEAT rate", "Hz", gt=0)
     link_timeout_s: float = param("no vehicle HEARTBEAT for this long: link down (arming refused, failsafe)", "s",
-                                  gt=0, constraints="must be > 1 / heartbeat_rate_hz (one heartbeat period)")
+                                  gt=0, rule=rule("must be > 1 / heartbeat_rate_hz (one heartbeat period)",
+                                                  lambda p, v: v > 1.0 / p.heartbeat_rate_hz,
+                                                  lambda p, v: f"got {v:g} s, heartbeat_rate_hz = "
+                                                               f"{p.heartbeat_rate_hz:g}"))
     command_timeout_s: float = param("armed and no valid command for this long: failsafe", "s", gt=0)
     failsafe_latch: bool = param("true: a failsafe disarms and only the ~/arm service brings the outputs back")
     disarmed_output_rate_hz: float = param("repeat rate of the disarmed value while disarmed / in failsafe", "Hz",
@@ -113,18 +120,12 @@ class MavlinkBridgeParams:
     frame_world: str = param("world frame id of the odometry output", min_len=1)
     frame_body: str = param("body frame id of the IMU and odometry outputs", min_len=1)
     udp_peer: str = param("udpin only: HOST:PORT of the vehicle, the only address listened and sent to; empty = the "
-                          "source of the first accepted vehicle heartbeat")
+                          "source of the first accepted vehicle heartbeat", rule=(
+                              rule("only with a udpin: connection_url",
+                                   lambda p, v: not v or p.connection_url.startswith("udpin:")),
+                              rule("must be HOST:PORT", lambda p, v: not v or _address_error(v) is None,
+                                   lambda p, v: _address_error(v))))
     signing: SigningParams = param("MAVLink 2 signing")
-
-    def __post_init__(self):
-        require(self.link_timeout_s > 1.0 / self.heartbeat_rate_hz, "link_timeout_s",
-                "must be longer than one heartbeat period")
-        if self.udp_peer:
-            require(self.connection_url.startswith("udpin:"), "udp_peer", "is only used with a udpin: connection")
-            try:
-                parse_address(self.udp_peer)
-            except ValueError as exc:
-                raise ParameterError("udp_peer", str(exc)) from None
 
     @property
     def safety(self) -> SafetyConfig:
