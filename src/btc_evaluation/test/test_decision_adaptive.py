@@ -1,0 +1,77 @@
+"""The decision data set's adaptive stage: which cells are drawn again, and the weights that undo it."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from btc_common.vehicle import load_vehicle_params
+from btc_evaluation.decision_dataset import AdaptivePlan, LabelPlan, design_params, generate
+from btc_evaluation.sweep.design import design_index, make_episode
+from btc_frontend.dataset import EpisodeSet, empty_meta, load_episodes
+
+VP = load_vehicle_params()
+
+
+def _set(rows: list[dict]) -> EpisodeSet:
+    """Episodes of 10 ticks each; row dict: kind, peak tilt, and the labels of tick 5."""
+    n = len(rows)
+    meta = empty_meta(n)
+    t = {"y_no_flip": np.zeros(10 * n, np.float32), "y_flip": np.zeros(10 * n, np.float32),
+         "mask_no_flip": np.zeros(10 * n, bool), "mask_flip": np.zeros(10 * n, bool)}
+    for i, r in enumerate(rows):
+        meta["kind"][i], meta["peak_tilt_rad"][i] = r["kind"], r["tilt"]
+        k = 10 * i + 5
+        t["mask_no_flip"][k] = True
+        t["y_no_flip"][k] = r["y_no_flip"]
+        if r.get("y_flip") is not None:
+            t["mask_flip"][k], t["y_flip"][k] = True, r["y_flip"]
+    return EpisodeSet(t, np.arange(0, 10 * n + 1, 10), meta)
+
+
+def test_extra_draws_go_where_only_flipping_survives_then_to_the_boundary():
+    plan = AdaptivePlan(only_flip_draws=5, boundary_draws=2, boundary_tilt_rad=math.pi / 2)
+    eps = _set([
+        {"kind": "impulse", "tilt": 3.0, "y_no_flip": 1, "y_flip": 0},  # only flipping survives
+        {"kind": "impulse", "tilt": 3.0, "y_no_flip": 1, "y_flip": 1},  # nothing survives: the boundary
+        {"kind": "impulse", "tilt": 2.0, "y_no_flip": 0, "y_flip": 1},  # not flipping survives a tumble
+        {"kind": "impulse", "tilt": 0.4, "y_no_flip": 0, "y_flip": 0},  # an easy hit
+        {"kind": "free", "tilt": 0.1, "y_no_flip": 0},
+    ])
+    np.testing.assert_array_equal(plan.extra_draws(eps), [5, 2, 2, 0, 0])
+    assert not AdaptivePlan().active and plan.active
+    with pytest.raises(ValueError):
+        AdaptivePlan(only_flip_draws=-1)
+
+
+def test_a_cell_drawn_again_keeps_its_grid_values_and_draws_anew():
+    sp = design_params(1, 1, True, True, None)
+    ep = make_episode(sp, VP, 3)
+    again = make_episode(sp, VP, sp.n_episodes + 7, cell=design_index(sp, 3))
+    grid = ("magnitude_n", "point_fraction", "direction", "impulse_duration_s", "impulse_start_s", "hover_altitude_m")
+    assert [getattr(again, f) for f in grid] == [getattr(ep, f) for f in grid]
+    assert again.yaw_rad != ep.yaw_rad and again.noise_seed != ep.noise_seed
+    assert make_episode(sp, VP, 3, cell=design_index(sp, 3)) == ep  # the same id and cell: the same episode
+    with pytest.raises(ValueError):
+        make_episode(sp, VP, sp.n_episodes)
+    with pytest.raises(ValueError):
+        make_episode(sp, VP, 0, cell=(99,) * len(sp.grid_shape))
+
+
+@pytest.mark.slow
+def test_weights_sum_to_the_design_episode_count(tmp_path):
+    # 150 N from above at the hub from 1 m: not flipping fails, so every cell is drawn again.
+    sp = dataclasses.replace(design_params(1, 1, False, False, None), magnitudes_n=(150.0,), point_fractions=(1.0,),
+                             directions=("above",), durations_s=(0.1,), start_times_s=(1.5,), hover_altitudes_m=(1.0,),
+                             replicates=2, time_after_impulse_s=1.5)
+    st = generate(tmp_path / "d", sp, LabelPlan(window_s=0.05, stride_ticks=5), None, 1, 1, quiet=True,
+                  adaptive=AdaptivePlan(only_flip_draws=2, boundary_draws=1))
+    eps = load_episodes(tmp_path / "d")
+    assert st["adaptive_draws"] == eps.n_episodes - 2 >= 2
+    w = eps.meta["design_weight"]
+    assert w.sum() == pytest.approx(2.0)
+    cells = [design_index(sp, int(i)) if i < sp.n_episodes else None for i in eps.meta["episode_id"]]
+    assert all(c is not None for c in cells[:2]) and set(w[:2]) <= {1 / 2, 1 / 3}
