@@ -14,9 +14,10 @@ or an impulse-free episode) counts as a flip of unknown outcome, scored as the n
 firing the flight is the held-NOMINAL parent, which is what the supervisor flies, so the rest is exact.
 
 Per candidate: episodes survived, flips, false flips (flips in an episode whose no-flip flight survives),
-flips of unknown outcome. The choice: the most survived episodes with false flips <= --false-flip-budget
-of the episodes, ties to the largest margin, then floor, then hold (the most conservative rule that does
-as well). Prints the table's best rows and the choice; --json writes everything.
+flips of unknown outcome, each counted with the episode's design_weight (an adaptive data set's further
+draws weigh 1 / draws of their cell, so the sums are for the design). The choice: the most survived with
+false flips <= --false-flip-budget of the episodes where not flipping survives, ties to the largest margin,
+then floor, then hold (the most conservative rule that does as well).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class EpisodeTrace:
     flip_survived: np.ndarray  # per row: the flip at tick r + 1 survives (where flip_known)
     flip_known: np.ndarray
     impulse: bool
+    weight: float = 1.0  # the episode's design_weight
 
 
 def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> list[EpisodeTrace]:
@@ -70,7 +72,8 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
             raise ValueError(f"episode {int(eps.meta['episode_id'][e])}: no-flip labels differ within the episode")
         no_flip_survived = bool(len(nf_lost) == 0 or nf_lost[0] == 0)
         out.append(EpisodeTrace(int(eps.meta["episode_id"][e]), p_nf, p_f, no_flip_survived,
-                                t["y_flip"][sl] == 0, t["mask_flip"][sl].copy(), eps.meta["kind"][e] == "impulse"))
+                                t["y_flip"][sl] == 0, t["mask_flip"][sl].copy(), eps.meta["kind"][e] == "impulse",
+                                float(eps.meta["design_weight"][e])))
     return out
 
 
@@ -107,28 +110,30 @@ def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, 
 
 def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, rearm: float,
           low_hold_s: float, branch_stride: int) -> dict:
-    survived = flips = false = unknown = 0
+    survived = flips = false = unknown = 0.0
     for tr in traces:
         r = first_firing(tr, margin, floor, hold_s, rearm, low_hold_s)
         ok, known = outcome(tr, r, branch_stride)
-        survived += ok
-        flips += r is not None
-        false += r is not None and tr.no_flip_survived
-        unknown += r is not None and not known
+        w = tr.weight
+        survived += w * ok
+        flips += w * (r is not None)
+        false += w * (r is not None and tr.no_flip_survived)
+        unknown += w * (r is not None and not known)
     return {"flip_margin": margin, "advantage_risk_floor": floor, "decision_hold_s": hold_s, "survived": survived,
             "flips": flips, "false_flips": false, "unknown_outcome_flips": unknown}
 
 
 def bounds(traces: list[EpisodeTrace]) -> dict:
-    n = len(traces)
-    no_flip = sum(t.no_flip_survived for t in traces)
-    best = sum(t.no_flip_survived or bool(np.any(t.flip_known & t.flip_survived)) for t in traces)
-    return {"episodes": n, "impulse_episodes": sum(t.impulse for t in traces), "no_flip_survived": no_flip,
-            "bound_survived": best}
+    n = sum(t.weight for t in traces)
+    no_flip = sum(t.weight * t.no_flip_survived for t in traces)
+    best = sum(t.weight * (t.no_flip_survived or bool(np.any(t.flip_known & t.flip_survived))) for t in traces)
+    return {"episodes": n, "drawn_episodes": len(traces), "impulse_episodes": sum(t.weight * t.impulse for t in traces),
+            "no_flip_survived": no_flip, "bound_survived": best}
 
 
-def choose(rows: list[dict], n: int, budget: float) -> dict:
-    ok = [r for r in rows if r["false_flips"] <= budget * n]
+def choose(rows: list[dict], n_no_flip_survived: float, budget: float) -> dict:
+    """The candidate of the module docstring's rule (false flips within ``budget`` of the no-flip survivors)."""
+    ok = [r for r in rows if r["false_flips"] <= budget * n_no_flip_survived + 1e-9]
     return max(ok, key=lambda r: (r["survived"], r["flip_margin"], r["advantage_risk_floor"], r["decision_hold_s"]))
 
 
@@ -139,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True, help="decision data set (generate_decision_dataset --out)")
     ap.add_argument("--model", required=True, help="2-output model file (train --outputs 2)")
     ap.add_argument("--split", choices=("val", "test"), default="val", help="episodes to choose on (default: val)")
-    ap.add_argument("--false-flip-budget", type=float, default=0.02, help="false flips per episode (default 0.02)")
+    ap.add_argument("--false-flip-budget", type=float, default=0.02,
+                    help="false flips per episode where not flipping survives (default 0.02)")
     ap.add_argument("--branch-stride", type=int, default=None,
                     help="ticks between the data set's flip branches (default: from its generator.json)")
     ap.add_argument("--json", help="write the whole table and the choice here")
@@ -168,17 +174,17 @@ def main(argv: list[str] | None = None) -> int:
     rows = [score(traces, m, f, h, sup.risk_rearm, sup.risk_low_hold_s, stride)
             for m, f, h in itertools.product(MARGINS, FLOORS, HOLDS_S)]
     b = bounds(traces)
-    pick = choose(rows, b["episodes"], args.false_flip_budget)
-    print(f"{args.split}: {b['episodes']} episodes ({b['impulse_episodes']} with an impulse); no flip survives "
-          f"{b['no_flip_survived']}, best choice {b['bound_survived']}; false-flip budget "
-          f"{args.false_flip_budget * b['episodes']:.1f}")
+    pick = choose(rows, b["no_flip_survived"], args.false_flip_budget)
+    print(f"{args.split}: {b['drawn_episodes']} episodes drawn, {b['episodes']:.1f} by design weight "
+          f"({b['impulse_episodes']:.1f} with an impulse); no flip survives {b['no_flip_survived']:.1f}, best choice "
+          f"{b['bound_survived']:.1f}; false-flip budget {args.false_flip_budget * b['no_flip_survived']:.1f}")
     print("margin floor hold  survived flips false unknown")
     for r in sorted(rows, key=lambda r: (-r["survived"], r["false_flips"]))[:12]:
         print(f"{r['flip_margin']:6.2f} {r['advantage_risk_floor']:5.2f} {r['decision_hold_s']:4.2f} "
-              f"{r['survived']:9d} {r['flips']:5d} {r['false_flips']:5d} {r['unknown_outcome_flips']:7d}")
+              f"{r['survived']:9.1f} {r['flips']:5.1f} {r['false_flips']:5.1f} {r['unknown_outcome_flips']:7.1f}")
     print(f"choice: flip_margin {pick['flip_margin']}, advantage_risk_floor {pick['advantage_risk_floor']}, "
-          f"decision_hold_s {pick['decision_hold_s']}: survived {pick['survived']}/{b['episodes']}, "
-          f"{pick['flips']} flips, {pick['false_flips']} false")
+          f"decision_hold_s {pick['decision_hold_s']}: survived {pick['survived']:.1f}/{b['episodes']:.1f}, "
+          f"{pick['flips']:.1f} flips, {pick['false_flips']:.1f} false")
     if args.json:
         Path(args.json).write_text(json.dumps({"split": args.split, "model": str(args.model), **b, "choice": pick,
                                                "budget": args.false_flip_budget, "rows": rows}, indent=1))

@@ -75,3 +75,27 @@ def test_weights_sum_to_the_design_episode_count(tmp_path):
     assert w.sum() == pytest.approx(2.0)
     cells = [design_index(sp, int(i)) if i < sp.n_episodes else None for i in eps.meta["episode_id"]]
     assert all(c is not None for c in cells[:2]) and set(w[:2]) <= {1 / 2, 1 / 3}
+
+
+def test_threshold_scores_count_each_episode_by_its_design_weight():
+    from btc_evaluation.decision_threshold import EpisodeTrace, bounds, choose, score
+
+    n = 130  # 100 ticks before the onset keep the rule armed, the risk rises at row 110
+
+    def trace(no_flip_survived: bool, flip_survives: bool, weight: float) -> EpisodeTrace:
+        p = np.full(n, 0.05)
+        p[110:] = 0.9
+        known = np.zeros(n, bool)
+        known[105:] = True
+        return EpisodeTrace(0, p, np.full(n, 0.05), no_flip_survived, np.full(n, flip_survives), known, True, weight)
+
+    # One design cell drawn four times (weight 1/4 each) where only flipping survives, one easy episode.
+    traces = [trace(False, True, 0.25) for _ in range(4)] + [trace(True, True, 1.0)]
+    b = bounds(traces)
+    assert (b["episodes"], b["drawn_episodes"], b["no_flip_survived"], b["bound_survived"]) == (2.0, 5, 1.0, 2.0)
+    fire = score(traces, 0.5, 0.8, 0.0, 0.3, 1.0, 1)
+    assert (fire["survived"], fire["flips"], fire["false_flips"]) == (2.0, 2.0, 1.0)
+    never = score(traces, 0.95, 0.8, 0.0, 0.3, 1.0, 1)
+    assert (never["survived"], never["flips"]) == (1.0, 0.0)
+    # A budget of 2 % of the one no-flip survivor admits no false flip: the rule that never fires is chosen.
+    assert choose([fire, never], b["no_flip_survived"], 0.02) is never
