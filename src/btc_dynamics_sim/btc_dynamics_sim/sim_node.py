@@ -1,11 +1,11 @@
 """sim_node: the bidirectional quadrotor plant on the ROS graph (thin shell around plant.Plant).
 
-It owns sim time (/clock), converts messages, and validates motor commands and impulses, so bad input never
-reaches the plant. Real time: a wall timer advances the plant one odometry period per tick (scaled by
-real_time_factor) with the latest valid command. Lockstep: the state at t_k is published and the plant advances to
-t_k+1 only after the command answering t_k arrived; an invalid command still counts as the answer (the last valid
-one is held), and an unanswered state is re-published every lockstep_timeout_s (docs/design.md, "Tick contract").
-Names are relative to the node's namespace. Topics and service: src/btc_dynamics_sim/README.md.
+It owns sim time (/clock) and converts messages; sim_stepping.SimStepping judges the motor commands (bad input
+never reaches the plant) and decides the steps. Real time: a wall timer advances the plant one odometry period per
+tick (scaled by real_time_factor) with the held command. Lockstep: the state at t_k is published and the plant
+advances to t_k+1 only after the command answering t_k arrived, re-published every lockstep_timeout_s until then
+(docs/design.md, "Tick contract"). Names are relative to the node's namespace. Topics and service:
+src/btc_dynamics_sim/README.md.
 """
 
 from __future__ import annotations
@@ -14,12 +14,11 @@ import math
 import sys
 
 import numpy as np
-from geometry_msgs.msg import Point, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import ColorRGBA
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from btc_common.node_common import (
     control_qos,
@@ -32,7 +31,6 @@ from btc_common.node_common import (
 )
 from btc_common.odometry import estimate_to_odometry, s_to_stamp, stamp_to_ns, stamp_to_s
 from btc_common.rotations import quat_to_rot
-from btc_common.stamp_policy import StampGate
 from btc_common.types import StateEstimate
 from btc_common.vehicle import VehicleParams
 from btc_msgs.msg import Impulse as ImpulseMsg
@@ -40,11 +38,9 @@ from btc_msgs.msg import MotorCommands, RotorState, SimStatus
 from btc_msgs.srv import InjectImpulse
 
 from .params import PACKAGE, SimNodeParams
-from .plant import EpisodeOutcome, Impulse, Plant, PlantState
-from .sim_inputs import validate_impulse, validate_rotor_command
-
-_STAMP_EPS_S = 1e-6
-STATUS_PERIOD_S = 1.0  # sim seconds between sim_status messages while the outcome's events do not change
+from .plant import EpisodeOutcome, Plant, PlantState
+from .sim_markers import AirframeMarkers
+from .sim_stepping import SimStepping, impulse_request
 
 
 class SimNode(Node):
@@ -63,17 +59,9 @@ class SimNode(Node):
         if not self.p.start_at_hover:
             state0 = PlantState.from_vector(0.0, np.concatenate([state0.to_vector()[:13], np.zeros(4)]))
         self.plant.reset(state0, t_s=0.0)
-        self.command = np.array(state0.omega_rad_s, dtype=float)
-        # The stamp policy of every subscriber: a command stamped ahead of the plant's clock (beyond the
-        # tolerance) or older than the last accepted one is refused, so one bad stamp cannot lock the input.
-        self.cmd_gate = StampGate("motor command")
-        self.last_valid_cmd_time_s = 0.0  # sim time of the last accepted command
-        self.rejected = 0
-        self.answered = False  # lockstep: command for the current state received
-        self.timed_out = False
-        self.status_events: tuple | None = None  # (crashed, loss of control, ground contact) last published
-        self.status_time_s = -math.inf
-        self._markers: MarkerArray | None = None  # built on first use, then updated in place (markers())
+        self.stepping = SimStepping(state0.omega_rad_s, self.vehicle.omega_max_rad_s, self.p.command_timeout_s,
+                                    self.p.lockstep, self.p.lockstep_start_delay_s)
+        self.markers = AirframeMarkers(self.vehicle, self.p.frame_world)
         self._msgs: tuple | None = None  # clock, odometry, rotor state, wrench: filled in place (publish_state)
 
         cq = control_qos()
@@ -90,8 +78,6 @@ class SimNode(Node):
         if self.p.lockstep:
             # Poll for the answer; the period only bounds re-publication, not the stepping rate.
             self.create_timer(self.p.lockstep_timeout_s, self.on_lockstep_timeout)
-            self.started = False
-            self.ready_since: float | None = None
             self.start_timer = self.create_timer(0.02, self.on_lockstep_start)
         else:
             self.create_timer(self.dt_s / self.p.real_time_factor, self.on_realtime_tick)
@@ -101,27 +87,19 @@ class SimNode(Node):
             f"physics {self.p.physics_rate_hz:.0f} Hz, odom {self.p.odom_rate_hz:.0f} Hz, "
             f"hover {self.vehicle.hover_rotor_speed_rad_s:.1f} rad/s, {self.p.plant_model}")
 
+    # The lockstep state and the command the plant flies live in self.stepping (px4_standin sets them too).
+    started = property(lambda self: self.stepping.started)
+    answered = property(lambda self: self.stepping.answered, lambda self, v: setattr(self.stepping, "answered", v))
+    command = property(lambda self: self.stepping.command, lambda self, v: setattr(self.stepping, "command", v))
+
     # ---------------------------------------------------------------- input
     def on_motor_cmd(self, msg: MotorCommands) -> None:
-        stamp_s = stamp_to_s(msg.header.stamp)
-        speeds = np.array(msg.rotor_speed_rad_s, dtype=float)
-        reason = validate_rotor_command(speeds, self.vehicle.omega_max_rad_s)
-        duplicate = False
-        if reason is None:  # only a valid command may move the stamp reference
-            verdict = self.cmd_gate.check(stamp_to_ns(msg.header.stamp), int(round(self.plant.state.t_s * 1e9)))
-            duplicate = verdict.duplicate
-            if not verdict.accepted and not duplicate:
-                reason = verdict.reason
+        reason, advance = self.stepping.on_command(np.array(msg.rotor_speed_rad_s, dtype=float),
+                                                   stamp_to_ns(msg.header.stamp), self.plant.state.t_s)
         if reason is not None:
-            self.rejected += 1
-            self.get_logger().warn(f"motor command rejected ({self.rejected}): {reason}; holding last valid",
+            self.get_logger().warn(f"motor command rejected ({self.stepping.rejected}): {reason}; holding last valid",
                                    throttle_duration_sec=1.0)
-        elif not duplicate:
-            self.command = speeds
-            self.last_valid_cmd_time_s = self.plant.state.t_s
-        if self.p.lockstep and self.started and abs(stamp_s - self.plant.state.t_s) < _STAMP_EPS_S \
-                and not self.answered:
-            self.answered = True
+        if advance:
             self.advance()
 
     def on_impulse(self, msg: ImpulseMsg) -> None:
@@ -134,30 +112,21 @@ class SimNode(Node):
         return response
 
     def schedule(self, msg: ImpulseMsg) -> tuple[bool, str]:
-        f = np.array([msg.force_world_n.x, msg.force_world_n.y, msg.force_world_n.z])
-        r = np.array([msg.point_body_m.x, msg.point_body_m.y, msg.point_body_m.z])
-        reason = validate_impulse(f, r, msg.duration_s)
-        if reason:
-            return False, reason
-        start_s = stamp_to_s(msg.start)
-        now_s = self.plant.state.t_s
-        if start_s == 0.0 or start_s < now_s:
-            start_s = now_s
-        self.plant.schedule_impulse(Impulse(force_world_n=tuple(f), point_body_m=tuple(r),
-                                            start_s=start_s, duration_s=float(msg.duration_s)))
-        text = f"impulse {f.tolist()} N at {r.tolist()} m for {msg.duration_s:.3f} s from t = {start_s:.3f} s"
+        f, r = msg.force_world_n, msg.point_body_m
+        impulse, text = impulse_request((f.x, f.y, f.z), (r.x, r.y, r.z), msg.duration_s, stamp_to_s(msg.start),
+                                        self.plant.state.t_s)
+        if impulse is None:
+            return False, text
+        self.plant.schedule_impulse(impulse)
         self.get_logger().info(text)
         return True, text
 
     # ---------------------------------------------------------------- stepping
     def held_command(self) -> np.ndarray:
-        if self.plant.state.t_s - self.last_valid_cmd_time_s > self.p.command_timeout_s:
-            if not self.timed_out:
-                self.get_logger().error(f"no valid motor command for {self.p.command_timeout_s:.2f} s: rotors to zero")
-                self.timed_out = True
-            return np.zeros(4)
-        self.timed_out = False
-        return self.command
+        command, timed_out = self.stepping.held_command(self.plant.state.t_s)
+        if timed_out:
+            self.get_logger().error(timed_out)
+        return command
 
     def advance(self) -> None:
         self.plant.step(self.held_command(), self.dt_s)
@@ -172,18 +141,12 @@ class SimNode(Node):
 
     def on_lockstep_start(self) -> None:
         """The first state goes out once the graph listens (subscribers, then a settling delay)."""
-        if not self.lockstep_listeners_ready():
-            return
-        now = wall_time_s()
-        if self.ready_since is None:
-            self.ready_since = now
-        if now - self.ready_since >= self.p.lockstep_start_delay_s:
+        if self.stepping.start_due(self.lockstep_listeners_ready(), wall_time_s()):
             self.start_timer.cancel()
-            self.started = True
             self.publish_state()
 
     def on_lockstep_timeout(self) -> None:
-        if self.started and not self.answered:
+        if self.stepping.republish_due():
             self.get_logger().warn(f"lockstep: no command for t = {self.plant.state.t_s:.3f} s yet; re-publishing",
                                    throttle_duration_sec=5.0)
             self.publish_state()
@@ -231,98 +194,15 @@ class SimNode(Node):
             torque.x, torque.y, torque.z = float(m_body[0]), float(m_body[1]), float(m_body[2])
             self.pub_wrench.publish(w)
         if want_markers:
-            self.pub_markers.publish(self.markers(stamp, R, omega, f_world))
+            self.pub_markers.publish(self.markers.update(stamp, st.p_world_m, st.q_wxyz, R, omega, f_world,
+                                                         self.plant.active_impulse_point_body_m))
         self.publish_status(stamp)
 
     def publish_status(self, stamp) -> None:
         out = self.plant.outcome
         events = (out.crashed, out.loc_time_s is not None, out.ground_contact)
-        t_s = self.plant.state.t_s
-        if events == self.status_events and t_s - self.status_time_s < STATUS_PERIOD_S - _STAMP_EPS_S:
-            return
-        self.status_events, self.status_time_s = events, t_s
-        self.pub_status.publish(sim_status_message(out, stamp, self.p.frame_world))
-
-    def markers(self, stamp, R: np.ndarray, omega: np.ndarray, f_world: np.ndarray) -> MarkerArray:
-        """Airframe in the map frame: arms, rotors coloured by signed speed, body z axis, impulse arrow.
-
-        One MarkerArray is built once and updated in place every tick (building seven markers anew cost
-        ~0.3 ms a tick, more than the plant); the impulse arrow, whose fields depend on whether an impulse
-        acts, is made anew. Publishing converts the message at once, so reusing it is safe.
-        """
-        st = self.plant.state
-        p = np.asarray(st.p_world_m, dtype=float)
-        rotors_world = (p + (R @ self.vehicle.rotor_positions_body_m.T).T).tolist()
-        px, py, pz = p.tolist()
-        if self._markers is None:
-            self._markers = self._marker_template()
-        arr = self._markers
-        arms, cylinders, zb = arr.markers[0], arr.markers[1:5], arr.markers[5]
-        for m in arr.markers[:6]:
-            m.header.stamp = stamp
-        for i, rw in enumerate(rotors_world):
-            centre, tip = arms.points[2 * i], arms.points[2 * i + 1]
-            centre.x, centre.y, centre.z = px, py, pz
-            tip.x, tip.y, tip.z = rw
-        qw, qx, qy, qz = (float(x) for x in st.q_wxyz)
-        for i, (m, rw) in enumerate(zip(cylinders, rotors_world, strict=True)):
-            pos, ori, col = m.pose.position, m.pose.orientation, m.color
-            pos.x, pos.y, pos.z = rw
-            ori.w, ori.x, ori.y, ori.z = qw, qx, qy, qz
-            col.r, col.g, col.b, col.a = speed_rgba(omega[i] / self.vehicle.omega_max_rad_s)
-        tip = p + 0.3 * R[:, 2]
-        zb.points[0].x, zb.points[0].y, zb.points[0].z = px, py, pz
-        zb.points[1].x, zb.points[1].y, zb.points[1].z = (float(v) for v in tip)
-        fn = float(np.linalg.norm(f_world))
-        if fn > 0:
-            imp = self._marker(stamp, 6, Marker.ARROW)
-            # Arrow ends at the application point, length 1 cm per N (capped), pointing along F.
-            r_body = self.plant.active_impulse_point_body_m()
-            at = p + R @ np.asarray(r_body)
-            tail = at - np.asarray(f_world) / fn * min(0.01 * fn, 0.8)
-            imp.points = [Point(x=tail[0], y=tail[1], z=tail[2]), Point(x=at[0], y=at[1], z=at[2])]
-            imp.scale.x, imp.scale.y, imp.scale.z = 0.02, 0.04, 0.06
-            imp.color = ColorRGBA(r=1.0, g=0.5, b=0.0, a=1.0)
-        else:  # no impulse acts (most ticks): the one DELETE marker, restamped
-            imp = self._marker_delete
-            imp.header.stamp = stamp
-        arr.markers[6] = imp
-        return arr
-
-    def _marker(self, stamp, mid: int, mtype: int) -> Marker:
-        m = Marker()
-        if stamp is not None:
-            m.header.stamp = stamp
-        m.header.frame_id = self.p.frame_world
-        m.ns = "btc_airframe"
-        m.id = mid
-        m.type = mtype
-        m.action = Marker.ADD
-        m.pose.orientation.w = 1.0
-        return m
-
-    def _marker_template(self) -> MarkerArray:
-        """The fields of the airframe markers that never change (positions, stamps and colours are per tick)."""
-        arr = MarkerArray()
-        arms = self._marker(None, 0, Marker.LINE_LIST)
-        arms.scale.x = 0.02
-        arms.color = ColorRGBA(r=0.2, g=0.2, b=0.2, a=1.0)
-        arms.points = [Point() for _ in range(2 * len(self.vehicle.rotor_positions_body_m))]
-        arr.markers.append(arms)
-        for i in range(len(self.vehicle.rotor_positions_body_m)):
-            m = self._marker(None, 1 + i, Marker.CYLINDER)
-            m.scale.x = m.scale.y = self.vehicle.prop_diameter_m
-            m.scale.z = 0.01
-            arr.markers.append(m)
-        zb = self._marker(None, 5, Marker.ARROW)
-        zb.points = [Point(), Point()]
-        zb.scale.x, zb.scale.y, zb.scale.z = 0.015, 0.03, 0.05
-        zb.color = ColorRGBA(r=0.0, g=0.8, b=0.0, a=1.0)
-        arr.markers.append(zb)
-        arr.markers.append(Marker())  # the impulse arrow: set every tick
-        self._marker_delete = self._marker(None, 6, Marker.ARROW)
-        self._marker_delete.action = Marker.DELETE
-        return arr
+        if self.stepping.status_due(events, self.plant.state.t_s):
+            self.pub_status.publish(sim_status_message(out, stamp, self.p.frame_world))
 
 
 def sim_status_message(out: EpisodeOutcome, stamp, frame_world: str) -> SimStatus:
@@ -345,20 +225,6 @@ def sim_status_message(out: EpisodeOutcome, stamp, frame_world: str) -> SimStatu
     msg.peak_tilt_rad = float(out.peak_tilt_rad)
     msg.max_altitude_loss_m = float(out.max_altitude_loss_m)
     return msg
-
-
-def speed_color(x: float) -> ColorRGBA:
-    """Red for forward rotation, blue for reversed, white at rest; saturation by |normalized speed|."""
-    r, g, b, a = speed_rgba(x)
-    return ColorRGBA(r=r, g=g, b=b, a=a)
-
-
-def speed_rgba(x: float) -> tuple[float, float, float, float]:
-    """The (r, g, b, a) of :func:`speed_color` (min/max is np.clip of one float, NaN included)."""
-    x = min(max(float(x), -1.0), 1.0)
-    if x >= 0:
-        return 1.0, 1.0 - x, 1.0 - x, 1.0
-    return 1.0 + x, 1.0 + x, 1.0, 1.0
 
 
 def main(args=None):
