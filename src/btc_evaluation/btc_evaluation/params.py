@@ -189,6 +189,8 @@ class SweepParams:
     model_path: str = param("frontend model file; empty: the shipped model (btc_frontend models/gru_attention.pt)")
     decision_model_path: str = param("btc_decision's 2-output frontend model file; empty: the shipped one "
                                      "(btc_frontend models/gru_decision.pt)")
+    controller_config: str = param("btc_controller.yaml the BTC variants fly with (e.g. other decision "
+                                   "thresholds); empty: the package's own")
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
@@ -215,6 +217,8 @@ class SweepParams:
         d = dataclass_to_dict(self)
         d.pop("controllers")
         d.pop("decision_model_path")  # which model flies btc_decision, as model_path, is checked by its sha256
+        if not d["controller_config"]:  # the package's controller: designs from before the option
+            d.pop("controller_config")
         d.update(episode_params(self.impacts, d.pop(IMPACTS_SECTION)))
         if self.gusts:
             d["gust_model"] = "btc_dynamics_sim.impacts"

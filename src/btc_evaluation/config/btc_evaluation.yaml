@@ -142,3 +142,4 @@ safety_sweep:
     model_path: ""
     # Empty: the shipped 2-output decision model of btc_decision (btc_frontend models/gru_decision.pt).
     decision_model_path: ""
+    controller_config: ""

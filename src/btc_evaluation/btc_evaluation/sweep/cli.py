@@ -89,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sensor-noise", action=argparse.BooleanOptionalAction, default=None, help="sensor noise")
     ap.add_argument("--model", help="frontend model file (default: the shipped one)")
     ap.add_argument("--decision-model", help="btc_decision's 2-output model file (default: the shipped one)")
+    ap.add_argument("--controller-config", help="btc_controller.yaml of the controllers (default: the package's)")
     ap.add_argument("--executor", choices=EXECUTORS, default="process",
                     help="process: local process pool (default); ray: a Ray cluster; inline: this process")
     ap.add_argument("--workers", type=int, help="process pool size (default: all cores)")
@@ -109,7 +110,7 @@ def params_from_args(args) -> SweepParams:
             "durations_s": args.durations, "start_times_s": args.start_times, "hover_altitudes_m": args.altitudes,
             "replicates": args.replicates, "time_after_impulse_s": args.time_after, "gusts": args.gusts,
             "sensor_noise": args.sensor_noise, "model_path": args.model,
-            "decision_model_path": args.decision_model,
+            "decision_model_path": args.decision_model, "controller_config": args.controller_config,
             "reversal_dead_time_s": args.reversal_dead_time}
     return dataclasses.replace(sp, **{k: v for k, v in over.items() if v is not None})
 

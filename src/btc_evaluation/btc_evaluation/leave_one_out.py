@@ -1,0 +1,103 @@
+"""Leave one class out: train the flip decision without a direction or point class, test it on that class (CLI).
+
+    leave_one_out --data data/frontend/decision_v3 --hold-out direction=above --out out/loo/above
+
+Steps: the decision data set without the held-out class (impulse-free episodes stay), the 2-output model
+trained on it (train_decision), its margin / floor / hold chosen on that set's validation split
+(decision_threshold), then the safety sweep restricted to the held-out class (every variant and the bound)
+with that model and those thresholds: hits of a kind the decision never saw.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+# Held-out class -> (data set metadata field, safety_sweep arguments restricting the sweep to it).
+POINT_FRACTIONS = {"centre": "0", "arm": "0.33 0.67", "hub": "1.0", "tip": "1.1 1.2"}
+
+
+def held_out_episodes(eps, kind: str, name: str) -> np.ndarray:
+    """Indices of the episodes of class ``name`` (kind 'direction' or 'point')."""
+    field = {"direction": "impulse_direction", "point": "impulse_point_kind"}[kind]
+    return np.flatnonzero(eps.meta[field] == name)
+
+
+def sweep_restriction(kind: str, name: str) -> list[str]:
+    """safety_sweep arguments that keep only hits of the held-out class (and no impulse-free control group)."""
+    if kind == "direction":
+        return ["--directions", name, "--magnitudes", "20 40 60 80 100 120 150"]
+    return ["--points", POINT_FRACTIONS[name], "--magnitudes", "20 40 60 80 100 120 150"]
+
+
+def controller_config_with(choice: dict, out: Path) -> Path:
+    """The package's btc_controller.yaml with the supervisor's advantage thresholds set to ``choice``."""
+    from btc_controller.params import default_config_path
+
+    doc = yaml.safe_load(Path(default_config_path()).read_text())
+    sup = doc["controller_node"]["ros__parameters"]["supervisor"]
+    for key in ("flip_margin", "advantage_risk_floor", "decision_hold_s"):
+        sup[key] = float(choice[key])
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="leave_one_out", description=__doc__.split("\n\n")[0],
+                                 epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True, help="decision data set (generate_decision_dataset --out)")
+    ap.add_argument("--hold-out", required=True, help="direction=CLASS or point=CLASS (e.g. direction=above)")
+    ap.add_argument("--out", required=True, help="folder for the data subset, model, thresholds and sweep")
+    ap.add_argument("--max-epochs", type=int, default=None, help="training epochs (default: the package YAML)")
+    ap.add_argument("--episodes", type=int, default=None, help="sweep only the first N episodes of its design")
+    ap.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
+    args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    kind, _, name = args.hold_out.partition("=")
+    if kind not in ("direction", "point") or not name:
+        raise SystemExit(f"--hold-out must be direction=CLASS or point=CLASS, got '{args.hold_out}'")
+    if kind == "point" and name not in POINT_FRACTIONS:
+        raise SystemExit(f"unknown point class '{name}' (known: {', '.join(POINT_FRACTIONS)})")
+    from btc_frontend.dataset import load_episodes, save_episodes
+    from btc_frontend.params import load_train_params
+    from btc_frontend.train_decision import train_decision
+
+    from . import decision_threshold
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    eps = load_episodes(args.data)
+    held = held_out_episodes(eps, kind, name)
+    if held.size == 0:
+        raise SystemExit(f"{args.data}: no episode of {kind} class '{name}'")
+    keep = np.setdiff1d(np.arange(eps.n_episodes), held)
+    data = out / "train_data.npz"
+    save_episodes(data, eps.subset(keep))
+    print(f"{args.hold_out}: {held.size} of {eps.n_episodes} episodes held out, training on {keep.size}", flush=True)
+    model = out / "model.pt"
+    p = dataclasses.replace(load_train_params(), outputs=2)
+    if args.max_epochs:
+        p = dataclasses.replace(p, max_epochs=args.max_epochs)
+    info = train_decision(data, model, p, quiet=True, command=f"leave_one_out --hold-out {args.hold_out}")
+    (out / "train.json").write_text(json.dumps(info, indent=1, default=float))
+    decision_threshold.main(["--data", str(data), "--model", str(model), "--split", "val",
+                             "--json", str(out / "threshold_val.json")])
+    choice = json.loads((out / "threshold_val.json").read_text())["choice"]
+    cfg = controller_config_with(choice, out / "btc_controller.yaml")
+    cmd = [sys.executable, "-m", "btc_evaluation.sweep", "--out", str(out / "sweep"), "--gusts", "--sensor-noise",
+           "--decision-model", str(model), "--controller-config", str(cfg), *sweep_restriction(kind, name)]
+    cmd += ["--episodes", str(args.episodes)] if args.episodes else []
+    cmd += ["--workers", str(args.workers)] if args.workers else []
+    print(" ".join(cmd), flush=True)
+    return subprocess.call(cmd)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
