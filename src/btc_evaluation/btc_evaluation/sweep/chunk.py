@@ -42,8 +42,9 @@ def process_state(config_json: str) -> dict:
 
     sp = dataclass_from_dict(SweepParams, json.loads(config_json))
     _CACHE.clear()
-    _CACHE.update(config=config_json, sp=sp, vp=load_vehicle_params(), cp=load_controller_params(),
-                  se3=load_se3_params(), predictor=None, decision_predictor=None)
+    _CACHE.update(config=config_json, sp=sp, vp=load_vehicle_params(),
+                  cp=load_controller_params(sp.controller_config or None), se3=load_se3_params(), predictor=None,
+                  decision_predictor=None)
     if "btc_learned" in sp.controllers:
         _CACHE["predictor"] = load_learned(sp.model_path)
     if "btc_decision" in sp.controllers:
@@ -76,9 +77,8 @@ def no_flip_twin_reused(cp) -> bool:
 def run_chunk(config_json: str, episode_ids: Sequence[int]) -> list[dict]:
     """Every configured controller on each episode of the chunk; fresh controllers per chunk.
 
-    Fresh controllers make a chunk's results independent of what a worker ran before (qpOASES keeps
-    its active set between calls, which moves results at the 1e-9 level): any executor, any worker
-    assignment and any resume give identical numbers for the same chunking.
+    Fresh controllers make a chunk's results independent of what a worker ran before: any executor, any
+    worker assignment and any resume give identical numbers for the same chunking.
     """
     from btc_controller.baselines import build_controller
     from btc_dynamics_sim.plant import Plant
