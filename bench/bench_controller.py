@@ -1,26 +1,20 @@
 """Controller step time: per-tick p50 / p99 of the MPC, ADRC, flip law, allocation and the whole tick.
 
-    python bench/bench_controller.py [--episodes 3] [--solver daqp] [--scenario exp2]
-    python bench/bench_controller.py --compare-solvers      # every QP solver: time, branch exactness, Exp 1
+    python bench/bench_controller.py [--episodes 3] [--scenario exp2]
 
 Flies the controller core in closed loop on the plant core at 100 Hz (no ROS) through the one runner
 (btc_dynamics_sim.closed_loop) and times every tick with time.perf_counter inside BtcController.step.
 Scenario exp2 (default) covers every phase: hover, a 50 N hit with the flip forced by risk 1.0, inverted
 hover, a second hit flipping back upright, NOMINAL again. Sections are timed only on the ticks where they
 run (MPC and ADRC laws in NOMINAL; the flip law in FLIP/INVERTED; the ESO update, timed with ADRC, every
-tick; allocation every tick). Target (issue 4): whole tick p99 <= 0.5 ms on the 2-core development machine.
---compare-solvers also branches the Exp 2 flight of the no-flip signed controller (MPC in the loop the
-whole time) at three ticks and reports whether every branch repeats the straight flight bit for bit
-(DESIGN.md section 2: snapshot/restore), and Exp 1's peak tilt with each solver.
+tick; allocation every tick). Target: whole tick p99 <= 0.5 ms on the 2-core development machine.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import gc
 import json
-import math
 import os
 import platform
 import sys
@@ -33,11 +27,11 @@ for pkg in ("btc_common", "btc_dynamics_sim", "btc_controller"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 from btc_common.vehicle import load_vehicle_params  # noqa: E402
-from btc_controller.baselines import signed_nominal_params  # noqa: E402
 from btc_controller.controller import BtcController  # noqa: E402
-from btc_controller.params import QP_SOLVERS, load_controller_params  # noqa: E402
+from btc_controller.mpc import QP_SOLVER  # noqa: E402
+from btc_controller.params import load_controller_params  # noqa: E402
 from btc_controller.supervisor import Mode  # noqa: E402
-from btc_dynamics_sim.closed_loop import ClosedLoop, ConstantRisk, RiskSchedule, fly  # noqa: E402
+from btc_dynamics_sim.closed_loop import ConstantRisk, RiskSchedule, fly  # noqa: E402
 from btc_dynamics_sim.experiments import EXP1, EXP2  # noqa: E402
 from btc_dynamics_sim.plant import Plant  # noqa: E402
 
@@ -63,51 +57,6 @@ def timed_flight(cp, vp, name: str):
     return np.array(rows), log.outcome
 
 
-def branch_mismatches(cp, vp, ticks=(503, 540, 700)) -> tuple[int, float]:
-    """(branches that differ from the straight flight, max |state difference|) on Exp 2 without flipping."""
-    plant = Plant(vp)
-    ctl = BtcController(signed_nominal_params(cp), vp)
-    straight = fly(plant, ctl, EXP2.flight(plant, 8.0), ConstantRisk(0.0))
-    loop = ClosedLoop(plant, ctl, EXP2.flight(plant, 8.0), ConstantRisk(0.0))
-    snaps = []
-    for k in ticks:
-        loop.run(until_tick=k)
-        snaps.append(loop.snapshot())
-    bad, dev = 0, 0.0
-    for snap in [None] + snaps[::-1]:
-        if snap is not None:
-            loop.restore(snap)
-        log = loop.run().log
-        d = max(float(np.abs(log.p_world_m - straight.p_world_m).max()),
-                float(np.abs(log.q_wxyz - straight.q_wxyz).max()))
-        bad += not (np.array_equal(log.p_world_m, straight.p_world_m) and
-                    np.array_equal(log.command_rad_s, straight.command_rad_s))
-        dev = max(dev, d)
-    return bad, dev
-
-
-def compare_solvers(cp, vp, episodes: int) -> None:
-    print(f"QP solvers on the {episodes}-flight exp2 scenario (QP evaluation per NOMINAL tick), branch-and-continue "
-          f"of Exp 2 (signed no-flip MPC+ADRC, 4 continuations), Exp 1 peak tilt; load average "
-          f"{os.getloadavg()[0]:.2f}")
-    print(f"  {'solver':<8} {'QP p50':>8} {'QP p99':>8} {'tick p50':>9} {'tick p99':>9} {'QP ok':>7}  "
-          f"{'branches exact':<16} {'max |dx|':>9}  {'Exp 1 peak tilt':>15}")
-    for solver in QP_SOLVERS:
-        c = dataclasses.replace(cp, mpc=dataclasses.replace(cp.mpc, solver=solver))
-        timed_flight(c, vp, "hover")  # warm-up
-        r = np.concatenate([timed_flight(c, vp, "exp2")[0] for _ in range(episodes)])
-        nominal = r[:, 0] == Mode.NOMINAL
-        plant = Plant(vp)
-        exp1 = fly(plant, BtcController(c, vp), EXP1.flight(plant, 10.0), ConstantRisk(0.0))
-        ok = np.mean([o.mpc_ok for o in exp1.outputs])
-        bad, dev = branch_mismatches(c, vp)
-        qp, tick = r[nominal, 6] * 1e6, r[:, 1] * 1e6
-        print(f"  {solver:<8} {np.percentile(qp, 50):6.1f}us {np.percentile(qp, 99):6.1f}us "
-              f"{np.percentile(tick, 50):7.1f}us {np.percentile(tick, 99):7.1f}us {ok * 100:6.1f}%  "
-              f"{'yes' if bad == 0 else f'no ({bad} of 4)':<16} {dev:9.1e}  "
-              f"{math.degrees(exp1.outcome.peak_tilt_rad):12.4f} deg")
-
-
 def line(label: str, ts_s: np.ndarray) -> str:
     if ts_s.size == 0:
         return f"  {label:<34} (not run)"
@@ -121,19 +70,11 @@ def main(argv=None) -> int:
                                  epilog="Prints one table; exit status 0 whether or not the target is met.")
     ap.add_argument("--episodes", type=int, default=3, help="closed-loop flights to time (default 3)")
     ap.add_argument("--scenario", choices=("exp2", "exp1", "hover"), default="exp2")
-    ap.add_argument("--solver", choices=QP_SOLVERS, help="MPC QP solver (default: the YAML's)")
     ap.add_argument("--no-gc", action="store_true", help="disable the garbage collector while timing")
     ap.add_argument("--json", help="also write the p50/p99 of every part (us) to this file (bench/run_all.py)")
-    ap.add_argument("--compare-solvers", action="store_true",
-                    help="time every QP solver, check branch exactness and Exp 1 with each (no other output)")
     args = ap.parse_args(argv)
     cp = load_controller_params()
-    if args.solver:
-        cp = dataclasses.replace(cp, mpc=dataclasses.replace(cp.mpc, solver=args.solver))
     vp = load_vehicle_params()
-    if args.compare_solvers:
-        compare_solvers(cp, vp, args.episodes)
-        return 0
     timed_flight(cp, vp, "hover")  # warm-up: imports, casadi JIT-free first calls, caches
     if args.no_gc:
         gc.disable()
@@ -147,7 +88,7 @@ def main(argv=None) -> int:
     nominal = mode == Mode.NOMINAL
     flip = (mode == Mode.FLIP) | (mode == Mode.INVERTED)
     print(f"controller step time: scenario {args.scenario}, {args.episodes} episode(s), {len(r)} ticks, "
-          f"solver {cp.mpc.solver} (N = {cp.mpc.horizon_steps}, dt = {cp.mpc.dt_s} s), "
+          f"solver {QP_SOLVER} (N = {cp.mpc.horizon_steps}, dt = {cp.mpc.dt_s} s), "
           f"{platform.processor() or platform.machine()}, python {platform.python_version()}"
           f"{', gc off' if args.no_gc else ''}, load average {os.getloadavg()[0]:.2f} (2 cores: above ~1 the "
           f"timings include preemption by other processes)")

@@ -93,7 +93,6 @@ class BtcController:
         self._setpoint: Setpoint | None = None
         self._setpoint_in: Setpoint | None = None  # the argument that set it (identity fast path)
         self._last_flip = None
-        self._last_accel_cmd = np.zeros(3)
         self._recovering = False
         self._tick_times.clear()
 
@@ -113,8 +112,7 @@ class BtcController:
             self.supervisor.snapshot(), self.mpc.snapshot(), self.flip.snapshot(), self.allocator.snapshot(),
             tuple(ch.snapshot() for ch in self.channels),
             None if self.rotor_model is None else self.rotor_model.snapshot(), self._applied_thrust_n,
-            self._last_phase, self._setpoint, self._last_flip, self._last_accel_cmd.copy(), tuple(self._tick_times),
-            self._recovering)
+            self._last_phase, self._setpoint, self._last_flip, tuple(self._tick_times), self._recovering)
 
     def restore(self, snap: ControllerSnapshot) -> None:
         self.supervisor.restore(snap.supervisor)
@@ -128,7 +126,6 @@ class BtcController:
         self._applied_thrust_n, self._last_phase = snap.applied_thrust_n, snap.last_phase
         self._setpoint, self._last_flip = snap.setpoint, snap.last_flip
         self._setpoint_in = None  # the next tick's setpoint is checked again
-        self._last_accel_cmd = snap.last_accel_cmd.copy()
         self._recovering = snap.nominal_recovery
         self._tick_times.clear()
         self._tick_times.extend(snap.tick_times)
@@ -224,11 +221,9 @@ class BtcController:
         p_ref = sp.position_m
         t0 = time.perf_counter()
         tau = self.cp.mpc.delay_compensation_s
-        if tau > 0.0:  # plan from where the vehicle will be when this command takes effect
-            if self.cp.mpc.delay_compensation_accel == "acting":
-                a_pred = acting_accel_world(meas.rot, self._applied_thrust_n, self.m, self.g)
-            else:
-                a_pred = self._last_accel_cmd.tolist()
+        if tau > 0.0:  # plan from where the vehicle will be when this command takes effect, with the acceleration
+            # that acts (docs/design.md, "Delay compensation on the acting acceleration")
+            a_pred = acting_accel_world(meas.rot, self._applied_thrust_n, self.m, self.g)
             # p + tau v + tau^2/2 a and v + tau a on floats (numpy's elementwise operations in the same order)
             half_tau2 = 0.5 * tau * tau
             pl, vl = p.tolist(), v.tolist()
@@ -242,9 +237,8 @@ class BtcController:
         t0 = time.perf_counter()
         # Attitude for the collective that acts (rotor-lag model: it includes the allocator raising the
         # collective for roll/pitch room), so the horizontal acceleration realised is the planned one.
-        acting = self._applied_thrust_n if self.cp.mpc.attitude_from_acting_thrust else None
         thrust, phi_d, theta_d = thrust_attitude_from_accel(
-            u[0], u[1], u[2], yaw, self.m, self.g, self.cp.mpc.tilt_max_rad, thrust_acting_n=acting)
+            u[0], u[1], u[2], yaw, self.m, self.g, self.cp.mpc.tilt_max_rad, thrust_acting_n=self._applied_thrust_n)
         refs = (phi_d, theta_d, sp.yaw_rad)
         moments = [ch.control(r) for ch, r in zip(self.channels, refs, strict=True)]
         t_adrc = time.perf_counter() - t0
@@ -254,7 +248,6 @@ class BtcController:
         td = [ch.td for ch in self.channels]
         att_ref = np.array(attitude_quaternion_zyx(td[0].v1, td[1].v1, td[2].v1))
         rate_ref = np.array([td[0].v2, td[1].v2, td[2].v2])  # Euler-rate references (~ body rates upright)
-        self._last_accel_cmd = u
         self._last_flip = None
         return LawResult((thrust, moments[0], moments[1], moments[2]), self._nominal_limits, z_bd,
                          chart, att_ref, rate_ref, u, res.predicted_velocity_m_s, res.ok, res.solve_time_s,
@@ -265,8 +258,7 @@ class BtcController:
         """How far the allocator may raise NOMINAL's collective for roll/pitch room: up to the collective that
         acts now (a decrease request never becomes a climb) inside the raise-free tilt; unbounded beyond it,
         where getting the attitude back comes before the altitude."""
-        prm = self.cp.allocation
-        if not prm.nominal_raise_to_acting or cos_tilt < self._cos_raise_free_tilt:
+        if cos_tilt < self._cos_raise_free_tilt:
             return math.inf
         return self._applied_thrust_n
 
@@ -300,7 +292,6 @@ class BtcController:
                              eta, capture, accel_est)
         t_flip = time.perf_counter() - t0
         self._last_flip = out
-        self._last_accel_cmd = np.zeros(3)
         return LawResult((out.thrust_n, *out.moment_body_nm.tolist()), self._signed_limits, out.z_body_desired,
                          out.chart, out.q_desired_wxyz, out.w_desired_body_rad_s,
                          out.a_des_world_m_s2 - self.g * E3, np.zeros(3), t_flip_s=t_flip)

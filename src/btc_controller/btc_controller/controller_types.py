@@ -103,6 +103,5 @@ class ControllerSnapshot:
     last_phase: Mode | None
     setpoint: Setpoint | None
     last_flip: FlipOutput | None
-    last_accel_cmd: np.ndarray
     tick_times: tuple[float, ...] = ()
     nominal_recovery: bool = False  # NOMINAL's geometric attitude recovery is holding the attitude

@@ -184,7 +184,7 @@ class FlipController:
         """One tick of Algorithm 1 toward thrust direction ``eta``; ``capture`` while the flip is under way.
 
         ``accel_est_world_m_s2`` (the acceleration the applied thrust gives) feeds a_des' into the desired
-        body rates when use_rate_feedforward is set.
+        body rates (None: no feedforward).
         """
         prm = self.params
         e_p = np.asarray(p_world_m, dtype=float) - np.asarray(p_ref_m, dtype=float)
@@ -194,7 +194,7 @@ class FlipController:
             e_p = e_p * (prm.position_error_max_m / n_ep)
         e_v = np.asarray(v_world_m_s, dtype=float)
         a_des = desired_acceleration(e_p, e_v, self.kp, self.kv, self.g)
-        if prm.use_rate_feedforward and accel_est_world_m_s2 is not None:
+        if accel_est_world_m_s2 is not None:
             da_des = (0.0 if clipped else -self.kp * e_v) - self.kv * np.asarray(accel_est_world_m_s2, dtype=float)
         else:
             da_des = np.zeros(3)

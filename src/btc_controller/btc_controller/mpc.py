@@ -4,10 +4,10 @@ x_{k+1} = [[1, dt], [0, 1]] x_k + [dt^2/2, dt] a_k per axis, horizon N dt >= 0.5
 + r a_k^2 with the discrete-Riccati cost-to-go as terminal weight; box bounds on a (tilt and collective limits)
 and on v_1..v_N, relaxed to what braking can reach so the QP stays feasible after a hit; optional thrust cone
 (``thrust_tilt_coupling``). The equations are mpc_equations.py's. Solved by casadi ``conic`` plugins, one per
-independent block (three per-axis QPs without the cone), through casadi's zero-copy numpy buffer; osqp and proxqp
-are warm-started with the shifted previous solution. Default daqp: stateless per call, so snapshot/restore branch
-a flight bit for bit (docs/design.md, "Deviations from the paper"). A solution is certified (finite, bounds met,
-small KKT residual); on failure the tick falls back to a saturated PD law and says so.
+independent block (three per-axis QPs without the cone), through casadi's zero-copy numpy buffer. The solver is
+daqp, stateless per call: a solve depends on this tick's data only, so snapshot/restore branch a flight bit for
+bit (docs/design.md, "Deviations from the paper"). A solution is certified (finite, bounds met, small KKT
+residual); on failure the tick falls back to a saturated PD law and says so.
 """
 
 from __future__ import annotations
@@ -59,22 +59,13 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def _solver_options(name: str, max_iter: int) -> dict:
-    opts: dict = {"error_on_fail": False}
-    if name == "qpoases":
-        opts.update({"printLevel": "none", "nWSR": max_iter})
-    elif name == "daqp":
-        opts.update({"daqp": {"iter_limit": max_iter}})
-    elif name == "osqp":
-        opts.update({"osqp": {"verbose": False, "max_iter": max_iter, "eps_abs": 1e-7, "eps_rel": 1e-7,
-                              "polish": False}, "warm_start_primal": True, "warm_start_dual": True})
-    elif name == "proxqp":
-        opts.update({"proxqp": {"max_iter": max_iter}, "warm_start_primal": True, "warm_start_dual": True})
-    elif name == "qrqp":
-        opts.update({"max_iter": max_iter, "print_iter": False, "print_header": False, "print_info": False})
-    elif name == "piqp":
-        opts.update({"piqp": {"max_iter": max_iter}})
-    return opts
+# casadi's daqp interface rebuilds its workspace on every call (it ignores x0 and the multipliers: measured,
+# random ones give the same solution bit for bit), which is what makes the MPC stateless.
+QP_SOLVER = "daqp"
+
+
+def _solver_options(max_iter: int) -> dict:
+    return {"error_on_fail": False, "daqp": {"iter_limit": max_iter}}
 
 
 def qp_blocks(n: int, n_cone: int) -> tuple[tuple[tuple[int, int], tuple[int, int]], ...]:
@@ -103,14 +94,13 @@ class _CondensedQp:
     n_cone: int
 
 
-# (MpcParams, cone coefficient) -> _CondensedQp: the QP of a stateless solver is built once per process
-# (a build is ~40 ms: six controllers per sweep chunk paid it for every chunk).
+# (MpcParams, cone coefficient) -> _CondensedQp: the QP is built once per process (a build is ~40 ms: six
+# controllers per sweep chunk paid it for every chunk) and shared, each instance with its own buffers.
 _QP_CACHE: dict = {}
-_STATELESS_SOLVERS = ("daqp",)
 
 
 class PositionMpc:
-    """Condensed 3-axis QP (3N accelerations), built once; ``solve`` is one warm-started evaluation."""
+    """Condensed 3-axis QP (3N accelerations), built once; ``solve`` is one evaluation (no state between ticks)."""
 
     def __init__(self, params: MpcParams, mass_kg: float, g_m_s2: float, max_total_thrust_n: float):
         self.params = params
@@ -132,21 +122,15 @@ class PositionMpc:
     # ---- construction (once) -------------------------------------------------------------------------
 
     def _build(self) -> None:
-        """The QP and its numeric data; with a stateless solver (daqp) shared by every PositionMpc of the same
-        QP in this process (_QP_CACHE), each instance evaluating it through its own buffers. qpOASES keeps its
-        hot start in state that instances sharing one solver would share (interleaved solves would differ from
-        solves alone by round-off), so the other solvers are built per instance."""
+        """The QP and its numeric data, shared by every PositionMpc of the same QP in this process (_QP_CACHE),
+        each instance evaluating it through its own buffers."""
         key = (self.params, self.kappa)
-        if self.params.solver not in _STATELESS_SOLVERS:
-            qp = self._build_qp()
-        elif key in _QP_CACHE:
+        if key in _QP_CACHE:
             qp = _QP_CACHE[key]
         else:
             qp = _QP_CACHE[key] = self._build_qp()
         self._qp = qp
         self._solver = qp.solvers
-        # daqp ignores x0 and the multipliers (measured: random ones give the same solution bit for bit)
-        self._shift_warm_start = self.params.solver not in _STATELESS_SOLVERS
         self._h, self._gp, self._am, self._cp = qp.h, qp.gp, qp.am, qp.cp
         self._setup_buffers(qp.n_cone)
 
@@ -188,8 +172,8 @@ class PositionMpc:
             h_b = ca.sparsify(ca.DM(h[x0:x1, x0:x1]))
             a_b = ca.sparsify(ca.DM(am[r0:r1, x0:x1]))
             with _quiet_stdout():
-                solvers.append(ca.conic(f"mpc_qp_{x0}", prm.solver, {"h": h_b.sparsity(), "a": a_b.sparsity()},
-                                        _solver_options(prm.solver, prm.max_iterations)))
+                solvers.append(ca.conic(f"mpc_qp_{x0}", QP_SOLVER, {"h": h_b.sparsity(), "a": a_b.sparsity()},
+                                        _solver_options(prm.max_iterations)))
             h_nz.append(np.array(h_b.nonzeros(), dtype=float))
             a_nz.append(np.array(a_b.nonzeros(), dtype=float))
         return _CondensedQp(tuple(solvers), blocks, tuple(h_nz), tuple(a_nz), h, gp, am, cp, len(cone))
@@ -204,7 +188,8 @@ class PositionMpc:
         self._brake_lo = self.a_lo[:, None] * k_dt[None, :]
         self._brake_hi = self.a_hi[:, None] * k_dt[None, :]
         # Zero-copy evaluation buffers; the pairs the check uses together share one array:
-        # z = [x; g], lam = [lam_x; lam_g], lb = [lbx; lbg], ub = [ubx; ubg], lam0 = [lam_x0; lam_g0].
+        # z = [x; g], lam = [lam_x; lam_g], lb = [lbx; lbg], ub = [ubx; ubg], lam0 = [lam_x0; lam_g0] (x0 and lam0
+        # stay zero: daqp starts cold).
         # Each block's conic reads and writes its contiguous slices of them; its constraint rows are
         # A a in [lbg - C p, ubg - C p] (lba, uba).
         # [z; lam] is one array too (the stationarity residual is one product), and so is [C p; G p].
@@ -225,7 +210,7 @@ class PositionMpc:
                    "lam_x0": self._lam0[x0:x1], "lam_a0": self._lam0[m + r0:m + r1]}
             outs = {"x": self._z[x0:x1], "cost": np.zeros(1), "lam_a": self._lam[m + r0:m + r1],
                     "lam_x": self._lam[x0:x1]}
-            with _quiet_stdout():  # qpOASES prints its licence banner from C each time a memory is made
+            with _quiet_stdout():  # casadi's plugins may print from C when a memory is made
                 buf, ev = solver.buffer()
             for i, name in enumerate(solver.name_in()):
                 arr = ins.get(name, np.zeros(0))  # q, p: the conic's unused (empty) inputs
@@ -246,9 +231,8 @@ class PositionMpc:
         self._k_zl = np.hstack([h, np.zeros((m, ng)), np.eye(m), am.T])
         self._stat = np.zeros(m)
         self._update_constraint_bounds()
-        with _quiet_stdout():  # the first evaluation creates the solver memory (another banner)
+        with _quiet_stdout():  # the first evaluation creates the solver memory
             self._evaluate()
-        self.reset()
 
     def _update_constraint_bounds(self) -> None:
         """lba, uba = lbg - C p, ubg - C p of the parameters in _par; the linear cost term G p into _q."""
@@ -267,19 +251,14 @@ class PositionMpc:
     # ---- per tick ------------------------------------------------------------------------------------
 
     def reset(self) -> None:
-        """Forget the warm start (mode change, large jump of the reference)."""
-        self._have_previous = False
-        self._x0[:] = 0.0
-        self._lam0[:] = 0.0
+        """Nothing to forget: a solve depends on its own tick's data only (the solver is stateless)."""
 
     def snapshot(self) -> tuple:
-        """The warm start (previous plan and multipliers); exact for stateless solvers (see module doc)."""
-        return (self._have_previous, self._x0.copy(), self._lam0.copy(), self._z.copy(), self._lam.copy())
+        """Nothing to keep between ticks (see :meth:`reset`): branches restored from a snapshot are exact."""
+        return ()
 
     def restore(self, snap: tuple) -> None:
-        have, x0, lam0, z, lam = snap
-        self._have_previous = have
-        self._x0[:], self._lam0[:], self._z[:], self._lam[:] = x0, lam0, z, lam  # in place: casadi's buffers
+        """See :meth:`snapshot`."""
 
     def solve(self, p_world_m, v_world_m_s, p_ref_m) -> MpcResult:
         """Plan from (p, v) toward p_ref; returns the first acceleration or the PD fallback."""
@@ -302,22 +281,14 @@ class PositionMpc:
         else:
             np.maximum(self._vmax_col, v0 + beta * self._brake_lo, out=self._ubg2d)
             np.minimum(self._neg_vmax_col, v0 + beta * self._brake_hi, out=self._lbg2d)
-        if self._have_previous and self._shift_warm_start:  # previous plan shifted by one step, its multipliers
-            x_prev = self._z[:3 * n].reshape(3, n)
-            x0 = self._x0.reshape(3, n)
-            x0[:, :-1] = x_prev[:, 1:]
-            x0[:, -1] = x_prev[:, -1]
-            self._lam0[:] = self._lam
         self._update_constraint_bounds()
         t0 = time.perf_counter()
         self._evaluate()
         solve_time = time.perf_counter() - t0
         status = self._check()
         if status == "ok":
-            self._have_previous = True
             u = self._z[0:3 * n:n].copy()
             return MpcResult(u, True, status, solve_time, vel + self.dt * u)
-        self.reset()
         u = self.fallback(err, vel)
         return MpcResult(u, False, status, solve_time, vel + self.dt * u)
 

@@ -24,7 +24,6 @@ PACKAGE = "btc_controller"
 NODE_NAME = "controller_node"
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
-QP_SOLVERS = ("qpoases", "daqp", "osqp", "proxqp", "qrqp", "piqp")
 ESO_MEASUREMENTS = ("angle", "angle_and_rate")  # adrc.AdrcChannel's measurement models
 HALF_PI = math.pi / 2
 ONE = DIMENSIONLESS
@@ -57,7 +56,6 @@ class AdrcParams:
 class MpcParams:
     """Per-axis double-integrator MPC position loop (condensed QP, built once)."""
 
-    solver: str = param("casadi conic (QP solver) plugin", choices=QP_SOLVERS)
     dt_s: float = param("MPC step", "s", gt=0)
     horizon_steps: int = param("horizon length in MPC steps", ONE, ge=1,
                                rule=rule("must make the horizon dt_s * horizon_steps >= 0.5 s",
@@ -74,18 +72,14 @@ class MpcParams:
     thrust_max_fraction_of_max: float = param("upper collective-thrust bound as a fraction of 4 F_max", ONE, gt=0, le=1)
     thrust_tilt_coupling: bool = param("bound the horizontal demand by the planned collective: |(Ux, Uy)| <= "
                                        "(Uz + g) tan(tilt_max) (inscribed octagon), as the thrust map can deliver")
-    attitude_from_acting_thrust: bool = param("thrust map: tilt for the collective that acts (rotor-lag model, incl. "
-                                              "the allocator's raise for roll/pitch room) when above the command")
     velocity_max_m_s: Vec3 = param("velocity box limit, x y z", "m/s", gt=0)
     position_error_max_m: Vec3 = param("the plan's position error is capped at this per axis (x y as one horizontal "
                                        "norm, z): the reference a fly-back tracks", "m", gt=0)
     kkt_tolerance: float = param("accept a QP solution below this KKT residual and bound violation", ONE, gt=0)
     fallback_kp: Vec3 = param("saturated-PD fallback position gain when the solver fails, x y z", "1/s^2", ge=0)
     fallback_kd: Vec3 = param("saturated-PD fallback velocity gain, x y z", "1/s", ge=0)
-    delay_compensation_s: float = param("plan from the state predicted this far ahead", "s", ge=0, le=0.2)
-    delay_compensation_accel: str = param("the acceleration of that prediction: acting (thrust of the rotor-lag model "
-                                          "along the measured body z) or commanded (the last U)",
-                                          choices=("acting", "commanded"))
+    delay_compensation_s: float = param("plan from the state predicted this far ahead with the acceleration that "
+                                        "acts (rotor-lag thrust along the measured body z)", "s", ge=0, le=0.2)
 
 
 @params_dataclass
@@ -102,7 +96,6 @@ class FlipParams:
     chart_switch_c: float = param("Hopf chart hysteresis: N -> S when c < -value, S -> N when c > +value", ONE, gt=0,
                                   lt=1)
     heading_rate_max_rad_s: float = param("heading slew rate while INVERTED", "rad/s", gt=0)
-    use_rate_feedforward: bool = param("feed the derivative of z_bd into the desired body rates")
     min_attitude_error: float = param("|e_R| floor beyond a 90 deg error (a flip from rest must start)", ONE, gt=0,
                                       le=1)
     nominal_recovery_enter_tilt_rad: float = param("NOMINAL attitude recovery: beyond this tilt this law (eta = +1) "
@@ -119,10 +112,9 @@ class AllocationParams:
     f_min_nominal_n: float = param("NOMINAL lower per-rotor thrust (use nominal_allows_reversal for < 0)", "N", ge=0)
     nominal_allows_reversal: bool = param("NOMINAL recovery thrust: the signed range where the forward range cannot "
                                           "deliver the roll/pitch moment and the collective (yaw alone never)")
-    nominal_raise_to_acting: bool = param("NOMINAL: the allocator raises the collective for roll/pitch room only up "
-                                          "to the collective acting now (a decrease request never becomes a climb)")
-    raise_free_tilt_rad: float = param("... inside this tilt; beyond it the collective may rise to the full range",
-                                       "rad", gt=0, le=math.pi)
+    raise_free_tilt_rad: float = param("NOMINAL: inside this tilt the allocator raises the collective for roll/pitch "
+                                       "room only up to the collective acting now (a decrease request never becomes "
+                                       "a climb); beyond it up to the full range", "rad", gt=0, le=math.pi)
     sign_iterations: int = param("iterations of the per-rotor sign assignment", ONE, ge=1)
 
 

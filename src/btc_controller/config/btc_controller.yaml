@@ -61,11 +61,6 @@ controller_node:
       nlsef_delta: 0.05
 
     mpc:
-      # casadi conic (QP) plugin, one solver per independent block (three per-axis QPs without the thrust
-      # cone): daqp, qpoases, osqp, proxqp, qrqp, piqp. daqp: casadi rebuilds its workspace per call, so
-      # a solve depends on this tick's data only and a snapshot branches a flight bit for bit; qpOASES'
-      # hot start keeps its active set inside the solver (branches differ by ~1e-14).
-      solver: daqp
       dt_s: 0.05
       horizon_steps: 12
       max_iterations: 100
@@ -84,11 +79,6 @@ controller_node:
       # attitude recovery and the raise limit existed) it traded altitude for horizontal braking after big
       # lateral hits (3 m climbs) and mpc_adrc_uni survived 90.5 % with it against 93.2 % without.
       thrust_tilt_coupling: false
-      # Thrust map: tilt for the collective that acts (rotor-lag model; includes the allocator raising the
-      # collective for roll/pitch room) when it exceeds the command, so the horizontal acceleration realised is
-      # the planned one. Without it, braking a climb at minimum thrust after a 20 N hit from below tilts 34 deg
-      # for 2 m/s^2 at the raised (max) collective: 5x the planned acceleration, a tilt limit cycle and a climb.
-      attitude_from_acting_thrust: true
       velocity_max_m_s: [2.0, 2.0, 1.5]
       # The plan's position error is capped (horizontal norm at [0], z at [2]): far from the setpoint after a hit
       # the plan tracks a reference this far ahead, and flies back at 1.2 x the cap drag-free (1.45 m/s: the ratio
@@ -102,12 +92,7 @@ controller_node:
       # Saturated PD used for a tick when the solver fails: U = clip(-kp e_p - kd v).
       fallback_kp: [4.0, 4.0, 6.0]
       fallback_kd: [3.0, 3.0, 4.0]
-      # Plan from the state predicted this far ahead with the last command (attitude and motor lag).
       delay_compensation_s: 0.05
-      # The acceleration of that prediction. acting: the rotor-lag model's collective along the measured body
-      # z. commanded: the last U; with a velocity bound active at the first step this closes u_k = -u_k-1 + ...
-      # (tau = dt_s): U alternating +3 / -2.4 m/s^2 every tick flying back at v_max after a hit, 5 rad/s roll.
-      delay_compensation_accel: acting
 
     flip:
       # Algorithm 1: a_des = -Kp e_p - Kv e_v + g e3; M = -K_R e_R - K_w e_w + w x I w.
@@ -124,8 +109,6 @@ controller_node:
       chart_switch_c: 0.6
       # Heading slew while INVERTED (toward the setpoint yaw), rad/s.
       heading_rate_max_rad_s: 1.0
-      # Feed the derivative of z_bd (from the model acceleration) into the desired body rates.
-      use_rate_feedforward: true
       # |e_R| floor beyond a 90 deg error: e_R = sin(angle) axis vanishes at 180 deg, so without it a
       # flip commanded from rest would never start.
       min_attitude_error: 0.5
@@ -146,12 +129,6 @@ controller_node:
       # episodes forward-only survives (oblique / lateral 60-150 N at 1-2 m: a reversed rotor's moment costs
       # collective, touchdowns at 4-12 m/s) and won none; at a 100 ms ESC reversal dead time it crashed 58 %.
       nominal_allows_reversal: false
-      # Desaturation in NOMINAL: the allocator raises the collective above the command to make room for roll/pitch
-      # moments (forward rotors cannot pull) only up to the collective acting now, so a decrease request (braking a
-      # climb at minimum thrust) never turns into a climb: beyond that the moment is scaled (or, with reversal, a
-      # rotor reverses). Beyond raise_free_tilt_rad (about the sweep's in-control tilt) righting the vehicle comes
-      # first and the collective may rise to the full range, as before.
-      nominal_raise_to_acting: true
       raise_free_tilt_rad: 0.7
       sign_iterations: 3
 

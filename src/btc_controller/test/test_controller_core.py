@@ -57,8 +57,8 @@ def test_unknown_missing_and_invalid_keys_are_errors_naming_the_key(tmp_path):
         load_controller_params(_write_variant(tmp_path, lambda p: p["adrc"].update(nlsef_alpha=[1.2, 1.5])))
     with pytest.raises(ParameterError, match=r"supervisor\.risk_rearm"):
         load_controller_params(_write_variant(tmp_path, lambda p: p["supervisor"].update(risk_rearm=0.9)))
-    with pytest.raises(ParameterError, match=r"mpc\.solver"):
-        load_controller_params(_write_variant(tmp_path, lambda p: p["mpc"].update(solver="gurobi")))
+    with pytest.raises(ParameterError, match=r"adrc\.eso_measurement.*one of angle, angle_and_rate"):
+        load_controller_params(_write_variant(tmp_path, lambda p: p["adrc"].update(eso_measurement="gyro")))
 
 
 def test_other_node_sections_of_the_shared_file_are_ignored(tmp_path):

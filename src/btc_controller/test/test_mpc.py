@@ -1,16 +1,18 @@
-"""MPC position loop: condensed double-integrator QP with casadi (btc_controller.mpc)."""
+"""MPC position loop: condensed double-integrator QP with casadi's daqp (btc_controller.mpc)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from btc_common.vehicle import load_vehicle_params
 from btc_controller.mpc import (
     PositionMpc,
+    _quiet_stdout,
     capped_position_error,
     discrete_double_integrator,
     reachable_velocity_bounds,
@@ -58,10 +60,9 @@ def test_reachable_velocity_bounds_hand_computed():
     np.testing.assert_allclose(ub, [1.5] * 3)
 
 
-@pytest.mark.parametrize("solver", ["qpoases", "daqp"])
-def test_unconstrained_plan_equals_the_infinite_horizon_lqr(solver):
+def test_unconstrained_plan_equals_the_infinite_horizon_lqr():
     # With the Riccati terminal weight and no active bound, u_0 = -K x_0 on every axis.
-    mpc = make_mpc(solver=solver)
+    mpc = make_mpc()
     err, vel = np.array([0.05, -0.03, 0.02]), np.array([0.02, 0.05, -0.01])
     res = mpc.solve(err + [0, 0, 2.0], vel, [0, 0, 2.0])
     assert res.ok, res.status
@@ -134,14 +135,21 @@ def test_qp_stays_feasible_after_an_impact_leaves_the_vehicle_too_fast():
     assert res.u[2] == pytest.approx(lo[2])  # brake as hard as the thrust floor allows
 
 
-def test_warm_start_reuses_the_previous_plan():
-    mpc = make_mpc(solver="proxqp")  # a solver that starts from x0 (daqp ignores it: no shift is made)
-    mpc.solve([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-    plan = mpc._z[: 3 * mpc.n].reshape(3, mpc.n).copy()
-    mpc.solve([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-    x0 = mpc._x0.reshape(3, mpc.n)
-    np.testing.assert_allclose(x0[:, :-1], plan[:, 1:])  # shifted by one step
-    np.testing.assert_allclose(x0[:, -1], plan[:, -1])
+def test_a_plan_depends_on_its_own_tick_only_so_a_restored_branch_repeats_bit_for_bit():
+    """daqp starts cold on every call: what the closed loop's snapshot / restore (counterfactual scan,
+    oracle) rely on. After any history, a solve equals the same solve on a fresh instance."""
+    path = [([0.3 - 0.02 * k, -0.1, 2.2], [0.4, 0.1 * k, -0.3], [0.0, 0.0, 2.0]) for k in range(8)]
+    mpc = make_mpc(thrust_tilt_coupling=True)  # one coupled block: the hardest case
+    for args in path[:4]:
+        mpc.solve(*args)
+    snap = mpc.snapshot()
+    straight = [mpc.solve(*args) for args in path[4:]]
+    mpc.restore(snap)
+    again = [mpc.solve(*args) for args in path[4:]]
+    fresh = [make_mpc(thrust_tilt_coupling=True).solve(*args) for args in path[4:]]
+    for a, b, c in zip(straight, again, fresh, strict=True):
+        assert a.ok and np.array_equal(a.u, b.u) and np.array_equal(a.u, c.u)
+        assert np.array_equal(a.predicted_velocity_m_s, c.predicted_velocity_m_s)
 
 
 def test_solver_failure_falls_back_to_saturated_pd_and_reports_it():
@@ -156,26 +164,18 @@ def test_solver_failure_falls_back_to_saturated_pd_and_reports_it():
     assert np.all(np.isfinite(res.u))
 
 
-def test_qpoases_and_daqp_agree_on_a_constrained_plan():
-    a = make_mpc(solver="qpoases").solve([2.0, 0.5, 1.0], [1.0, -1.0, 2.0], [0, 0, 0])
-    b = make_mpc(solver="daqp").solve([2.0, 0.5, 1.0], [1.0, -1.0, 2.0], [0, 0, 0])
-    assert a.ok and b.ok
-    np.testing.assert_allclose(a.u, b.u, atol=1e-6)
-
-
-def test_restoring_the_warm_start_puts_back_the_plan_and_repeats_the_solves_bit_for_bit():
-    # proxqp starts its iterations from the previous plan and multipliers (x0, lam0) the MPC passes in.
-    mpc = make_mpc(solver="proxqp")
-    path = [([0.3 - 0.02 * k, -0.1, 2.2], [0.4, 0.1 * k, -0.3], [0.0, 0.0, 2.0]) for k in range(8)]
-    for args in path[:4]:
-        mpc.solve(*args)
-    snap = mpc.snapshot()
-    straight = [mpc.solve(*args).u for args in path[4:]]
-    assert snap[0] and not np.array_equal(mpc.snapshot()[1], snap[1])  # the warm start moved on
-    mpc.restore(snap)
-    for now, then in zip(mpc.snapshot(), snap, strict=True):
-        np.testing.assert_array_equal(now, then)
-    np.testing.assert_array_equal([mpc.solve(*args).u for args in path[4:]], straight)
+def test_an_independent_qpoases_solve_of_the_same_qp_agrees_with_daqps_plan():
+    """The condensed QP's data (H, G p, A and the bounds of this tick, velocity bounds active) handed to
+    qpOASES directly: a second solver checks daqp's plan without being a choice of the controller."""
+    mpc = make_mpc()
+    res = mpc.solve([2.0, 0.5, 1.0], [1.0, -1.0, 2.0], [0, 0, 0])
+    assert res.ok, res.status
+    m = 3 * mpc.n
+    h, am = ca.DM(mpc._h), ca.DM(mpc._am)
+    with _quiet_stdout():  # qpOASES prints its licence banner from C
+        ref = ca.conic("reference", "qpoases", {"h": h.sparsity(), "a": am.sparsity()}, {"printLevel": "none"})
+        out = ref(h=h, g=mpc._q, a=am, lbx=mpc._lb[:m], ubx=mpc._ub[:m], lba=mpc._lba, uba=mpc._uba)
+    np.testing.assert_allclose(mpc._z[:m], np.array(out["x"]).ravel(), atol=1e-6)
 
 
 def test_thrust_cone_option_keeps_every_planned_step_inside_the_tilt_cone_and_stays_feasible():
@@ -205,13 +205,11 @@ def test_cone_braking_fraction_hand_computed():
     assert beta == pytest.approx(0.5610, abs=1e-4)
 
 
-@pytest.mark.parametrize("solver", ["daqp", "qpoases"])
-def test_instances_of_one_qp_solve_as_if_alone_bit_for_bit(solver):
-    """daqp's QP is built once per process (mpc._QP_CACHE) and shared; each instance has its own buffers and
-    bounds (another mass: other thrust limits), so interleaved solves equal solves alone (qpOASES, whose hot
-    start lives in the solver, gets a solver per instance)."""
+def test_instances_of_one_qp_solve_as_if_alone_bit_for_bit():
+    """The QP is built once per process (mpc._QP_CACHE) and shared; each instance has its own buffers and
+    bounds (another mass: other thrust limits), so interleaved solves equal solves alone."""
     heavy = dataclasses.replace(VP, mass_kg=1.8)
-    prm = dataclasses.replace(CP.mpc, solver=solver)
+    prm = CP.mpc
     rng = np.random.default_rng(3)
     problems = [(rng.normal(0, 1.5, 3), rng.normal(0, 1.0, 3)) for _ in range(20)]
 
@@ -222,8 +220,7 @@ def test_instances_of_one_qp_solve_as_if_alone_bit_for_bit(solver):
     alone_b = solve_all(PositionMpc(prm, heavy.mass_kg, G, heavy.max_total_thrust_n), problems[::-1])
     a = PositionMpc(prm, VP.mass_kg, G, VP.max_total_thrust_n)
     b = PositionMpc(prm, heavy.mass_kg, G, heavy.max_total_thrust_n)
-    shared = a._solver is b._solver
-    assert shared is (solver == "daqp")
+    assert a._solver is b._solver
     inter_a, inter_b = [], []
     for (ea, va), (eb, vb) in zip(problems, problems[::-1], strict=True):
         inter_a.append(a.solve(ea, va, np.zeros(3)))
