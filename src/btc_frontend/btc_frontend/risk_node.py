@@ -2,8 +2,8 @@
 
 Pairs odom and controller_state (stamped with the odometry it answered) by exact stamp, keeps the causal window and,
 once it is full, publishes risk (btc_msgs/RiskEstimate, stamped t_k) for every paired tick: ``probability`` and,
-from a 2-output model, ``probability_flip`` (NaN otherwise). Inputs pass the stamp policy first (a dropped sample
-is a gap, bridged if short); invalid values restart the window; the node clock jumping back forgets the stream.
+from a 2-output model, ``probability_flip`` (NaN otherwise). Inputs pass the stamp policy first (risk_inputs.py:
+a dropped sample is a gap, bridged if short); invalid values restart the window; a clock jump forgets the stream.
 ``model_path`` '' is the shipped <share>/btc_frontend/models/gru_attention.pt; a missing file, or one that is not a
 9-channel risk model, exits with status 2. Names are relative to the node's namespace.
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import gc
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,12 +22,12 @@ from rclpy.node import Node
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos, typed_parameters
 from btc_common.odometry import stamp_to_ns
 from btc_common.params_io import ParameterError
-from btc_common.stamp_policy import NS_PER_S, ClockWatch, StampGate
 from btc_msgs.msg import ControllerState, RiskEstimate
 
 from .fast import FastRiskPredictor
 from .model_file import MODEL_VERSION, ModelFileError, load_model_file
 from .params import PACKAGE, RiskNodeParams
+from .risk_inputs import BRIDGED, GAP, JUMP, REJECTED, Admitted, RiskInputs, result_note
 from .window import CtrlState, InputEnvelope, Odom, RiskPipeline
 
 DEFAULT_MODEL = "gru_attention.pt"
@@ -64,14 +65,12 @@ class RiskNode(Node):
                                  self.p.envelope_disturbance_rad_s2)
         self.pipeline = RiskPipeline(self.predictor, cfg.window_steps, cfg.stride, self.p.max_sample_gap_s,
                                      self.p.max_pending, self.p.max_bridge_gap_s, envelope)
-        self.odom_gate = StampGate("odometry", self.p.future_tolerance_s)
-        self.ctrl_gate = StampGate("controller state", self.p.future_tolerance_s)
-        self.clock_watch = ClockWatch()
+        self.inputs = RiskInputs(self.pipeline, self.p.future_tolerance_s)
         self.model_name = f"{cfg.architecture} v{MODEL_VERSION}" + (", 2 outputs" if cfg.outputs == 2 else "")
         self.window_length_s = float(cfg.window_length_s)
         self.window_samples = int(cfg.window_steps)
         self.published = 0
-        self._out: RiskEstimate | None = None  # the published message, reused (on_result)
+        self._out: RiskEstimate | None = None  # the published message, reused (run)
 
         # Inputs keep a queue (1 s), not "latest wins": the window needs every sample, and one dropped by a
         # scheduling hiccup would restart it (1 s without risk). Depth is not part of QoS matching.
@@ -93,52 +92,46 @@ class RiskNode(Node):
         gc.collect()
         gc.freeze()
 
-    def admit(self, gate: StampGate, stamp_ns: int) -> bool:
-        """The stamp policy for one input; a backward jump of the node clock forgets the stream first."""
-        now_ns = self.get_clock().now().nanoseconds
-        before = self.clock_watch.now_ns
-        if self.clock_watch.update(now_ns):
-            self.get_logger().warn(f"node clock jumped back from {before / NS_PER_S:.3f} s to "
-                                   f"{now_ns / NS_PER_S:.3f} s (sim restarted?): window and stamps forgotten")
-            self.pipeline.reset_stream()
-            self.odom_gate.reset()
-            self.ctrl_gate.reset()
-        verdict = gate.check(stamp_ns, now_ns)
-        if not verdict and verdict.reason:
-            self.get_logger().warn(f"{verdict.reason} ({gate.rejected} rejected)", throttle_duration_sec=1.0)
-        return verdict.accepted
-
     def on_odom(self, msg: Odometry) -> None:
-        stamp_ns = stamp_to_ns(msg.header.stamp)  # stamps pair by exact integer ns, not by the float seconds
-        if not self.admit(self.odom_gate, stamp_ns):
-            return
         pos, o = msg.pose.pose.position, msg.pose.pose.orientation  # the window needs the pose only
-        self.on_result(self.pipeline.add_odom(Odom(stamp_ns, np.array([pos.x, pos.y, pos.z]),
-                                                   np.array([o.w, o.x, o.y, o.z]))))
+        # Stamps pair by exact integer ns, not by the float seconds.
+        m = Odom(stamp_to_ns(msg.header.stamp), np.array([pos.x, pos.y, pos.z]), np.array([o.w, o.x, o.y, o.z]))
+        self.run(self.inputs.on_odom(m, self.get_clock().now().nanoseconds, time.monotonic_ns()))
 
     def on_state(self, msg: ControllerState) -> None:
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        if not self.admit(self.ctrl_gate, stamp_ns):
-            return
         d = np.array([msg.disturbance_x, msg.disturbance_y, msg.disturbance_z])
-        self.on_result(self.pipeline.add_ctrl(CtrlState(stamp_ns, d, int(msg.eta))))
+        m = CtrlState(stamp_to_ns(msg.header.stamp), d, int(msg.eta))
+        self.run(self.inputs.on_ctrl(m, self.get_clock().now().nanoseconds, time.monotonic_ns()))
 
     def destroy_node(self) -> None:
-        for gate in (self.odom_gate, self.ctrl_gate):
-            self.get_logger().info(f"stamp policy: {gate.summary()}")
+        for line in self.inputs.summaries():
+            self.get_logger().info(line)
         self.get_logger().info(f"window: {self.pipeline.restarts} restarts, {self.pipeline.window.bridged} rows "
                                f"bridged, {self.published} risks published")
         super().destroy_node()
 
-    def on_result(self, result) -> None:
-        if result.reason:
-            # Separate call sites, separate throttles: a burst of bad input must not hide a gap (and vice versa).
-            if result.bridged:
-                self.get_logger().info(result.reason, throttle_duration_sec=5.0)
-            elif result.restarted and result.reason.startswith("gap"):
-                self.get_logger().warn(result.reason, throttle_duration_sec=1.0)
-            else:
-                self.get_logger().warn(result.reason, throttle_duration_sec=1.0)
+    def log(self, note: tuple[str, str] | None) -> None:
+        if note is None:
+            return
+        kind, text = note  # separate call sites, separate throttles: bad input must not hide a gap (and back)
+        if kind == JUMP:
+            self.get_logger().warn(text)
+        elif kind == REJECTED:
+            self.get_logger().warn(text, throttle_duration_sec=1.0)
+        elif kind == BRIDGED:
+            self.get_logger().info(text, throttle_duration_sec=5.0)
+        elif kind == GAP:
+            self.get_logger().warn(text, throttle_duration_sec=1.0)
+        else:
+            self.get_logger().warn(text, throttle_duration_sec=1.0)
+
+    def run(self, admitted: Admitted) -> None:
+        for note in admitted.notes:
+            self.log(note)
+        result = admitted.result
+        if result is None:
+            return
+        self.log(result_note(result))
         if result.probability is None:
             return
         if self._out is None:  # one message, filled in place every time (every field is set)
