@@ -1,4 +1,7 @@
-"""controller_node over real DDS: closed loop with the sim, and bad input never reaching the motors (issue 4)."""
+"""controller_node over real DDS: closed loop with the sim, and bad input never reaching the motors.
+
+The scheduling rules themselves are tested without DDS in test_tick_scheduler.py.
+"""
 
 from __future__ import annotations
 

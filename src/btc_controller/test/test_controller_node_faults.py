@@ -1,4 +1,4 @@
-"""controller_node under the faults of issue 12, over real DDS (the installed executable, sim time).
+"""controller_node under input faults, over real DDS (the installed executable, sim time).
 
 Case 1: one future-stamped /btc/odom (+10 s, +1e6 s) or /btc/risk is rejected with its reason; later valid
 samples are used (the controller keeps answering, FAILSAFE still comes when odometry stops, DEGRADED when

@@ -1,4 +1,4 @@
-"""sim_node and mocap_node over real DDS (issue 3)."""
+"""sim_node and mocap_node over real DDS."""
 
 from __future__ import annotations
 

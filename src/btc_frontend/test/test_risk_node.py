@@ -1,4 +1,4 @@
-"""risk_node over real DDS, started from its installed executable (issue 5).
+"""risk_node over real DDS, started from its installed executable.
 
 A recorded closed-loop episode of the committed fixture (a hit that ends in loss of control) is played
 to the node as /btc/odom + /btc/controller_state, with a NaN odometry in the middle; the probabilities on

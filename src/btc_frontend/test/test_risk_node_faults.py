@@ -1,4 +1,4 @@
-"""risk_node under the faults of issue 12, over real DDS (the installed executable, sim time).
+"""risk_node under input faults, over real DDS (the installed executable, sim time).
 
 Case 1: one /btc/odom or /btc/controller_state stamped in the future (+10 s, +1e6 s) is rejected with its
 reason and the window is kept: the next valid tick still gets its risk (the old node took the future
