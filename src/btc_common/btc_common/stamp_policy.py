@@ -16,7 +16,9 @@ import time
 from dataclasses import dataclass
 
 NS_PER_S = 1_000_000_000
-# Twice the worst stamp lead measured inside the graph (docs/design.md, "Measurements behind the defaults").
+# Twice the worst stamp lead measured inside the graph (docs/design.md, "Measurements behind the defaults"): the
+# tolerance of the gates whose node has no parameter for it (sim_node's motor commands, the bridges' inputs).
+# A node with the parameter (controller node.future_tolerance_s, risk_node future_tolerance_s) passes its own.
 DEFAULT_FUTURE_TOLERANCE_S = 0.1
 DEFAULT_CLOCK_JUMP_TOLERANCE_S = 0.05
 

@@ -81,9 +81,9 @@ def eso_step(
     b0_u: float,
     h: float,
     betas: tuple[float, float, float],
-    nonlinear: bool = False,
-    fal_alpha: tuple[float, float] = (0.5, 0.25),
-    fal_delta: float = 0.05,
+    nonlinear: bool,
+    fal_alpha: tuple[float, float],
+    fal_delta: float,
 ) -> EsoState:
     """One forward-Euler step of the third-order ESO (Han 2009, eq. 20; linear when not ``nonlinear``).
 
@@ -193,11 +193,12 @@ class AdrcChannel:
         gain_d: float,
         nlsef_alpha: tuple[float, float],
         nlsef_delta: float,
-        eso_nonlinear: bool = False,
-        eso_fal_alpha: tuple[float, float] = (0.5, 0.25),
-        eso_fal_delta: float = 0.05,
+        eso_nonlinear: bool,
+        eso_fal_alpha: tuple[float, float],
+        eso_fal_delta: float,
+        *,
+        eso_measurement: str,
         reseed_jump_rad: float = 1.0,
-        eso_measurement: str = "angle",
     ):
         if eso_measurement not in ESO_MEASUREMENTS:
             raise ValueError(f"eso_measurement must be one of {ESO_MEASUREMENTS}, got {eso_measurement!r}")

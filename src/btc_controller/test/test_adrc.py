@@ -22,6 +22,11 @@ from btc_controller.adrc import (
     unwrap_near,
     wrap_to_pi,
 )
+from btc_controller.params import load_controller_params
+
+CP = load_controller_params()
+A = CP.adrc  # the YAML's gains (roll channel); the channel tests fly Han's angle-only ESO
+LINEAR = (False, A.eso_fal_alpha, A.eso_fal_delta)  # eso_step's (nonlinear, fal_alpha, fal_delta): linear
 
 
 def fhan_branch_free(x1, x2, r, h):
@@ -128,7 +133,7 @@ def test_nonlinear_eso_gains_match_the_linear_observer_inside_the_fal_zone():
 
 
 def test_eso_step_hand_computed_linear_and_nonlinear():
-    z = eso_step(EsoState(0.1, 0.2, 0.3), y=0.0, b0_u=1.0, h=0.01, betas=(3.0, 3.0, 1.0))
+    z = eso_step(EsoState(0.1, 0.2, 0.3), 0.0, 1.0, 0.01, (3.0, 3.0, 1.0), *LINEAR)
     # e = 0.1: z1 = 0.1 + 0.01 (0.2 - 0.3); z2 = 0.2 + 0.01 (0.3 - 0.3 + 1); z3 = 0.3 - 0.01 * 0.1
     assert (z.z1, z.z2, z.z3) == pytest.approx((0.099, 0.21, 0.299), abs=1e-15)
     z = eso_step(EsoState(0.1, 0.2, 0.3), y=0.0, b0_u=1.0, h=0.01, betas=(3.0, 3.0, 1.0), nonlinear=True,
@@ -190,7 +195,7 @@ def test_rate_aided_eso_estimates_a_constant_disturbance_and_filters_sensor_nois
             if rate_aided:
                 eso_step_rate_aided(z, ym, dym, b0 * u, h, rate_aided_eso_gains(w_o))
             else:
-                eso_step(z, ym, b0 * u, h, eso_gains(w_o))
+                eso_step(z, ym, b0 * u, h, eso_gains(w_o), *LINEAR)
             acc = b0 * u + d
             y, dy = y + h * dy + 0.5 * h * h * acc, dy + h * acc
             z3.append(z.z3)
@@ -213,7 +218,9 @@ def test_nlsef_cancels_the_estimated_disturbance():
 # ---- channel -------------------------------------------------------------------------------------------
 
 def _make_channel(inertia=0.0211):
-    return AdrcChannel(inertia, 0.01, 60.0, 400.0, 2.0, 150.0, 20.0, (0.9, 1.1), 0.05)
+    return AdrcChannel(inertia, CP.dt_s, A.observer_bandwidth_rad_s[0], A.td_speed[0], A.td_filter_factor,
+                       A.nlsef_gain_p[0], A.nlsef_gain_d[0], A.nlsef_alpha, A.nlsef_delta, *LINEAR,
+                       eso_measurement="angle")
 
 
 def test_adrc_channel_tracks_a_reference_on_a_disturbed_double_integrator():

@@ -26,12 +26,14 @@ _NORM2_LOW, _NORM2_HIGH = 0.25 * (1 + _NORM2_MARGIN), 2.25 * (1 - _NORM2_MARGIN)
 class InputEnvelope:
     """Plausible inputs of the risk model: beyond them a sample is refused (not clipped: it is garbage)."""
 
-    position_m: float = 1.0e4  # |x|, |y| in map
-    altitude_m: tuple[float, float] = (-10.0, 1.0e3)  # z in map
-    disturbance_rad_s2: float = 1.0e5  # |d_x|, |d_y|, |d_z| (ESO z3)
+    position_m: float  # |x|, |y| in map
+    altitude_m: tuple[float, float]  # z in map
+    disturbance_rad_s2: float  # |d_x|, |d_y|, |d_z| (ESO z3)
 
-
-DEFAULT_ENVELOPE = InputEnvelope()
+    @classmethod
+    def from_params(cls, p) -> InputEnvelope:
+        """The envelope_* values of btc_frontend.params.RiskNodeParams ``p`` (the risk_node section)."""
+        return cls(p.envelope_position_m, tuple(p.envelope_altitude_m), p.envelope_disturbance_rad_s2)
 
 
 @dataclass(frozen=True)
@@ -68,7 +70,7 @@ def _odom_plainly_valid(m: Odom, envelope: InputEnvelope) -> bool:
             and abs(y) <= envelope.position_m and lo <= z <= hi)
 
 
-def odom_problem(m: Odom, envelope: InputEnvelope = DEFAULT_ENVELOPE) -> str | None:
+def odom_problem(m: Odom, envelope: InputEnvelope) -> str | None:
     if _odom_plainly_valid(m, envelope):
         return None
     if not (np.all(np.isfinite(m.p_world_m)) and np.all(np.isfinite(m.q_wxyz))):
@@ -95,7 +97,7 @@ def _ctrl_plainly_valid(m: CtrlState, envelope: InputEnvelope) -> bool:
     return math.isfinite(dx + dy + dz) and abs(dx) <= limit and abs(dy) <= limit and abs(dz) <= limit
 
 
-def ctrl_problem(m: CtrlState, envelope: InputEnvelope = DEFAULT_ENVELOPE) -> str | None:
+def ctrl_problem(m: CtrlState, envelope: InputEnvelope) -> str | None:
     if _ctrl_plainly_valid(m, envelope):
         return None
     if not np.all(np.isfinite(m.d_rad_s2)):

@@ -11,6 +11,7 @@ model. The rules one by one: src/btc_frontend/README.md.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
 from collections.abc import Callable
@@ -21,15 +22,22 @@ import numpy as np
 from btc_common.types import RiskSample
 
 from .features import N_CHANNELS, PITCH, ROLL, TICK_PERIOD_S, YAW, tick_row, window_features
-from .inputs import DEFAULT_ENVELOPE, CtrlState, InputEnvelope, Odom, ctrl_problem, odom_problem
+from .inputs import CtrlState, InputEnvelope, Odom, ctrl_problem, odom_problem
 
-__all__ = ["NS", "DEFAULT_ENVELOPE", "CtrlState", "InputEnvelope", "Odom", "ctrl_problem", "odom_problem",
+__all__ = ["NS", "CtrlState", "InputEnvelope", "Odom", "ctrl_problem", "odom_problem",
            "stamp_ns", "StepResult", "bridge_rows", "CausalWindow", "both_probabilities", "RiskPipeline",
            "offline_risk_trace", "LearnedRiskSource"]
 
 NS = 1_000_000_000
-DEFAULT_MAX_GAP_S = 1.5 * TICK_PERIOD_S
-DEFAULT_MAX_BRIDGE_GAP_S = 0.25  # up to 24 missed ticks are bridged
+
+
+@functools.cache
+def package_risk_node_params():
+    """The risk_node section of the package's btc_frontend.yaml, loaded once: the numbers of a pipeline built
+    without them (tests, the offline tools), so none is a copy of the YAML's."""
+    from .params import load_risk_node_params  # imports torch: only when a caller leaves the numbers out
+
+    return load_risk_node_params()
 _WRAPPED = (ROLL, YAW)
 
 
@@ -80,8 +88,7 @@ class CausalWindow:
     never aliases the live ring and can be restored any number of times.
     """
 
-    def __init__(self, window_steps: int, stride: int, max_gap_s: float = DEFAULT_MAX_GAP_S,
-                 max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S):
+    def __init__(self, window_steps: int, stride: int, max_gap_s: float, max_bridge_gap_s: float):
         self.window_steps, self.stride = window_steps, stride
         self.max_gap_ns = int(round(max_gap_s * NS))
         self.max_bridge_gap_ns = max(self.max_gap_ns, int(round(max_bridge_gap_s * NS)))
@@ -180,11 +187,28 @@ _NOTHING = StepResult()  # what a message that completes no pair produces (immut
 
 
 class RiskPipeline:
-    """Odometry + controller state in, probabilities out (see the module docstring)."""
+    """Odometry + controller state in, probabilities out (see the module docstring).
+
+    The gaps, pending depth and envelope are the risk node's parameters (btc_frontend.params.RiskNodeParams:
+    :meth:`from_params`); each one left None is the package YAML's (:func:`package_risk_node_params`).
+    """
+
+    @classmethod
+    def from_params(cls, predictor: Callable[[np.ndarray], float], window_steps: int, stride: int,
+                    p) -> RiskPipeline:
+        """The pipeline with RiskNodeParams ``p``: gaps, pending depth, envelope."""
+        return cls(predictor, window_steps, stride, p.max_sample_gap_s, p.max_pending, p.max_bridge_gap_s,
+                   InputEnvelope.from_params(p))
 
     def __init__(self, predictor: Callable[[np.ndarray], float], window_steps: int, stride: int,
-                 max_gap_s: float = DEFAULT_MAX_GAP_S, max_pending: int = 32,
-                 max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S, envelope: InputEnvelope = DEFAULT_ENVELOPE):
+                 max_gap_s: float | None = None, max_pending: int | None = None,
+                 max_bridge_gap_s: float | None = None, envelope: InputEnvelope | None = None):
+        if None in (max_gap_s, max_pending, max_bridge_gap_s, envelope):
+            p = package_risk_node_params()
+            max_gap_s = p.max_sample_gap_s if max_gap_s is None else max_gap_s
+            max_pending = p.max_pending if max_pending is None else max_pending
+            max_bridge_gap_s = p.max_bridge_gap_s if max_bridge_gap_s is None else max_bridge_gap_s
+            envelope = InputEnvelope.from_params(p) if envelope is None else envelope
         self.predictor = predictor
         self.predict = both_probabilities(predictor)
         self.window = CausalWindow(window_steps, stride, max_gap_s, max_bridge_gap_s)
@@ -297,11 +321,11 @@ class RiskPipeline:
 
 def offline_risk_trace(predictor: Callable[[np.ndarray], float], window_steps: int, stride: int,
                        stamps_ns: np.ndarray, p_world_m: np.ndarray, q_wxyz: np.ndarray, d_rad_s2: np.ndarray,
-                       eta: np.ndarray, max_gap_s: float = DEFAULT_MAX_GAP_S,
-                       max_bridge_gap_s: float = DEFAULT_MAX_BRIDGE_GAP_S, with_flip: bool = False) -> list[tuple]:
-    """(stamp, probability) the pipeline gives for a stream of ticks delivered odometry first, then state
-    ((stamp, probability, probability_flip) with ``with_flip``)."""
-    pipe = RiskPipeline(predictor, window_steps, stride, max_gap_s, max_bridge_gap_s=max_bridge_gap_s)
+                       eta: np.ndarray, with_flip: bool = False, params=None) -> list[tuple]:
+    """(stamp, probability) the pipeline (RiskNodeParams ``params``; None: the package YAML's) gives for a
+    stream of ticks delivered odometry first, then state ((stamp, probability, probability_flip) with
+    ``with_flip``)."""
+    pipe = RiskPipeline.from_params(predictor, window_steps, stride, params or package_risk_node_params())
     out = []
     for k in range(len(stamps_ns)):
         pipe.add_odom(Odom(int(stamps_ns[k]), np.asarray(p_world_m[k], float), np.asarray(q_wxyz[k], float)))
@@ -314,10 +338,13 @@ def offline_risk_trace(predictor: Callable[[np.ndarray], float], window_steps: i
 class LearnedRiskSource:
     """The frontend as a closed-loop risk source (btc_dynamics_sim.closed_loop.RiskSource), timed as the
     node graph runs it: tick k's row (the estimate the controller saw, its d_k and eta_k, stamped t_k)
-    goes in after the tick; the newest probability (stamped t_k) is what the controller reads at k+1."""
+    goes in after the tick; the newest probability (stamped t_k) is what the controller reads at k+1.
+    ``params``: the risk node's (btc_frontend.params.RiskNodeParams; None: the package YAML's), so its gaps
+    and envelope are the node's."""
 
-    def __init__(self, predictor: Callable[[np.ndarray], float], window_steps: int, stride: int):
+    def __init__(self, predictor: Callable[[np.ndarray], float], window_steps: int, stride: int, params=None):
         self.predictor, self.window_steps, self.stride = predictor, window_steps, stride
+        self.params = params or package_risk_node_params()
         self.reset()
 
     @property
@@ -326,7 +353,7 @@ class LearnedRiskSource:
         return int(getattr(self.predictor, "outputs", 1))
 
     def reset(self) -> None:
-        self.pipe = RiskPipeline(self.predictor, self.window_steps, self.stride)
+        self.pipe = RiskPipeline.from_params(self.predictor, self.window_steps, self.stride, self.params)
         self.last = None
 
     def sample(self, t_s: float):

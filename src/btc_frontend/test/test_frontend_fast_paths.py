@@ -17,9 +17,11 @@ from btc_frontend.fast import FastRiskPredictor
 from btc_frontend.features import YAW, tick_row, tick_rows, window_features
 from btc_frontend.inputs import CtrlState, InputEnvelope, Odom, ctrl_problem, odom_problem
 from btc_frontend.model_file import load_model_file
+from btc_frontend.params import load_risk_node_params
 from btc_frontend.window import NS, CausalWindow, bridge_rows
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
+RISK_NODE = load_risk_node_params()
 SPECIAL = (0.0, -0.0, 1.0, -1.0, 0.5, -0.5, math.sqrt(0.5), -math.sqrt(0.5))
 
 
@@ -107,7 +109,7 @@ class DequeWindow:
 @pytest.mark.parametrize("window_steps, stride", [(100, 1), (20, 5), (4, 3)])
 def test_ring_window_matches_a_deque_through_wraps_bridges_restarts_and_restores(window_steps, stride):
     rng = np.random.default_rng(window_steps)
-    ring = CausalWindow(window_steps, stride)
+    ring = CausalWindow(window_steps, stride, RISK_NODE.max_sample_gap_s, RISK_NODE.max_bridge_gap_s)
     ref = DequeWindow(window_steps, stride, ring.max_gap_ns, ring.max_bridge_gap_ns)
     tick = 10_000_000
     stamp = 0
@@ -146,7 +148,8 @@ def full_check_only(monkeypatch):
 
 def test_quick_input_acceptance_gives_the_full_checks_answers(monkeypatch):
     rng = np.random.default_rng(3)
-    envelopes = (InputEnvelope(), InputEnvelope(2.0, (0.0, 3.0), 5.0), InputEnvelope(np.inf, (-np.inf, np.inf), np.inf))
+    envelopes = (InputEnvelope.from_params(RISK_NODE), InputEnvelope(2.0, (0.0, 3.0), 5.0),
+                 InputEnvelope(np.inf, (-np.inf, np.inf), np.inf))
     odoms, ctrls = [], []
     edge = [0.5, 1.5, np.nextafter(0.5, 1), np.nextafter(1.5, 0), np.nextafter(0.5, 0), np.nextafter(1.5, 2)]
     for k in range(3000):
