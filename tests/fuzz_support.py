@@ -1,4 +1,4 @@
-"""Shared parts of the property-based fuzz suite over every subscriber of the graph, over real DDS (issue 12).
+"""Shared parts of the property-based fuzz suite over every subscriber of the graph, over real DDS.
 
 The suite is one test module per node: test_fuzz_controller_node.py, test_fuzz_risk_node.py,
 test_fuzz_mocap_node.py, test_fuzz_sim_node.py. Each starts its node's installed executable once (class-scoped

@@ -1,4 +1,4 @@
-"""Bad parameter files, a missing file or bag, a bad airframe: exit 2 and one line naming it (issue 12, cases 4, 5).
+"""Bad parameter files, a missing file or bag, a bad airframe: exit 2 and one line naming it.
 
 Every node is started as installed (``ros2 run`` resolution), with its stderr kept apart from its stdout:
 the README promises exit code 2 and a message naming the key or the path, never a traceback. rcl parses

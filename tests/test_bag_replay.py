@@ -1,4 +1,4 @@
-"""Recorded bags replayed through the nodes, without the sim (issue 6).
+"""Recorded bags replayed through the nodes, without the sim.
 
 The fixture bag tests/data/exp2_graph was recorded from the full graph running Exp 2
 (tools/make_replay_fixture.py). Its inputs (/clock, /btc/odom, /btc/setpoint) are replayed in lockstep

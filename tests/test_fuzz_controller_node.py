@@ -1,4 +1,4 @@
-"""Property-based fuzz tests of controller_node's subscribers (odom, risk, setpoint), over real DDS (issue 12).
+"""Property-based fuzz tests of controller_node's subscribers (odom, risk, setpoint), over real DDS.
 
 Shared set-up, properties and fault vocabulary: fuzz_support.py. Here: FAILSAFE within
 supervisor.odom_timeout_s of the last usable odometry, DEGRADED within supervisor.risk_timeout_s of the last
@@ -212,7 +212,7 @@ class TestControllerNodeFuzz:
     @settings(max_examples=6, **FUZZ)
     @given(fault=st.one_of(faults("odom", ODOM_FAULTS, 20), faults("risk", RISK_FAULTS, 20),
                            faults("setpoint", SETPOINT_FAULTS, 3)))
-    @example(fault=Fault("odom", "future_10s", 1))  # issue 12 case 1: one future odometry locked the node
+    @example(fault=Fault("odom", "future_10s", 1))  # found by fuzzing: one future odometry locked the node
     @example(fault=Fault("odom", "future_huge", 1))
     @example(fault=Fault("risk", "future_10s", 1))  # ... and one future risk: no DEGRADED, no later risk used
     @example(fault=Fault("odom", "nan_position", 8))
@@ -289,7 +289,7 @@ class TestControllerNodeFuzz:
 
     def test_failsafe_is_published_when_the_clock_stops(self, controller):
         """A killed sim under sim time: /clock and odometry stop. The steady-clock watchdog must still publish
-        FAILSAFE (issue 12 case 2), within node.steady_odom_timeout_s of steady time, repeatedly."""
+        FAILSAFE , within node.steady_odom_timeout_s of steady time, repeatedly."""
         h = controller
         assert "node.steady_odom_timeout_s" in CTRL, "controller_node has no steady-clock watchdog parameter"
         steady_timeout = CTRL["node.steady_odom_timeout_s"]

@@ -1,4 +1,4 @@
-"""Property-based fuzz tests of mocap_node's pose subscriber, over real DDS (issue 12).
+"""Property-based fuzz tests of mocap_node's pose subscriber, over real DDS.
 
 Shared set-up, properties and fault vocabulary: fuzz_support.py. Here: every rejected pose reported with a
 reason on mocap_status, no odometry faster than the plausibility gates, none for a rejected pose, a stopped
@@ -167,7 +167,7 @@ def check_odometry(o: Odometry) -> str | None:
 class TestMocapNodeFuzz:
     @settings(max_examples=10, **FUZZ)
     @given(fault=faults("pose", POSE_FAULTS, 12))
-    @example(fault=Fault("pose", "jump", 1))  # issue 12 case 4: a one-frame 100 m jump published 2400 m/s
+    @example(fault=Fault("pose", "jump", 1))  # found by fuzzing: a one-frame 100 m jump published 2400 m/s
     @example(fault=Fault("pose", "future_huge", 2))  # case 1: two future poses gave odometry stamped +2e6 s
     @example(fault=Fault("pose", "zero_quaternion", 1))  # case 4: reported as "v_world_m_s not finite"
     @example(fault=Fault("pose", "stop", 12))

@@ -1,4 +1,4 @@
-"""Property-based fuzz tests of risk_node's subscribers (odom, controller_state), over real DDS (issue 12).
+"""Property-based fuzz tests of risk_node's subscribers (odom, controller_state), over real DDS.
 
 Shared set-up, properties and fault vocabulary: fuzz_support.py. Here: every published risk is finite, a
 probability, stamped at a time the clock reached and never for a rejected sample; the risk comes back after a
@@ -169,7 +169,7 @@ def risk(ros_module, launch_node_module):
 class TestRiskNodeFuzz:
     @settings(max_examples=6, **FUZZ)
     @given(fault=st.one_of(faults("odom", RISK_ODOM_FAULTS, 8), faults("controller_state", RISK_STATE_FAULTS, 8)))
-    @example(fault=Fault("odom", "future_huge", 1))  # issue 12 case 1 for risk_node
+    @example(fault=Fault("odom", "future_huge", 1))  # a future stamp, for risk_node
     @example(fault=Fault("controller_state", "future_10s", 1))
     @example(fault=Fault("odom", "huge_position", 1))  # case 4: position 1e9 gave a risk of 0.73 and an overflow
     @example(fault=Fault("controller_state", "nan_disturbance", 3))

@@ -1,4 +1,4 @@
-"""Property-based fuzz tests of sim_node's subscribers (motor_cmd, impulse), over real DDS (issue 12).
+"""Property-based fuzz tests of sim_node's subscribers (motor_cmd, impulse), over real DDS.
 
 Shared set-up, properties and fault vocabulary: fuzz_support.py. Here: bad commands and impulses are rejected
 with a reason and never reach the plant; every rotor command and speed stays finite and within omega_max, every

@@ -1,4 +1,4 @@
-"""Two vehicles on one DDS domain: the same graph under the namespaces uav1 and uav2 (issue 11).
+"""Two vehicles on one DDS domain: the same graph under the namespaces uav1 and uav2.
 
 Each vehicle is the default graph (sim_node lockstep + risk_node + controller_node, as the launcher starts
 it) with its own namespace, its own sim clock (/clock remapped to <ns>/clock: two lockstep sims are two

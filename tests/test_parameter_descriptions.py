@@ -1,4 +1,4 @@
-"""Every parameter describes itself: field metadata on every parameter dataclass, descriptors over ROS (issue 11).
+"""Every parameter describes itself: field metadata on every parameter dataclass, descriptors over ROS.
 
 The static part checks each parameter dataclass of every package; the ROS part starts each node's installed
 executable, lists its parameters with rcl_interfaces/ListParameters and DescribeParameters from a probe node,

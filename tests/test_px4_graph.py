@@ -1,4 +1,4 @@
-"""The full graph flies Exp 2 through the PX4 path with the outcome of the sim graph (issue 14).
+"""The full graph flies Exp 2 through the PX4 path with the outcome of the sim graph.
 
 PX4 graph: graph.yaml with sim_node replaced by px4_standin (the same plant core, parameters and lockstep, behind
 PX4's uXRCE-DDS topics) and px4_bridge between it and the controller: odometry VehicleOdometry -> bridge ->

@@ -1,4 +1,4 @@
-"""Workspace-level checks (issue 2): installed executables, real DDS traffic, parameter-file errors."""
+"""Workspace-level checks: installed executables, real DDS traffic, parameter-file errors."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-# Workaround for a defect of the ros-jazzy-* wheels (DESIGN.md section 8).
+# Workaround for a defect of the ros-jazzy-* wheels (docs/running.md, toolchain).
 #
 # The exported CMake targets `<pkg>__rosidl_generator_py` of std_msgs, geometry_msgs, ... carry the
 # include directories of the machine that built the wheels (/opt/python/cp311-cp311/...). CMake's

@@ -1,4 +1,4 @@
-"""btc_common.stamp_policy: the one stamp policy of every subscriber (issue 12, case 1), on its own."""
+"""btc_common.stamp_policy: the one stamp policy of every subscriber, on its own."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Closed loop on the plant core at 100 Hz through the one runner (btc_dynamics_sim.closed_loop; no ROS).
 
-Exp 1 and Exp 2 are the paper's experiments (btc_dynamics_sim.experiments, DESIGN.md section 4): a hit
+Exp 1 and Exp 2 are the paper's experiments (btc_dynamics_sim.experiments, docs/design.md): a hit
 from below at the centre of arm 1 (r = 0.1125 m along the arm), 0.1 s, at t = 5 s from hover at 2 m;
 10 N (no flip) and 50 N (flip forced by a risk input of 1.0). The measured numbers are printed (run
 pytest with -s to see them).

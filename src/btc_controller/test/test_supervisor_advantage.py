@@ -86,7 +86,7 @@ def test_advantage_flips_after_exactly_the_hold_on_consecutive_fresh_samples():
 def test_a_one_tick_spike_never_flips_and_a_failing_sample_restarts_the_hold():
     d = Driver()
     hover(d)
-    for _ in range(20):  # issue 13: 0.00 -> 0.88 -> 0.00 under sensor noise
+    for _ in range(20):  # 0.00 -> 0.88 -> 0.00 under sensor noise
         assert d.tick(p=0.88, p_flip=0.05).mode == Mode.NOMINAL
         d.tick(p=0.0, p_flip=0.0)
     for _ in range(3):  # held for 20 ms, then one sample without the advantage: the hold starts again

@@ -87,7 +87,7 @@ def test_btc_survives_every_hard_hit_from_below_that_crashes_a_unidirectional_ba
     print(f"\nunidirectional crashes: MPC+ADRC {len(crashed['mpc_adrc_uni'])}/16 hard hits, "
           f"SE(3) {len(crashed['se3_uni'])}/16; either: {len(fixed_set)}")
     # The design is hard enough to crash a forward-only controller; the nominal MPC + ADRC loop (fly-away and
-    # tumble fixed, issue 13) crashes no more often than SE(3) on it.
+    # tumble fixed) crashes no more often than SE(3) on it.
     assert len(crashed["se3_uni"]) >= 4 and len(crashed["mpc_adrc_uni"]) <= len(crashed["se3_uni"])
     for c in BTC:
         outcome = {r["episode_id"]: r for r in res if r["controller"] == c}

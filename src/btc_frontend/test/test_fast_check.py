@@ -1,4 +1,4 @@
-"""The fast path's start-up self-check (btc_frontend.fast): deterministic, and held to MATCH_TOLERANCE (issue 12)."""
+"""The fast path's start-up self-check (btc_frontend.fast): deterministic, and held to MATCH_TOLERANCE."""
 
 from __future__ import annotations
 

@@ -164,7 +164,7 @@ def test_pipeline_rejects_bad_input_and_restarts_the_window():
     assert r2.restarted and "gap of 300.0 ms" in r2.reason and r2.probability is None
     r = pipe.add_ctrl(CtrlState(int(stamps[326]), d[326], 0))
     assert r.restarted and "eta 0 is not" in r.reason
-    # Out of the plausible envelope: refused like garbage (issue 12, case 4: 1e9 m gave a risk of 0.73).
+    # Out of the plausible envelope: refused like garbage (1e9 m once gave a risk of 0.73).
     r1, _ = feed(327, pk=np.array([1e9, 0.0, 2.0]))
     assert r1.restarted and "outside |x|, |y|" in r1.reason
     r1, _ = feed(328, pk=np.array([0.0, 0.0, 5e3]))

@@ -14,7 +14,7 @@ The oracle is the counterfactual oracle (btc_evaluation.counterfactual): its ris
 earliest scanned tick after the impulse onset at which flipping survives and not flipping (the BTC
 flight held NOMINAL) does not, and 1 from that tick on, so the threshold supervisor starts the flip
 exactly there and, never re-armed, stays inverted; with no such tick it is 0 throughout (never flip).
-It replaced (issue 13) a forward-only oracle whose risk was 1 from (LOC time of the forward-only
+It replaced a forward-only oracle whose risk was 1 from (LOC time of the forward-only
 no-flip rollout - oracle_horizon_s): that one fired wherever the forward-only flight was lost, not where
 flipping beats not flipping. The sweep does not fly btc_oracle again: its row is the counterfactual's
 own flight at the oracle tick (sweep/chunk.py), which this source reproduces bit for bit.
