@@ -289,7 +289,7 @@ class TestControllerNodeFuzz:
 
     def test_failsafe_is_published_when_the_clock_stops(self, controller):
         """A killed sim under sim time: /clock and odometry stop. The steady-clock watchdog must still publish
-        FAILSAFE , within node.steady_odom_timeout_s of steady time, repeatedly."""
+        FAILSAFE within node.steady_odom_timeout_s of steady time, repeatedly."""
         h = controller
         assert "node.steady_odom_timeout_s" in CTRL, "controller_node has no steady-clock watchdog parameter"
         steady_timeout = CTRL["node.steady_odom_timeout_s"]

@@ -169,7 +169,8 @@ def hover_rms(cp, seconds=3.0):
 
 
 def test_with_the_sweeps_sensor_noise_the_rate_aided_eso_keeps_hover_commands_quiet():
-    # Han's ESO on the angle alone (docs/design.md, deviations) differentiates 0.005 rad of attitude noise twice at w_o = 60 rad/s:
+    # Han's ESO on the angle alone (docs/design.md, deviations) differentiates 0.005 rad of attitude noise
+    # twice at w_o = 60 rad/s:
     # the rotors swing by hundreds of rad/s in hover. Measuring the gyro's rate instead keeps them within tens.
     angle_only = dataclasses.replace(CP, adrc=dataclasses.replace(CP.adrc, eso_measurement="angle"))
     w_angle, cmd_angle = hover_rms(angle_only)
