@@ -99,3 +99,23 @@ def test_threshold_scores_count_each_episode_by_its_design_weight():
     assert (never["survived"], never["flips"]) == (1.0, 0.0)
     # A budget of 2 % of the one no-flip survivor admits no false flip: the rule that never fires is chosen.
     assert choose([fire, never], b["no_flip_survived"], 0.02) is never
+
+
+def test_composition_counts_window_classes_per_breakdown():
+    from btc_evaluation.decision_report import composition, markdown
+
+    eps = _set([
+        {"kind": "impulse", "tilt": 3.0, "y_no_flip": 1, "y_flip": 0},
+        {"kind": "impulse", "tilt": 2.0, "y_no_flip": 0, "y_flip": 1},
+        {"kind": "impulse", "tilt": 0.3, "y_no_flip": 0, "y_flip": 0},
+        {"kind": "impulse", "tilt": 3.0, "y_no_flip": 1, "y_flip": 1},
+        {"kind": "free", "tilt": 0.1, "y_no_flip": 0},
+    ])
+    eps.meta["impulse_direction"][:] = ["above", "above", "below", "lateral", ""]
+    eps.meta["design_weight"][:] = [0.5, 0.5, 1.0, 1.0, 1.0]
+    comp = composition(eps)
+    assert comp["windows"] == {"only_flip": 1, "hard_no_flip": 1, "neither": 1, "either": 1}
+    above = comp["by"]["direction"]["above"]
+    assert (above["episodes"], above["episodes_by_weight"], above["only_flip"], above["hard_no_flip"]) == (2, 1.0, 1, 1)
+    assert comp["by"]["direction"]["free"]["episodes"] == 1 and comp["episodes_by_weight"] == 4.0
+    assert "| above | 2 | 1.0 | 1 | 1 | 0 | 0 |" in markdown(comp, "x")
