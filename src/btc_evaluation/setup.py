@@ -25,6 +25,8 @@ setup(
             "generate_dataset = btc_evaluation.generate_dataset:main",
             "generate_decision_dataset = btc_evaluation.decision_dataset:main",
             "choose_decision_threshold = btc_evaluation.decision_threshold:main",
+            "decision_report = btc_evaluation.decision_report:main",
+            "leave_one_out = btc_evaluation.leave_one_out:main",
             "evaluate_frontend = btc_evaluation.evaluate_frontend:main",
             "safety_sweep = btc_evaluation.sweep.cli:main",
         ],
