@@ -14,6 +14,7 @@ import numpy as np
 
 from btc_common.rotations import quat_to_rot
 from btc_common.types import Mode
+from btc_controller.params import load_controller_params
 
 from .bag_io import read_bag, typestore
 
@@ -105,7 +106,8 @@ class RunSummary:
     flipped: bool
     flip_time_s: float | None  # impulse start -> cos(tilt) < -0.99
     risk_peak: float
-    risk_cross_time_s: float | None  # impulse start -> risk >= threshold
+    risk_threshold: float  # the supervisor's risk_enter the crossing is measured against
+    risk_cross_time_s: float | None  # impulse start -> risk >= risk_threshold
     altitude_loss_m: float
     final_position_error_m: float  # distance from the hover point over the last second (mean)
     rotor_speeds_before: list[float]
@@ -121,7 +123,8 @@ class RunSummary:
         out = [f"{self.name}: {self.impulse_n:.0f} N impulse",
                f"  peak tilt            {self.peak_tilt_deg:7.1f} deg",
                f"  flip (cos tilt<-0.99) {fmt(self.flip_time_s)} after the hit",
-               f"  risk peak            {self.risk_peak:7.3f} (>= 0.8 {fmt(self.risk_cross_time_s)} after the hit)",
+               f"  risk peak            {self.risk_peak:7.3f} (>= {self.risk_threshold:g} "
+               f"{fmt(self.risk_cross_time_s)} after the hit)",
                f"  altitude loss        {self.altitude_loss_m:7.3f} m",
                f"  final position error {self.final_position_error_m:7.3f} m",
                f"  rotor speeds before  {np.round(self.rotor_speeds_before, 1).tolist()} rad/s",
@@ -132,11 +135,13 @@ class RunSummary:
 
 
 def summarize(run: RunSeries, name: str, impulse_n: float, impulse_start_s: float, hover_point_m,
-              risk_threshold: float = 0.8, t_end_s: float | None = None) -> RunSummary:
+              risk_threshold: float | None = None, t_end_s: float | None = None) -> RunSummary:
     """The run's figures. The final position error and the rotor speeds after are means over the last second
     before ``t_end_s`` (None: the last odometry sample). A run is stopped some wall time after its clock passes
     its end, so its last sample's sim time varies from run to run (more with a faster graph): comparisons of
-    two runs pass the same ``t_end_s``."""
+    two runs pass the same ``t_end_s``. ``risk_threshold`` None: the supervisor's risk_enter (package YAML)."""
+    if risk_threshold is None:
+        risk_threshold = load_controller_params().supervisor.risk_enter
     after = run.t_odom >= impulse_start_s
     tilt_deg = np.degrees(np.arccos(np.clip(run.cos_tilt, -1, 1)))
     flip_idx = np.nonzero(after & (run.cos_tilt < -0.99))[0]
@@ -154,7 +159,7 @@ def summarize(run: RunSeries, name: str, impulse_n: float, impulse_start_s: floa
         name=name, impulse_n=impulse_n,
         peak_tilt_deg=float(tilt_deg[after].max()) if after.any() else 0.0,
         flipped=flip_time is not None, flip_time_s=flip_time,
-        risk_peak=float(run.risk[r_after].max()) if r_after.any() else float("nan"),
+        risk_peak=float(run.risk[r_after].max()) if r_after.any() else float("nan"), risk_threshold=risk_threshold,
         risk_cross_time_s=float(run.t_risk[cross[0]] - impulse_start_s) if cross.size else None,
         altitude_loss_m=alt_loss, final_position_error_m=final_err,
         rotor_speeds_before=run.omega[before_r].mean(axis=0).tolist() if before_r.any() else [math.nan] * 4,
@@ -165,8 +170,11 @@ def summarize(run: RunSeries, name: str, impulse_n: float, impulse_start_s: floa
 
 
 def plot_fig7(runs: list[tuple[str, RunSeries]], path: str | Path, impulse_start_s: float,
-              t_window: tuple[float, float] = (4.0, 9.0), risk_threshold: float = 0.8) -> Path:
-    """Fig. 7 analogue: tilt (actual/desired), rotor speeds, risk, mode; one column per run."""
+              t_window: tuple[float, float] = (4.0, 9.0), risk_threshold: float | None = None) -> Path:
+    """Fig. 7 analogue: tilt (actual/desired), rotor speeds, risk, mode; one column per run.
+    ``risk_threshold`` None: the supervisor's risk_enter (package YAML), drawn and labelled."""
+    if risk_threshold is None:
+        risk_threshold = load_controller_params().supervisor.risk_enter
     import matplotlib
 
     matplotlib.use("Agg")
@@ -187,9 +195,10 @@ def plot_fig7(runs: list[tuple[str, RunSeries]], path: str | Path, impulse_start
         ax[1].set_ylabel("rotor speed [rad/s]")
         ax[1].legend(loc="upper right", ncol=2)
         ax[2].plot(r.t_risk, r.risk, color="tab:red")
-        ax[2].axhline(risk_threshold, color="k", ls=":", lw=1)
+        ax[2].axhline(risk_threshold, color="k", ls=":", lw=1, label=f"flip threshold (risk_enter {risk_threshold:g})")
         ax[2].set_ylim(-0.05, 1.05)
         ax[2].set_ylabel("roll-over risk")
+        ax[2].legend(loc="best")
         ax[3].step(r.t_ctrl, r.mode, where="post")
         ax[3].set_yticks(list(MODE_NAMES), list(MODE_NAMES.values()))
         ax[3].set_ylabel("mode")

@@ -6,15 +6,16 @@
 Prints and writes (``<out>/metrics.json``, ``<out>/metrics.md``) per model, with probabilities from the
 fast path the node uses (ONNX Runtime):
 - window metrics on labelled windows (labels.py): ROC-AUC, PR-AUC (average precision), Brier score,
-  expected calibration error, recall and precision at the alarm threshold (0.8);
-- false alarms per hour of impulse-free flight: alarms counted with the supervisor's hysteresis (>= 0.8
-  raises one, < 0.3 re-arms) over every full window of those flights; also the share of recovered
-  impulse episodes with an alarm (needless flips) and alarms before the impact in LOC episodes;
+  expected calibration error, recall and precision at the alarm threshold (the supervisor's risk_enter);
+- false alarms per hour of impulse-free flight: alarms counted with the supervisor's hysteresis (>= risk_enter
+  raises one, < risk_rearm re-arms: both read from btc_controller.yaml, ``--controller-config``) over every
+  full window of those flights; also the share of recovered impulse episodes with an alarm (needless flips)
+  and alarms before the impact in LOC episodes;
 - lead time: for each loss-of-control episode, the first alarm after the impact onset and before LOC,
   lead = t_LOC - t_alarm (percentiles), and the share of LOC episodes detected in time;
 - inference time of one window: fast path and eager torch, p50 / p99;
 - with ``--experiments``: the paper's Exp 1 (10 N) and Exp 2 (50 N) through the cores: peak risk and
-  time from the hit to the first risk >= 0.8.
+  time from the hit to the first risk >= risk_enter.
 Figures (matplotlib, Agg; drawn by evaluate_frontend_figures.py) in ``<out>``: training curves (validation
 loss and AUC vs epoch of both models), reliability diagram, predicted risk vs ground truth on test
 episodes (the paper's Fig. 5 analogue), lead-time histogram, and the Exp 1/2 risk traces.
@@ -31,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from btc_controller.params import SupervisorParams, load_controller_params
 from btc_frontend import metrics
 from btc_frontend.dataset import EpisodeSet, WindowSet, build_windows, load_episodes, split_episodes
 from btc_frontend.fast import FastRiskPredictor
@@ -80,8 +82,8 @@ def time_single_window(loaded: LoadedModel, fast: FastRiskPredictor, ws: WindowS
     return res
 
 
-def episode_scores(eps: EpisodeSet, ws: WindowSet, prob: np.ndarray, ep: EvaluateParams) -> dict:
-    """False alarms, needless alarms on recovered hits, lead times (see the module docstring)."""
+def episode_scores(eps: EpisodeSet, ws: WindowSet, prob: np.ndarray, sv: SupervisorParams) -> dict:
+    """False alarms, needless alarms on recovered hits, lead times, with ``sv``'s flip hysteresis (module doc)."""
     free_alarms, free_windows, free_with_alarm = 0, 0, 0
     recovered, recovered_alarm = 0, 0
     pre_onset_alarms = 0
@@ -93,20 +95,20 @@ def episode_scores(eps: EpisodeSet, ws: WindowSet, prob: np.ndarray, ep: Evaluat
         kind = eps.meta["kind"][e]
         if loc is None:
             if kind == "free":
-                n_alarm = alarm_events(p, ep.alarm_threshold, ep.rearm_threshold)
+                n_alarm = alarm_events(p, sv.risk_enter, sv.risk_rearm)
                 free_alarms += n_alarm
                 free_with_alarm += int(n_alarm > 0)
                 free_windows += int(m.sum())
             else:
                 recovered += 1
-                recovered_alarm += int(np.any(p >= ep.alarm_threshold))
+                recovered_alarm += int(np.any(p >= sv.risk_enter))
             continue
         loc_episodes += 1
         before = t < loc
         start = onset if onset is not None else -np.inf
         pre = before & (t <= start)
-        pre_onset_alarms += alarm_events(p[pre], ep.alarm_threshold, ep.rearm_threshold)
-        hit = np.flatnonzero(before & (t > start) & (p >= ep.alarm_threshold))
+        pre_onset_alarms += alarm_events(p[pre], sv.risk_enter, sv.risk_rearm)
+        hit = np.flatnonzero(before & (t > start) & (p >= sv.risk_enter))
         if hit.size:
             detected += 1
             leads.append(loc - t[hit[0]])
@@ -132,7 +134,7 @@ def episode_scores(eps: EpisodeSet, ws: WindowSet, prob: np.ndarray, ep: Evaluat
 
 
 def evaluate_model(loaded: LoadedModel, eps: EpisodeSet, episodes: np.ndarray, ep: EvaluateParams,
-                   timing: bool = True) -> tuple[dict, WindowSet, np.ndarray, np.ndarray]:
+                   sv: SupervisorParams, timing: bool = True) -> tuple[dict, WindowSet, np.ndarray, np.ndarray]:
     cfg = loaded.config
     fast = FastRiskPredictor(loaded)
     ws_all = build_windows(eps, episodes, cfg.window_steps, cfg.stride, cfg.horizon_s, keep_excluded=True)
@@ -145,9 +147,9 @@ def evaluate_model(loaded: LoadedModel, eps: EpisodeSet, episodes: np.ndarray, e
         "windows": int(keep.sum()), "positive_windows": int(y.sum()), "episodes": int(len(episodes)),
         "roc_auc": metrics.roc_auc(y, p), "pr_auc": metrics.average_precision(y, p), "brier": metrics.brier(y, p),
         "ece": metrics.expected_calibration_error(y, p, ep.n_bins),
-        "recall_at_threshold": metrics.recall_at(y, p, ep.alarm_threshold),
-        "precision_at_threshold": metrics.precision_at(y, p, ep.alarm_threshold),
-        "threshold": ep.alarm_threshold,
+        "recall_at_threshold": metrics.recall_at(y, p, sv.risk_enter),
+        "precision_at_threshold": metrics.precision_at(y, p, sv.risk_enter),
+        "threshold": sv.risk_enter, "rearm_threshold": sv.risk_rearm,
         "calibration": loaded.info.get("calibration", {}), "best_epoch": loaded.info.get("best_epoch"),
     }
     # Episode-level scores use every full window before LOC (labelled or excluded pre-impact ones).
@@ -155,7 +157,7 @@ def evaluate_model(loaded: LoadedModel, eps: EpisodeSet, episodes: np.ndarray, e
     before_loc = ws_all.t_end_s < loc_w
     sub = WindowSet(ws_all.rows, ws_all.newest[before_loc], ws_all.episode[before_loc], ws_all.t_end_s[before_loc],
                     ws_all.label[before_loc], ws_all.window_steps, ws_all.stride)
-    res.update(episode_scores(eps, sub, prob[before_loc], ep))
+    res.update(episode_scores(eps, sub, prob[before_loc], sv))
     if timing:
         res["inference"] = time_single_window(loaded, fast, ws_all, ep.timing_windows)
     res["reliability"] = {k: v.tolist() for k, v in metrics.reliability_bins(y, p, ep.n_bins).items()}
@@ -164,9 +166,10 @@ def evaluate_model(loaded: LoadedModel, eps: EpisodeSet, episodes: np.ndarray, e
 
 # ---- report --------------------------------------------------------------------------------------------
 
+# Labels with {threshold}: the alarm threshold of the results (the supervisor's risk_enter).
 ROWS = [("roc_auc", "ROC-AUC", "{:.4f}"), ("pr_auc", "PR-AUC", "{:.4f}"), ("brier", "Brier", "{:.5f}"),
-        ("ece", "ECE", "{:.4f}"), ("recall_at_threshold", "recall @ 0.8", "{:.3f}"),
-        ("precision_at_threshold", "precision @ 0.8", "{:.3f}"),
+        ("ece", "ECE", "{:.4f}"), ("recall_at_threshold", "recall @ {threshold:g}", "{:.3f}"),
+        ("precision_at_threshold", "precision @ {threshold:g}", "{:.3f}"),
         ("false_alarms_per_hour", "false alarms / h (free flight)", "{:.1f}"),
         ("free_flights_with_alarm", "free flights with an alarm", "{}"),
         ("recovered_with_alarm", "recovered hits with an alarm", "{}"),
@@ -174,12 +177,14 @@ ROWS = [("roc_auc", "ROC-AUC", "{:.4f}"), ("pr_auc", "PR-AUC", "{:.4f}"), ("brie
 
 
 def markdown_table(results: list[dict]) -> str:
+    threshold = results[0]["threshold"]
     head = "| metric | " + " | ".join(r["architecture"] for r in results) + " |"
     lines = [head, "|---|" + "---|" * len(results)]
     lines.append("| test windows (positive) | " + " | ".join(f"{r['windows']} ({r['positive_windows']})"
                                                            for r in results) + " |")
     for key, label, fmt in ROWS:
-        lines.append(f"| {label} | " + " | ".join(fmt.format(r[key]) for r in results) + " |")
+        lines.append(f"| {label.format(threshold=threshold)} | " + " | ".join(fmt.format(r[key]) for r in results)
+                     + " |")
     lines.append("| LOC episodes | " + " | ".join(str(r["loc_episodes"]) for r in results) + " |")
     for q in ("10", "50", "90"):
         lines.append(f"| lead time p{q} (ms) | " + " | ".join(
@@ -193,7 +198,7 @@ def markdown_table(results: list[dict]) -> str:
                 f"{r['inference'][path]['p50_ms']:.3f} / {r['inference'][path]['p99_ms']:.3f}" for r in results) + " |")
     for name in ("exp1", "exp2"):
         if all(name in r.get("experiments", {}) for r in results):
-            lines.append(f"| {name}: peak risk / ticks to 0.8 | " + " | ".join(
+            lines.append(f"| {name}: peak risk / ticks to {threshold:g} | " + " | ".join(
                 f"{r['experiments'][name]['peak_risk']:.3f} / {r['experiments'][name]['ticks_to_threshold']}"
                 for r in results) + " |")
     return "\n".join(lines)
@@ -208,7 +213,9 @@ def evaluation_episodes(eps: EpisodeSet, split: str, loaded: LoadedModel) -> np.
 
 def evaluate(data: str | Path, model_paths: list[str | Path], out: str | Path, ep: EvaluateParams,
              split: str = "test", experiments: bool = False, timing: bool = True, figures: bool = True,
-             quiet: bool = False) -> dict:
+             quiet: bool = False, supervisor: SupervisorParams | None = None) -> dict:
+    """``supervisor``: whose risk_enter / risk_rearm count alarms (None: btc_controller.yaml's)."""
+    sv = supervisor or load_controller_params().supervisor
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     eps = load_episodes(data)
@@ -217,13 +224,13 @@ def evaluate(data: str | Path, model_paths: list[str | Path], out: str | Path, e
     results, traces = [], {}
     exp_traces = {}
     for lm in models:
-        res, ws, prob, _ = evaluate_model(lm, eps, episodes, ep, timing=timing)
+        res, ws, prob, _ = evaluate_model(lm, eps, episodes, ep, sv, timing=timing)
         if experiments:
             from .experiments import run_experiments
 
             tr = run_experiments(FastRiskPredictor(lm), lm.config.window_steps, lm.config.stride)
             exp_traces[lm.config.architecture] = tr
-            res["experiments"] = {k: v.summary(ep.alarm_threshold) for k, v in tr.items()}
+            res["experiments"] = {k: v.summary(sv.risk_enter) for k, v in tr.items()}
         results.append(res)
         traces[lm.config.architecture] = (ws, prob)
     report = {"data": str(data), "split": split, "episodes": int(len(episodes)), "models": results, "figures": {}}
@@ -237,10 +244,10 @@ def evaluate(data: str | Path, model_paths: list[str | Path], out: str | Path, e
         f["reliability"] = str(figure_reliability(results, out / "reliability.png"))
         ex = pick_examples(eps, episodes, ep.example_episodes)
         f["predicted_vs_truth"] = str(figure_examples(eps, ex, traces, models[0].config.horizon_s,
-                                                      ep.alarm_threshold, out / "predicted_vs_truth.png"))
+                                                      sv.risk_enter, out / "predicted_vs_truth.png"))
         f["lead_times"] = str(figure_lead_times(results, out / "lead_times.png"))
         if exp_traces:
-            f["experiments"] = str(figure_experiments(exp_traces, ep.alarm_threshold, out / "experiments.png"))
+            f["experiments"] = str(figure_experiments(exp_traces, sv.risk_enter, out / "experiments.png"))
     table = markdown_table(results)
     (out / "metrics.md").write_text(table + "\n")
     (out / "metrics.json").write_text(json.dumps(report, indent=1, default=float))
@@ -264,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="episodes to use: a split of the first model's training split, or all")
     ap.add_argument("--out", default="out/frontend_eval", help="directory for metrics and figures")
     ap.add_argument("--config", default=None, help="btc_evaluation.yaml to read the 'evaluate' section from")
+    ap.add_argument("--controller-config", default=None,
+                    help="btc_controller.yaml whose supervisor.risk_enter / risk_rearm count the alarms")
     ap.add_argument("--experiments", action="store_true", help="also run Exp 1 / Exp 2 through the cores")
     ap.add_argument("--no-timing", action="store_true", help="skip the inference timing")
     ap.add_argument("--no-figures", action="store_true")
@@ -273,7 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     evaluate(args.data, args.models, args.out, load_evaluate_params(args.config), args.split, args.experiments,
-             timing=not args.no_timing, figures=not args.no_figures)
+             timing=not args.no_timing, figures=not args.no_figures,
+             supervisor=load_controller_params(args.controller_config).supervisor)
     return 0
 
 

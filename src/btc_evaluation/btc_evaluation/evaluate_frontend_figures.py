@@ -104,7 +104,7 @@ def figure_examples(eps: EpisodeSet, examples: list[int], traces: dict, horizon_
             ax.axvspan(onset, onset + d, color="k", alpha=0.15, label="impact")
         if loc is not None:
             ax.axvline(loc, color="tab:red", ls="--", lw=1, label="loss of control")
-        ax.axhline(threshold, color="grey", ls=":", lw=1)
+        ax.axhline(threshold, color="grey", ls=":", lw=1, label=f"flip threshold (risk_enter {threshold:g})")
         kind = eps.meta["kind"][e]
         desc = (f"{kind}: {eps.meta['impulse_magnitude_n'][e]:.0f} N {eps.meta['impulse_direction'][e]} "
                 f"{eps.meta['impulse_point_kind'][e]} {eps.meta['impulse_duration_s'][e] * 1e3:.0f} ms"
@@ -149,7 +149,7 @@ def figure_experiments(exp: dict, threshold: float, path: Path) -> Path:
         for name, tr in traces.items():
             ax.plot(tr.t_s, tr.probability, label=f"{model} {name} ({tr.force_n:.0f} N)")
     ax.axvspan(5.0, 5.1, color="k", alpha=0.15, label="impact")
-    ax.axhline(threshold, color="grey", ls=":")
+    ax.axhline(threshold, color="grey", ls=":", label=f"flip threshold (risk_enter {threshold:g})")
     ax.set(xlim=(4.5, 6.0), ylim=(-0.03, 1.03), xlabel="t (s)", ylabel="risk", title="Exp 1 / Exp 2, flipping off")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from btc_common.param_spec import DIMENSIONLESS, above, at_least, param, params_dataclass, rule
+from btc_common.param_spec import DIMENSIONLESS, at_least, param, params_dataclass, rule
 from btc_common.params_io import (
     ParameterError,
     dataclass_from_dict,
@@ -95,11 +95,9 @@ class GeneratorParams:
 
 @params_dataclass
 class EvaluateParams:
-    """Settings of the frontend evaluation (btc_evaluation.evaluate_frontend)."""
+    """Settings of the frontend evaluation (btc_evaluation.evaluate_frontend); alarms are counted with the
+    supervisor's risk_enter / risk_rearm (btc_controller.yaml), not thresholds of its own."""
 
-    alarm_threshold: float = param("risk counted as an alarm at or above this (the supervisor's flip threshold)", ONE,
-                                   gt=0, le=1, rule=above("rearm_threshold"))
-    rearm_threshold: float = param("an alarm is counted again only after the risk fell below this", ONE, gt=0, lt=1)
     n_bins: int = param("reliability diagram / ECE bins", ONE, ge=2)
     timing_windows: int = param("single-window calls timed per model", ONE, ge=10)
     example_episodes: int = param("test episodes drawn in the predicted-vs-truth figure", ONE, ge=1)

@@ -83,8 +83,6 @@ generate_dataset:
 
 evaluate:
   ros__parameters:
-    alarm_threshold: 0.8
-    rearm_threshold: 0.3
     n_bins: 10
     timing_windows: 2000
     example_episodes: 6

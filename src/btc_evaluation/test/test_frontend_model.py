@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from btc_controller.params import load_controller_params
 from btc_evaluation.evaluate_frontend import evaluate, predict_windows
 from btc_evaluation.params import load_evaluate_params
 from btc_frontend import metrics
@@ -24,6 +25,7 @@ MODELS = ROOT / "src" / "btc_frontend" / "models"
 GRU = MODELS / "gru_attention.pt"
 BASELINE = MODELS / "cnn_lstm_attention.pt"
 FIXTURE = ROOT / "src" / "btc_frontend" / "test" / "data" / "test_episodes.npz"
+SUPERVISOR = load_controller_params().supervisor  # its risk_enter / risk_rearm: the alarm the tests count
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +65,8 @@ def test_shipped_model_raises_no_alarm_in_impulse_free_fixture_flights(gru, fixt
     ws = build_windows(fixture_eps, free, cfg.window_steps, cfg.stride, cfg.horizon_s, keep_excluded=True)
     prob = predict_windows(FastRiskPredictor(gru), ws)
     worst = {int(e): float(prob[ws.episode == e].max()) for e in free}
-    assert sum(alarm_events(prob[ws.episode == e], 0.8, 0.3) for e in free) == 0, f"peak risk per flight {worst}"
+    alarms = sum(alarm_events(prob[ws.episode == e], SUPERVISOR.risk_enter, SUPERVISOR.risk_rearm) for e in free)
+    assert alarms == 0, f"peak risk per flight {worst}"
 
 
 def test_fast_path_equals_reference_model(gru, gru_fixture_scores):
@@ -121,14 +124,15 @@ def test_gru_and_baseline_evaluation_run_end_to_end(tmp_path, fixture_eps):
         assert m["loc_episodes"] == 3 and m["inference"]["fast"]["p50_ms"] > 0
     for f in report["figures"].values():
         assert Path(f).stat().st_size > 10_000
-    assert "ROC-AUC" in (tmp_path / "eval" / "metrics.md").read_text()
+    table = (tmp_path / "eval" / "metrics.md").read_text()
+    assert "ROC-AUC" in table and f"recall @ {SUPERVISOR.risk_enter:g} |" in table
 
 
 def test_exp2_crosses_the_flip_threshold_before_loss_of_control_and_exp1_stays_low(gru):
     from btc_evaluation.experiments import run_experiments
 
     traces = run_experiments(FastRiskPredictor(gru), gru.config.window_steps, gru.config.stride)
-    exp1, exp2 = traces["exp1"].summary(0.8), traces["exp2"].summary(0.8)
+    exp1, exp2 = traces["exp1"].summary(SUPERVISOR.risk_enter), traces["exp2"].summary(SUPERVISOR.risk_enter)
     # Exp 2 (50 N, 0.1 s, flipping off) rolls past 90 degrees 0.15 s after the hit: the risk must reach the
     # flip threshold at least 3 ticks before that. Exp 1 (10 N) recovers: far below the threshold.
     assert exp2["loc_time_after_hit_s"] is not None and exp2["ticks_to_threshold"] is not None, exp2

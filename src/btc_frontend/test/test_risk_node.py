@@ -20,6 +20,7 @@ from nav_msgs.msg import Odometry
 
 from btc_common.node_common import status_qos
 from btc_common.odometry import stamp_to_ns
+from btc_controller.params import load_controller_params
 from btc_frontend.dataset import load_episodes
 from btc_frontend.model_file import load_model_file, save_model_file
 from btc_frontend.models import ModelConfig, build_model
@@ -32,10 +33,11 @@ ROOT = Path(__file__).resolve().parents[3]
 FIXTURE = Path(__file__).resolve().parent / "data" / "test_episodes.npz"
 MODEL = ROOT / "src" / "btc_frontend" / "models" / "gru_attention.pt"
 BAD_TICK = 120  # odometry of this tick carries a NaN
+FLIP_THRESHOLD = load_controller_params().supervisor.risk_enter
 
 
 def pick_stream():
-    """The fixture's longest loss-of-control episode on which the shipped model alarms (offline peak >= 0.8;
+    """The fixture's longest loss-of-control episode on which the shipped model alarms (offline peak >= risk_enter;
     the hit is inside the stream), as plain arrays with one NaN odometry row at BAD_TICK."""
     eps = load_episodes(FIXTURE)
     loc = np.flatnonzero(np.isfinite(eps.meta["loc_time_s"]))
@@ -47,7 +49,7 @@ def pick_stream():
         stamps = np.round((t["t_s"][s] + 100.0) * NS).astype(np.int64)
         stream = (stamps, t["p_world_m"][s].astype(np.float64), t["q_wxyz"][s].astype(np.float64),
                   t["d_rad_s2"][s].astype(np.float64), t["eta"][s].astype(int))
-        if max(v for _, v in offline_risk_trace(reference, 100, 1, *stream)) >= 0.8:
+        if max(v for _, v in offline_risk_trace(reference, 100, 1, *stream)) >= FLIP_THRESHOLD:
             stream[1][BAD_TICK, 1] = math.nan
             return stream
     raise AssertionError("no loss-of-control episode of the fixture makes the shipped model alarm")
@@ -90,7 +92,7 @@ def test_risk_node_matches_the_offline_model_on_the_same_stream(ros, launch_node
     # Warm-up and the refill after the NaN: first outputs at ticks w-1 and BAD_TICK + w.
     exp_stamps = [s for s, _ in expected]
     assert exp_stamps[0] == stamps[w - 1] and stamps[BAD_TICK + w] in exp_stamps
-    assert stamps[BAD_TICK + w - 1] not in exp_stamps and max(v for _, v in expected) > 0.8
+    assert stamps[BAD_TICK + w - 1] not in exp_stamps and max(v for _, v in expected) >= FLIP_THRESHOLD
 
     got, node = stream_through_node(ros, launch_node, MODEL, (stamps, p, q, d, eta), exp_stamps)
     got_p = np.array([m.probability for m in got], dtype=np.float64)
