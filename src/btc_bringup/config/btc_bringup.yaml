@@ -1,6 +1,5 @@
-# Parameters of btc_bringup's nodes (ROS 2 params-file format).
-# Topic names are relative to the node's namespace (btc in the default graph: odom is /btc/odom);
-# /clock is global.
+# Parameters of btc_bringup's recorder and replay (ROS 2 params-file format; btc_bringup/params.py).
+# Topic names are relative to the node's namespace (odom is /btc/odom in the default graph).
 recorder:
   ros__parameters:
     output_dir: ""

@@ -57,7 +57,8 @@ class VehicleParams:
                                      rule=rule("must obey the triangle inequality of a rigid body (Ixx + Iyy >= "
                                                "Izz, ...)", _triangle))
     arm_length_m: float = param("distance l from the centre to each rotor axis", "m", gt=0)
-    rotor_angles_deg: Vec4 = param("position angle of rotor i from +x_body, counter-clockwise (X: 45, 135, ...)",
+    rotor_angles_deg: Vec4 = param("position angle of rotor i from +x_body, counter-clockwise (X: 45, 135, ...; "
+                                   "rotor 1 front-left)",
                                    "deg", ge=-360, le=360,
                                    rule=rule("the rotors must give roll and pitch authority (not all on one line)",
                                              _authority))

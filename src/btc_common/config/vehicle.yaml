@@ -1,17 +1,14 @@
-# The airframe model, the single source every BTC node and core reads (btc_common.vehicle.VehicleParams).
-# ROS 2 params-file format: pass it (or your own airframe's copy) to any node with --ros-args --params-file;
-# the nodes declare these keys as vehicle.* parameters. SI units throughout.
+# The airframe, the one source every BTC node and core reads (btc_common.vehicle.VehicleParams: meaning,
+# unit and bounds of each key). Pass it, or your airframe's copy, to any node with --ros-args --params-file.
 /**:
   ros__parameters:
     vehicle:
       mass_kg: 1.4
       inertia_diag_kg_m2: [0.0211, 0.0219, 0.0366]
       arm_length_m: 0.225
-      # X layout: rotor i at 45 + 90 (i - 1) degrees from +x_body; rotor 1 is front-left.
       rotor_angles_deg: [45.0, 135.0, 225.0, 315.0]
       spin_directions: [1, -1, 1, -1]
-      # Table II lists 3.5611 and 1.1366 unitless and swapped; hover at the paper's ~550 rad/s with
-      # m = 1.4 kg needs kf = 1.1366e-5 (549.6 rad/s), hence these values (docs/design.md, "Deviations from the paper").
+      # Table II's kf / km, swapped and scaled (docs/design.md, "Deviations from the paper", 9).
       kf_n_s2_rad2: 1.1366e-5
       km_nm_s2_rad2: 3.5611e-7
       eta_rev: 0.85

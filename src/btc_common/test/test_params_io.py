@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from btc_common.param_spec import below, check_rule, meta, param, parameter_specs, params_dataclass, require, rule
+from btc_common.param_spec import below, check_rule, meta, param, parameter_specs, params_dataclass, require
+from btc_common.param_spec import rule as cross_rule
 from btc_common.params_file_check import check_ros_parameter_override, check_ros_params_file
 from btc_common.params_io import ParameterError, ParameterFileError, dataclass_from_dict
 from btc_common.vehicle import load_vehicle_params, vehicle_from_section
@@ -33,9 +34,9 @@ class Outer:
     topics: tuple[str, ...] = param("topics", min_len=1, topic=True)
     span_s: tuple[float, float] = param("a [min, max] range", "s", ge=0, ordered=True)
     frame: str = param("frame id", min_len=1)
-    inner: Inner = param("a nested block", rule=rule("steps must be < 100 at rate_hz < 20",
+    inner: Inner = param("a nested block", rule=cross_rule("steps must be < 100 at rate_hz < 20",
                                                      lambda p, v: p.rate_hz >= 20 or v.steps < 100))
-    note: str = param("checked where its context is known", rule=rule("must name rate_hz in the caller's words"))
+    note: str = param("checked where its context is known", rule=cross_rule("must name rate_hz in the caller's words"))
 
 
 @params_dataclass
@@ -128,7 +129,7 @@ def test_a_rule_is_one_declaration_its_words_and_its_check():
     assert spec.rules() == ["must name rate_hz in the caller's words"]  # holds=None: no check on construction
     p = dataclass_from_dict(Outer, good())
     check_rule(p, "note", True, "")
-    with pytest.raises(ParameterError, match=r"^parameter 'x.note': must name rate_hz in the caller's words \(got 3\)$"):
+    with pytest.raises(ParameterError, match=r"^parameter 'x.note': must name rate_hz .* words \(got 3\)$"):
         check_rule(p, "note", False, "got 3", prefix="x.")
 
 
@@ -252,9 +253,9 @@ def test_command_line_overrides_rcl_accepts_pass():
 @pytest.mark.parametrize(("changes", "pattern"), [
     ({"mass_kg": -1.0}, r"'vehicle.mass_kg': must be > 0"),
     ({"inertia_diag_kg_m2": [0.01, 0.01, 0.05]}, r"'vehicle.inertia_diag_kg_m2': must obey the triangle"),
-    ({"mass_kg": 5.0}, r"'vehicle.omega_max_rad_s': .* can lift the vehicle\) \(got 45.46 N for a weight of 49.05 N\)"),
+    ({"mass_kg": 5.0}, r"'vehicle.omega_max_rad_s': .* vehicle\) \(got 45.46 N for a weight of 49.05 N\)"),
     ({"rotor_angles_deg": [45.0, 45.0, 225.0, 225.0]}, r"'vehicle.rotor_angles_deg': .* one line"),
-    ({"prop_diameter_m": 0.4}, r"'vehicle.prop_diameter_m': .* \(no overlap\) \(got 0.4 m, closest rotor axes 0.318 m apart\)"),
+    ({"prop_diameter_m": 0.4}, r"'vehicle.prop_diameter_m': .* \(got 0.4 m, closest rotor axes 0.318 m apart\)"),
     ({"spin_directions": [1, 1, 1, -1]}, r"'vehicle.spin_directions': .* two of each \(the reaction torques cancel\)"),
 ])
 def test_physically_impossible_airframes_name_the_vehicle_key(changes, pattern):

@@ -40,7 +40,8 @@ class AdrcParams:
                                           "linear)", lambda p, v: not (v and p.eso_measurement == "angle_and_rate")))
     observer_bandwidth_rad_s: Vec3 = param("ESO bandwidth w_o per channel (beta1 = 3 w_o, beta2 = 3 w_o^2, beta3 = "
                                            "w_o^3), roll, pitch, yaw", "rad/s", gt=0)
-    eso_fal_alpha: Vec2 = param("fal exponents of the z2 and z3 corrections of the nonlinear ESO", ONE, gt=0, le=1)
+    eso_fal_alpha: Vec2 = param("fal exponents of the z2 and z3 corrections of the nonlinear ESO (Han: 0.5, 0.25)",
+                                ONE, gt=0, le=1)
     eso_fal_delta: float = param("linear zone half-width of the ESO's fal", "rad", gt=0)
     eso_motor_lag_model: bool = param("feed the ESO the commanded moments through the motor-lag model")
     td_speed: Vec3 = param("tracking-differentiator speed factor r of fhan per channel", "rad/s^2", gt=0)
@@ -91,11 +92,12 @@ class FlipParams:
     k_r: Vec3 = param("attitude gain K_R of M = -K_R e_R - K_w e_w + w x I w, roll pitch yaw", "N m/rad", gt=0)
     k_w: Vec3 = param("body-rate gain K_w, roll pitch yaw", "N m s/rad", gt=0)
     position_error_max_m: float = param("cap on |e_p|", "m", gt=0)
-    accel_z_min_m_s2: float = param("a_des_z >= this: z_bd stays on the eta hemisphere", "m/s^2", gt=0)
+    accel_z_min_m_s2: float = param("a_des_z >= this: z_bd stays on the eta hemisphere (braking a climb is left to "
+                                    "gravity, not a turn back mid-flip)", "m/s^2", gt=0)
     tilt_max_rad: float = param("tilt limit of a_des", "rad", gt=0, lt=HALF_PI)
     chart_switch_c: float = param("Hopf chart hysteresis: N -> S when c < -value, S -> N when c > +value", ONE, gt=0,
                                   lt=1)
-    heading_rate_max_rad_s: float = param("heading slew rate while INVERTED", "rad/s", gt=0)
+    heading_rate_max_rad_s: float = param("heading slew rate toward the setpoint yaw while INVERTED", "rad/s", gt=0)
     min_attitude_error: float = param("|e_R| floor beyond a 90 deg error (a flip from rest must start)", ONE, gt=0,
                                       le=1)
     nominal_recovery_enter_tilt_rad: float = param("NOMINAL attitude recovery: beyond this tilt this law (eta = +1) "
@@ -111,7 +113,8 @@ class AllocationParams:
 
     f_min_nominal_n: float = param("NOMINAL lower per-rotor thrust (use nominal_allows_reversal for < 0)", "N", ge=0)
     nominal_allows_reversal: bool = param("NOMINAL recovery thrust: the signed range where the forward range cannot "
-                                          "deliver the roll/pitch moment and the collective (yaw alone never)")
+                                          "deliver the roll/pitch moment and the collective (yaw alone never; true: "
+                                          "the mpc_adrc_signed baseline)")
     raise_free_tilt_rad: float = param("NOMINAL: inside this tilt the allocator raises the collective for roll/pitch "
                                        "room only up to the collective acting now (a decrease request never becomes "
                                        "a climb); beyond it up to the full range", "rad", gt=0, le=math.pi)
@@ -137,10 +140,11 @@ class SupervisorParams:
     risk_rearm: float = param("re-arm the flip trigger only after the risk fell below this", ONE, ge=0,
                               rule=below("risk_enter"))
     risk_low_hold_s: float = param("an explicit command_flip needs the risk below risk_rearm this long", "s", ge=0)
-    odom_timeout_s: float = param("no odometry for longer than this: FAILSAFE", "s", gt=0)
+    odom_timeout_s: float = param("no odometry for longer than this (since the last accepted one arrived, node "
+                                  "clock): FAILSAFE; an older sample on arrival is rejected", "s", gt=0)
     risk_timeout_s: float = param("no risk for longer than this: DEGRADED with the rule-based trigger", "s", gt=0)
-    risk_restore_hold_s: float = param("DEGRADED ends only after fresh risk has been back this long (no flapping)",
-                                       "s", ge=0)
+    risk_restore_hold_s: float = param("DEGRADED ends only after fresh risk has been back this long (no flapping; "
+                                       "meanwhile the trigger is max(learned, rule))", "s", ge=0)
     quaternion_norm_tolerance: float = param("odometry with | |q| - 1 | above this is invalid", ONE, gt=0, lt=0.5)
     settle_z_error: float = param("FLIP ends when |z_b - z_bd| stays below this ...", ONE, gt=0, lt=2)
     settle_rate_error_rad_s: float = param("... and |e_w| below this ...", "rad/s", gt=0)
@@ -180,21 +184,23 @@ def default_config_path() -> Path:
 class ControllerNodeParams:
     """Settings of the ROS shell (the ``node`` block of the controller_node section), not of the control law."""
 
-    sync_risk: bool = param("lockstep graphs: the tick for odometry t_k waits for the risk stamped t_k-1")
+    sync_risk: bool = param("lockstep graphs: the tick for odometry t_k waits for the risk stamped t_k-1 "
+                            "(deterministic)")
     risk_sync_timeout_s: float = param("wall time to wait for that risk before ticking without it", "s", gt=0)
     risk_sync_max_misses: int = param("after this many consecutive time-outs, stop waiting until risk is back", ONE,
                                       ge=1)
-    risk_expected_after_s: float = param("sim time after the first odometry before any risk is expected (window fill)",
-                                         "s", ge=0)
+    risk_expected_after_s: float = param("sim time after the first odometry before any risk is expected (the risk "
+                                         "node's 1-s window fills)", "s", ge=0)
     best_effort: bool = param("control topics best effort (real-time links) instead of reliable")
     frame_world: str = param("world frame id (REP-105 map)", min_len=1)
     frame_body: str = param("body frame id (REP-105 base_link)", min_len=1)
-    future_tolerance_s: float = param("stamp policy: inputs stamped further ahead of the node clock are rejected",
-                                      "s", ge=0, le=1)
+    future_tolerance_s: float = param("stamp policy: odometry, risk and setpoints stamped further ahead of the node "
+                                      "clock are rejected", "s", ge=0, le=1)
     steady_odom_timeout_s: float = param("steady-clock watchdog: no odometry arrival for this long (and no tick "
                                          "published) gives FAILSAFE at the control rate, even when /clock stops",
                                          "s", gt=0, le=10)
-    setpoint_box_min_m: Vec3 = param("geofence: setpoints below this corner (map x y z) are rejected", "m")
+    setpoint_box_min_m: Vec3 = param("geofence: setpoints below this corner (map x y z; z: the lowest hover "
+                                     "altitude allowed) are rejected", "m")
     setpoint_box_max_m: Vec3 = param("geofence: setpoints above this corner (map x y z) are rejected", "m",
                                      rule=rule("must be > setpoint_box_min_m on every axis", lambda p, v: all(
                                          lo < hi for lo, hi in zip(p.setpoint_box_min_m, v, strict=True))))

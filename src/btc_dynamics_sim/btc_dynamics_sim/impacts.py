@@ -38,8 +38,9 @@ Range = tuple[float, float]
 class ImpactsParams:
     """Hit model version, direction classes, application points, gusts and sensor noise (section ``impacts``)."""
 
-    version: int = param("hit model: 1 = the three classes below / oblique / lateral, points up to the hub; "
-                         "2 = five classes over the sphere, points out to the propeller tip", DIMENSIONLESS,
+    version: int = param("hit model: 1 = the three classes below / oblique / lateral, points up to the hub (old data "
+                         "sets and sweeps redraw bit for bit); 2 = five classes over the sphere, points out to the "
+                         "propeller tip", DIMENSIONLESS,
                          ge=1, le=2)
     below_cone_rad: float = param("version 1 'below' hits: angle from +z world, uniform over the cap up to this",
                                   "rad", ge=0, le=math.pi / 2)
@@ -55,11 +56,13 @@ class ImpactsParams:
     centre_radius_m: float = param("version 2 'centre' points: within this distance of the centre of mass "
                                    "(in the rotor plane)", "m", gt=0)
     tip_radius_fraction: Range = param("version 2 'tip' points: distance from the rotor axis as a fraction of the "
-                                       "blade radius, area-uniform in [min, max]", DIMENSIONLESS, gt=0, le=1,
+                                       "blade radius, area-uniform in [min, max] (inside 0.3: the motor bell, the "
+                                       "hub)", DIMENSIONLESS, gt=0, le=1,
                                        ordered=True)
     point_z_max_m: float = param("height of an application point above/below the rotor plane, uniform in +-",
                                  "m", ge=0)
-    gust_rate_hz: float = param("Poisson rate of gusts over a flight", "Hz", ge=0)
+    gust_rate_hz: float = param("Poisson rate of gusts over a flight (isotropic, at a point of the airframe disc, "
+                                "a constant force for a uniform duration)", "Hz", ge=0)
     gust_force_n: Range = param("gust magnitude, uniform in [min, max]", "N", ge=0, le=1000, ordered=True)
     gust_duration_s: Range = param("gust duration, uniform in [min, max]", "s", ge=1e-3, le=10, ordered=True)
     noise_position_m: float = param("sensor noise std per axis: position (map)", "m", ge=0)

@@ -73,7 +73,8 @@ class GeneratorParams:
                                     "instead of on an arm", ONE, ge=0, le=1)
     arm_fraction: Range = param("impacts version 1, along an arm: distance from the centre as a fraction of the arm "
                                 "length, uniform", ONE, ge=0, le=1.5, ordered=True)
-    impulse_episode_gust_probability: float = param("probability of gusts in an impulse episode", ONE, ge=0, le=1)
+    impulse_episode_gust_probability: float = param("probability of gusts in an impulse episode (impulse-free "
+                                                    "flights always have them)", ONE, ge=0, le=1)
     sensor_noise_probability: float = param("probability of an episode with the impacts section's sensor noise on "
                                             "what the controller and the frontend see", ONE, ge=0, le=1)
     manoeuvre_probability_free: float = param("probability of setpoint manoeuvres in an impulse-free flight", ONE,
@@ -141,7 +142,8 @@ def load_evaluate_params(path=None) -> EvaluateParams:
 
 @params_dataclass
 class SweepParams:
-    """The safety sweep's factorial design and outcome rules (btc_evaluation safety_sweep)."""
+    """The safety sweep's factorial design and outcome rules (btc_evaluation safety_sweep): each ``design axis``
+    list is one axis (episodes = the product of their lengths x replicates); every controller flies every episode."""
 
     seed: int = param("seed of every random draw of the design", ONE)
     controllers: tuple[str, ...] = param("controllers that fly every episode", min_len=1,
@@ -165,10 +167,12 @@ class SweepParams:
                                              "s", ge=1.0, min_len=1)
     hover_altitudes_m: tuple[float, ...] = param("design axis: hover altitude", "m", ge=1.0, le=10.0, min_len=1)
     replicates: int = param("episodes per design point (different random draws)", ONE, ge=1)
-    time_after_impulse_s: float = param("flight after the impulse ends", "s", ge=0,
+    time_after_impulse_s: float = param("flight after the impulse ends (a tumble from 3 m reaches the ground, a "
+                                        "recovery is held)", "s", ge=0,
                                         rule=at_least("control_hold_s"))
-    gusts: bool = param("gusts of the impacts model in every episode")
-    sensor_noise: bool = param("sensor noise of the impacts model on what the controllers and the frontend see")
+    gusts: bool = param("gusts of the impacts model in every episode (--gusts)")
+    sensor_noise: bool = param("sensor noise of the impacts model on what the controllers and the frontend see "
+                               "(--sensor-noise)")
     impacts: ImpactsParams = param("the impacts section: directions, point height, gusts, sensor noise")
     reversal_dead_time_s: float = param(
         "plant: 3D ESC reversal dead time of every episode (btc_dynamics_sim plant_model; 0 = ideal reversal)",
@@ -181,7 +185,8 @@ class SweepParams:
     control_rate_rad_s: float = param("under control: tilt rate |(w_x, w_y)| below this", "rad/s", gt=0)
     control_speed_m_s: float = param("under control: speed below this", "m/s", gt=0)
     control_hold_s: float = param("under control (and recovered) for the last this long", "s", gt=0)
-    recovery_position_m: float = param("recovered: within this distance of the setpoint", "m", gt=0)
+    recovery_position_m: float = param("recovered: within this distance of the setpoint for the last control_hold_s "
+                                       "(recovery time: impulse start to the start of that hover)", "m", gt=0)
     recovery_speed_m_s: float = param("recovered: slower than this", "m/s", gt=0)
     physics_rate_hz: float = param("plant integration rate", "Hz", ge=100)
     model_path: str = param("frontend model file; empty: the shipped model (btc_frontend models/gru_attention.pt)")

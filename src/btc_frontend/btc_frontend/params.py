@@ -33,8 +33,8 @@ class RiskNodeParams:
 
     model_path: str = param("model file; empty: the shipped model (share/btc_frontend/models/gru_attention.pt)")
     best_effort_input: bool = param("subscribe odometry / controller state best effort (real-time links)")
-    max_sample_gap_s: float = param("consecutive paired stamps up to this far apart are appended as they are", "s",
-                                    gt=0, lt=1)
+    max_sample_gap_s: float = param("consecutive paired stamps up to this far apart (the loop runs at 10 ms) are "
+                                    "appended as they are", "s", gt=0, lt=1)
     max_bridge_gap_s: float = param("a gap up to this is bridged (missing rows interpolated), a longer one restarts "
                                     "the window", "s", gt=0, lt=1, rule=at_least("max_sample_gap_s"))
     future_tolerance_s: float = param("stamp policy: inputs stamped further ahead of the node clock are rejected",
@@ -63,7 +63,8 @@ class TrainParams:
                              "offset) or platt (affine, 2 outputs only)", choices=CALIBRATIONS,
                              rule=rule("platt needs outputs = 2 (1 output keeps the prior offset + temperature "
                                        "recipe)", lambda p, v: p.outputs == 2 or v == "temperature"))
-    window_steps: int = param("samples per input window", ONE, ge=2)
+    window_steps: int = param("samples per input window (100 at stride 1: 1 s; the 50 ms variant: 20 at stride 5)",
+                              ONE, ge=2)
     stride: int = param("sample stride of the window (1 = 10 ms)", ONE, ge=1)
     horizon_s: float = param("label: loss of control within this time after the window end", "s", gt=0)
     hidden_size: int = param("recurrent hidden size", ONE, ge=1)
@@ -71,7 +72,8 @@ class TrainParams:
     conv_channels: int = param("CNN-LSTM baseline: 1-D convolution channels", ONE, ge=1)
     conv_kernel: int = param("CNN-LSTM baseline: convolution kernel length", ONE, ge=1)
     pool: int = param("CNN-LSTM baseline: pooling factor", ONE, ge=1)
-    input_squash: str = param("asinh: compress impact-sized standardised inputs; none: linear", choices=INPUT_SQUASHES)
+    input_squash: str = param("asinh: compress the standardised inputs (linear within ~1 sigma, logarithmic for the "
+                              "10-100 sigma of an impact); none: linear", choices=INPUT_SQUASHES)
     split_seed: int = param("seed of the train / val / test split by episode", ONE)
     split_fractions: tuple[float, float, float] = param("train, val and test shares of the episodes", ONE, ge=0,
                                                         rule=rule("must sum to 1",

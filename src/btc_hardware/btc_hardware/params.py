@@ -89,8 +89,9 @@ class SigningParams:
 class MavlinkBridgeParams:
     """Parameters of mavlink_bridge (config/btc_hardware.yaml, section ``mavlink_bridge``)."""
 
-    connection_url: str = param("pymavlink endpoint: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial "
-                                "device", prefixes=CONNECTION_PREFIXES)
+    connection_url: str = param("pymavlink endpoint: udpin:HOST:PORT (PX4 SITL's onboard link sends to 14540), "
+                                "udpout:HOST:PORT, tcp:HOST:PORT or a serial device (needs pyserial)",
+                                prefixes=CONNECTION_PREFIXES)
     baud_rate: int = param("serial baud rate (serial devices only)", "bit/s", gt=0)
     system_id: int = param("own MAVLink system id (the vehicle's system)", ONE, ge=1, le=255)
     component_id: int = param("own MAVLink component id (onboard computer: 191)", ONE, ge=1, le=255)
@@ -100,7 +101,8 @@ class MavlinkBridgeParams:
     actuator_group: int = param("SET_ACTUATOR_CONTROL_TARGET group_mlx", ONE, ge=0, le=255)
     actuator_set_index: int = param("DO_SET_ACTUATOR param7 (index of the actuator set)", ONE, ge=0, le=255)
     command_topic: str = param("motor command topic (btc_msgs/MotorCommands)", topic=True)
-    command_source: str = param("which MotorCommands field is forwarded", choices=COMMAND_SOURCES)
+    command_source: str = param("which MotorCommands field is forwarded: normalized (as is), rotor_speed "
+                                "(/ omega_max) or thrust (the airframe's inverse curve)", choices=COMMAND_SOURCES)
     best_effort_commands: bool = param("subscribe the motor commands best effort (real-time links)")
     heartbeat_rate_hz: float = param("own HEARTBEAT rate", "Hz", gt=0)
     link_timeout_s: float = param("no vehicle HEARTBEAT for this long: link down (arming refused, failsafe)", "s",
