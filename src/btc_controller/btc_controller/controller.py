@@ -20,7 +20,7 @@ import numpy as np
 
 from btc_common.rotations import E3, euler_zyx_from_quat, quat_to_rot
 from btc_common.rotor_curve import rotor_speed_for_thrust_rad_s
-from btc_common.types import Mode, RiskSample, Setpoint, StateEstimate  # noqa: F401 (re-exported)
+from btc_common.types import Mode, RiskSample, Setpoint, StateEstimate
 from btc_common.vehicle import VehicleParams
 
 from .adrc import AdrcChannel

@@ -22,13 +22,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .mpc_equations import (  # noqa: F401 - re-exported: the MPC's equations live in mpc_equations
+from .mpc_equations import (
     OCTAGON_COS,
     OCTAGON_NORMALS,
     capped_position_error,
     cone_braking_fraction,
-    discrete_double_integrator,
-    reachable_velocity_bounds,
     riccati_terminal_weight,
 )
 from .params import MpcParams

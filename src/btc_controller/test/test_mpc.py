@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from btc_common.vehicle import load_vehicle_params
-from btc_controller.mpc import (
-    PositionMpc,
-    _quiet_stdout,
+from btc_controller.mpc import PositionMpc, _quiet_stdout
+from btc_controller.mpc_equations import (
     capped_position_error,
     discrete_double_integrator,
     reachable_velocity_bounds,
@@ -195,7 +194,7 @@ def test_thrust_cone_option_keeps_every_planned_step_inside_the_tilt_cone_and_st
 
 
 def test_cone_braking_fraction_hand_computed():
-    from btc_controller.mpc import OCTAGON_COS, cone_braking_fraction
+    from btc_controller.mpc_equations import OCTAGON_COS, cone_braking_fraction
 
     kappa = math.tan(0.6) * OCTAGON_COS  # 0.632
     assert cone_braking_fraction(np.array([0.0, 0.0, -6.87]), G, kappa) == 1.0  # z alone always fits

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from btc_controller.controller import RiskSample, StateEstimate
+from btc_common.types import RiskSample, StateEstimate
 from btc_controller.input_faults import odometry_fault, risk_fault
 from btc_controller.params import load_controller_params
 from btc_controller.supervisor import (
