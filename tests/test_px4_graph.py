@@ -26,8 +26,9 @@ from btc_bringup.demo import graph_with_recorder, run_experiment, wait_for_recor
 from btc_bringup.graph import GraphSpec, NodeSpec, default_graph_path, load_graph
 from btc_bringup.launcher import Launcher
 from btc_common.odometry import s_to_stamp, stamp_to_s
+from btc_common.vehicle import load_vehicle_params
 from btc_dynamics_sim.experiments import EXPERIMENTS
-from btc_dynamics_sim.params import load_sim_node_params, load_vehicle_params
+from btc_dynamics_sim.params import load_sim_node_params
 from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.srv import InjectImpulse
 

@@ -26,8 +26,9 @@ from tqdm import tqdm
 
 from btc_common.node_common import control_qos
 from btc_common.odometry import s_to_stamp, stamp_to_s
+from btc_common.vehicle import load_vehicle_params
 from btc_dynamics_sim.experiments import EXPERIMENTS, Experiment
-from btc_dynamics_sim.params import load_sim_node_params, load_vehicle_params
+from btc_dynamics_sim.params import load_sim_node_params
 from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.srv import InjectImpulse
 

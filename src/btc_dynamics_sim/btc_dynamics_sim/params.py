@@ -12,7 +12,7 @@ from btc_common.params_io import (
     package_config_path,
     read_params_file,
 )
-from btc_common.vehicle import Vec3, VehicleParams, load_vehicle_params  # noqa: F401 (re-exported)
+from btc_common.vehicle import Vec3, VehicleParams
 
 PACKAGE = "btc_dynamics_sim"
 ANGULAR_DRAG_FORMS = ("direct", "paper_eq2")
