@@ -23,7 +23,8 @@ from btc_frontend.features import (
     window_features,
     window_row_indices,
 )
-from btc_frontend.window import NS, CtrlState, Odom, RiskPipeline, offline_risk_trace
+from btc_frontend.inputs import CtrlState, Odom
+from btc_frontend.window import NS, RiskPipeline, offline_risk_trace
 
 
 def test_inverted_hover_looks_like_upright_hover():

@@ -13,9 +13,10 @@ import torch
 
 from btc_common.types import RiskSample
 from btc_frontend.fast import MATCH_TOLERANCE, FastRiskPredictor
+from btc_frontend.inputs import CtrlState, Odom
 from btc_frontend.model_file import ModelFileError, load_model_file, reference_probability, save_model_file
 from btc_frontend.models import ARCHITECTURES, ModelConfig, build_model
-from btc_frontend.window import CtrlState, LearnedRiskSource, Odom, RiskPipeline
+from btc_frontend.window import LearnedRiskSource, RiskPipeline
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 SHIPPED = MODELS / "gru_attention.pt"
