@@ -32,6 +32,16 @@ def window_classes(eps) -> dict[str, np.ndarray]:
             "neither": both & nf_lost & f_lost, "either": both & ~nf_lost & ~f_lost}
 
 
+def _order(key: str) -> tuple:
+    """Numbers in numeric order, then names, then the impulse-free group."""
+    if key == "free":
+        return (2, 0.0, key)
+    try:
+        return (0, float(key), key)
+    except ValueError:
+        return (1, 0.0, key)
+
+
 def composition(eps) -> dict:
     """Totals and breakdowns (direction, point, magnitude, altitude) of episodes and window classes."""
     cls = window_classes(eps)
@@ -53,7 +63,7 @@ def composition(eps) -> dict:
             row["episodes_by_weight"] += float(w[i])
             for c in CLASSES:
                 row[c] += int(per_episode[c][i])
-        out["by"][name] = dict(sorted(table.items()))
+        out["by"][name] = dict(sorted(table.items(), key=lambda kv: _order(kv[0])))
     return out
 
 
