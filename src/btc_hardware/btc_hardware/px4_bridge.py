@@ -1,21 +1,11 @@
 """px4_bridge: BTC on a PX4 flight controller through the uXRCE-DDS agent (px4_msgs of PX4 v1.16.0).
 
-Thin ROS shell around px4_frames (VehicleOdometry -> nav_msgs/Odometry, stamps), px4_motors (signed commands ->
-ActuatorMotors, motor order), px4_safety (BridgeSafety + arming handshake) and mavlink_commands (the command
-field and the airframe's inverse thrust curve, shared with the MAVLink bridge).
-
-- In: ``<px4_namespace>/out/vehicle_odometry`` (best effort, as PX4 publishes it), ``out/vehicle_status_v1``
-  (best effort, transient local), ``out/vehicle_command_ack``; the controller's ``motor_cmd``.
-- Out: ``odom`` (map / base_link, the graph's odometry), ``<px4_namespace>/in/actuator_motors`` (every valid
-  command while armed; all-NaN = disarmed otherwise), ``in/offboard_control_mode`` (direct_actuator, always, at
-  offboard_rate_hz), ``in/vehicle_command``; ``bridge_status`` (btc_msgs/BridgeStatus).
-- ``~/arm`` (std_srvs/Trigger): refused without fresh odometry, a live link and a fresh valid command stream;
-  then the commands are forwarded and VehicleCommand DO_SET_MODE(offboard), COMPONENT_ARM_DISARM(1) are sent,
-  each waiting for its VehicleCommandAck. ``~/disarm``: NaN outputs and COMPONENT_ARM_DISARM(0). Shutdown: the
-  same, without waiting.
-- Failsafe (the MAVLink bridge's contract): no valid command for command_timeout_s on the node clock -> all-NaN
-  ActuatorMotors at once and a published status; judged at every odometry sample (before the odometry is
-  republished) and at poll_rate_hz; a steady watchdog trips when the node clock stops.
+A thin ROS shell: VehicleOdometry -> ``odom`` (px4_frames), ``motor_cmd`` -> ActuatorMotors while armed, all-NaN
+otherwise (px4_motors, BridgeSafety's 100 ms stale-command failsafe), OffboardControlMode heartbeats, the
+``~/arm`` / ``~/disarm`` VehicleCommand handshakes and ``bridge_status``. Everything PX4 says is judged before
+use: odometry against the controller's own quaternion tolerance and the stamp policy, acks and statuses by
+px4_autopilot (addressee, awaited command, stamp). Shutdown (SIGINT / SIGTERM): NaN, then the disarm repeated
+until acknowledged. Topics, QoS and parameters: docs/px4_bridge.md.
 """
 
 from __future__ import annotations
@@ -27,9 +17,9 @@ import time
 import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.duration import Duration
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
@@ -45,13 +35,16 @@ from btc_common.odometry import ns_to_stamp, stamp_to_ns
 from btc_common.stamp_policy import StampGate
 from btc_hardware.mavlink_commands import convert_command
 from btc_hardware.mavlink_link import LOG_THROTTLE_S
+from btc_hardware.px4_autopilot import AutopilotAnswers, ShutdownDisarm
 from btc_hardware.px4_frames import (
+    controller_quaternion_tolerance,
     odometry_ned_frd_to_enu_flu,
     odometry_rejection_reason,
     px4_timestamp_us,
     ros_stamp_ns_from_arrival,
     ros_stamp_ns_synced,
 )
+from btc_hardware.px4_messages import odometry_message, px4_in_qos, px4_out_qos
 from btc_hardware.px4_motors import actuator_controls, disarmed_controls, reversible_flags
 from btc_hardware.px4_params import NODE_KEY, PACKAGE, Px4BridgeParams
 from btc_hardware.px4_safety import (
@@ -62,7 +55,6 @@ from btc_hardware.px4_safety import (
     ack_result_text,
     arm_command,
     arming_sequence,
-    px4_status_lost_control,
 )
 from btc_msgs.msg import BridgeStatus, MotorCommands
 from px4_msgs.msg import (
@@ -75,20 +67,8 @@ from px4_msgs.msg import (
 )
 
 NS = 1_000_000_000
-RETRIES, RETRY_PERIOD_S = 5, 0.2  # a TEMPORARILY_REJECTED command is sent again
-
-
-def px4_out_qos(transient_local: bool = False) -> QoSProfile:
-    """Subscribing PX4's /fmu/out topics: PX4 publishes best effort, transient local, keep last."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE)
-
-
-def px4_in_qos(reliable: bool = False) -> QoSProfile:
-    """Publishing PX4's /fmu/in topics (PX4 subscribes best effort, volatile): latest wins."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10 if reliable else 1,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
+RETRIES, RETRY_PERIOD_S = 5, 0.2  # a TEMPORARILY_REJECTED command is sent again; the shutdown disarm's period
+SHUTDOWN_SPIN_S = 0.01  # the shutdown loop's executor wait (the ack, the next send)
 
 
 class Px4Bridge(Node):
@@ -99,15 +79,17 @@ class Px4Bridge(Node):
         self.vehicle = vehicle_parameters(values)
         self.safety = Px4BridgeSafety(self.p.safety, self.p.odometry_timeout_s, self.p.clock_stall_timeout_s)
         self.odom_gate = StampGate("PX4 odometry")
+        self.quaternion_tolerance = controller_quaternion_tolerance()
+        self.autopilot = AutopilotAnswers(self.p.source_system, self.p.source_component, self.p.stamp_source)
         self.flags = reversible_flags(self.p.motor_order)
         self.commands_sent = 0
         self.last_output = np.full(4, np.nan)
         self.last_command_stamp_ns = 0
         self.px4_status: VehicleStatus | None = None
-        self.px4_armed_since_us: int | None = None  # PX4 time of the accepted arm ack (statuses after it count)
         self.pending: dict[int, tuple[Future, float]] = {}  # command id -> (ack future, steady deadline)
         self.sleepers: list[tuple[Future, float]] = []  # (future, steady time it completes)
         self.handshake_busy = False
+        self.stopping = False  # a signal started the shutdown: later ones must not cut the disarm short
 
         p = self.p
         self.motors_pub = self.create_publisher(ActuatorMotors, p.topic("in/actuator_motors"), px4_in_qos())
@@ -125,7 +107,7 @@ class Px4Bridge(Node):
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(Trigger, "~/arm", self._on_arm, callback_group=services)
         self.create_service(Trigger, "~/disarm", self._on_disarm, callback_group=services)
-        steady = self._steady_clock()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / p.poll_rate_hz, self._on_poll, clock=steady)
         self.create_timer(1.0 / p.offboard_rate_hz, self._send_offboard_mode, clock=steady)
         self.create_timer(1.0 / p.status_rate_hz, self._publish_status, clock=steady)
@@ -134,13 +116,8 @@ class Px4Bridge(Node):
         signal.signal(signal.SIGTERM, self._interrupt)
         self.get_logger().info(
             f"PX4 uXRCE-DDS bridge on {p.px4_namespace}/...: motors {list(p.motor_order)} "
-            f"(reversible_flags {self.flags:#x}), command source {p.command_source}, stamps {p.stamp_source}; "
-            f"disarmed")
-
-    @staticmethod
-    def _steady_clock():
-        from rclpy.clock import Clock, ClockType
-        return Clock(clock_type=ClockType.STEADY_TIME)
+            f"(reversible_flags {self.flags:#x}), command source {p.command_source}, stamps {p.stamp_source}, "
+            f"quaternion tolerance {self.quaternion_tolerance:g} (the controller's); disarmed")
 
     def _node_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -184,7 +161,7 @@ class Px4Bridge(Node):
     def _on_odometry(self, msg: VehicleOdometry):
         arrival_ns = self._node_ns()
         reason = odometry_rejection_reason(msg.pose_frame, msg.velocity_frame, msg.position, msg.q, msg.velocity,
-                                           msg.angular_velocity)
+                                           msg.angular_velocity, self.quaternion_tolerance)
         if reason is not None:
             self.get_logger().warning(f"VehicleOdometry ignored: {reason}", throttle_duration_sec=LOG_THROTTLE_S)
             return
@@ -204,58 +181,57 @@ class Px4Bridge(Node):
         o = odometry_ned_frd_to_enu_flu(msg.pose_frame, msg.velocity_frame, msg.position, msg.q, msg.velocity,
                                         msg.angular_velocity, msg.position_variance, msg.orientation_variance,
                                         msg.velocity_variance)
-        out = Odometry()
-        out.header.stamp = ns_to_stamp(stamp_ns)
-        out.header.frame_id, out.child_frame_id = self.p.frame_world, self.p.frame_body
-        pose, tw = out.pose.pose, out.twist.twist
-        pose.position.x, pose.position.y, pose.position.z = (float(x) for x in o.p_map_m)
-        pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = (float(x) for x in
-                                                                                          o.q_map_base)
-        tw.linear.x, tw.linear.y, tw.linear.z = (float(x) for x in o.v_base_m_s)
-        tw.angular.x, tw.angular.y, tw.angular.z = (float(x) for x in o.w_base_rad_s)
-        out.pose.covariance = o.pose_covariance.ravel().tolist()
-        out.twist.covariance = o.twist_covariance.ravel().tolist()
-        self.odom_pub.publish(out)
+        self.odom_pub.publish(odometry_message(o, stamp_ns, self.p.frame_world, self.p.frame_body))
 
     def _on_status(self, msg: VehicleStatus):
+        arrival_ns = self._node_ns()
+        verdict = self.autopilot.check_status(msg.timestamp, arrival_ns, msg.arming_state, msg.nav_state,
+                                              self.safety.forwarding)
+        if not verdict.usable:
+            self.get_logger().warning(f"VehicleStatus ignored: {verdict.reason}", throttle_duration_sec=LOG_THROTTLE_S)
+            return
         self.px4_status = msg
-        now_s = self._node_ns() / NS
-        transition = self.safety.on_vehicle_heartbeat(now_s)
-        if transition:
-            self._on_transition(transition)
-        if self.safety.forwarding and self.px4_armed_since_us is not None and msg.timestamp > self.px4_armed_since_us:
-            lost = px4_status_lost_control(msg.arming_state, msg.nav_state)
-            if lost:
-                self._on_transition(self.safety.trip(lost))
+        if verdict.fresh:
+            self._on_transition(self.safety.on_vehicle_heartbeat(arrival_ns / NS))
+        if verdict.lost:
+            self._on_transition(self.safety.trip(verdict.lost))
 
     def _on_ack(self, msg: VehicleCommandAck):
-        entry = self.pending.pop(int(msg.command), None)
-        if entry is not None and not entry[0].done():
-            entry[0].set_result(msg)
+        command = int(msg.command)
+        verdict = self.autopilot.check_ack(command, msg.result, msg.target_system, msg.target_component,
+                                           msg.timestamp, self._node_ns(), self.pending)
+        if verdict.reason:
+            self.get_logger().warning(verdict.reason, throttle_duration_sec=LOG_THROTTLE_S)
+        if not verdict.final:
+            return
+        future, _ = self.pending.pop(command)
+        if not future.done():
+            future.set_result((int(msg.result), verdict.stamp_ns))
 
     # --- commands to PX4 and the services ----------------------------------------------------------------
-    def _send_command(self, spec: VehicleCommandSpec) -> Future:
+    def _send_command(self, spec: VehicleCommandSpec, confirmation: int = 0) -> Future:
+        """Publish the command; the future gets (ack result, ack stamp ns), or None after ack_timeout_s."""
         c = VehicleCommand()
         c.timestamp = px4_timestamp_us(self._node_ns())
         c.command, c.param1, c.param2 = spec.command, spec.param1, spec.param2
         c.target_system, c.target_component = self.p.target_system, self.p.target_component
         c.source_system, c.source_component = self.p.source_system, self.p.source_component
-        c.from_external = True
+        c.from_external, c.confirmation = True, min(int(confirmation), 255)
         future = Future()
         self.pending[spec.command] = (future, time.monotonic() + self.p.ack_timeout_s)
         self.command_pub.publish(c)
         return future
 
-    async def _command_acked(self, spec: VehicleCommandSpec) -> tuple[bool, str, VehicleCommandAck | None]:
-        """Send and await the ack; TEMPORARILY_REJECTED (e.g. PX4 has not seen the offboard stream yet) is
-        retried every RETRY_PERIOD_S, up to RETRIES times (MAVLink command protocol semantics)."""
+    async def _command_acked(self, spec: VehicleCommandSpec) -> tuple[bool, str, int | None]:
+        """Send and await the ack -> (accepted, text, ack stamp ns); TEMPORARILY_REJECTED (e.g. PX4 has not seen
+        the offboard stream yet) is retried every RETRY_PERIOD_S, up to RETRIES times (MAVLink semantics)."""
         for _ in range(RETRIES):
             ack = await self._send_command(spec)
-            result = None if ack is None else ack.result
+            result, stamp_ns = (None, None) if ack is None else ack
             if result != ACK_TEMPORARILY_REJECTED:
                 break
             await self._sleep(RETRY_PERIOD_S)
-        return result == ACK_ACCEPTED, f"{spec.what}: {ack_result_text(result)}", ack
+        return result == ACK_ACCEPTED, f"{spec.what}: {ack_result_text(result)}", stamp_ns
 
     def _sleep(self, seconds: float) -> Future:
         """A future the poll timer completes after ``seconds`` of steady time (await it: the executor runs on)."""
@@ -277,12 +253,12 @@ class Px4Bridge(Node):
             response.success, response.message = True, message
             return response
         self.handshake_busy = True
-        self.px4_armed_since_us = None
+        self.autopilot.armed_at(None)
         try:  # the setpoint stream flows before PX4 switches: forward the last valid command now
             self._publish_motors(self.safety.last_command, self.last_command_stamp_ns, self._node_ns())
             steps = []
             for spec in arming_sequence():
-                accepted, text, ack = await self._command_acked(spec)
+                accepted, text, ack_stamp_ns = await self._command_acked(spec)
                 steps.append(text)
                 if not accepted or not self.safety.forwarding:
                     why = text if not accepted else f"{self.safety.reason} during the arming handshake"
@@ -292,7 +268,7 @@ class Px4Bridge(Node):
                     response.success, response.message = False, f"arming failed: {why}"
                     self._on_transition(response.message)
                     return response
-            self.px4_armed_since_us = int(ack.timestamp)
+            self.autopilot.armed_at(ack_stamp_ns)
             response.success, response.message = True, "armed: " + ", ".join(steps)
             self._on_transition(response.message)
             return response
@@ -302,7 +278,7 @@ class Px4Bridge(Node):
     async def _on_disarm(self, _request, response):
         now_ns = self._node_ns()
         _, message = self.safety.request_disarm(now_ns / NS)
-        self.px4_armed_since_us = None
+        self.autopilot.armed_at(None)
         self._publish_disarmed(now_ns)
         accepted, text, _ = await self._command_acked(arm_command(False))
         response.success, response.message = accepted, f"{message}; {text}"
@@ -356,20 +332,50 @@ class Px4Bridge(Node):
         s.reason = self.safety.reason
         self.status_pub.publish(s)
 
-    @staticmethod
-    def _interrupt(signum, _frame):
-        """SIGINT / SIGTERM while the context is still valid: run_node's clean shutdown (destroy_node first)."""
+    def _interrupt(self, signum, _frame):
+        """SIGINT / SIGTERM while the context is still valid: run_node's clean shutdown (destroy_node first).
+        Once it has started, further signals are logged, not raised: the shutdown disarm is bounded anyway."""
+        if self.stopping:
+            self.get_logger().warning(f"signal {signum} during the shutdown disarm: finishing it first")
+            return
+        self.stopping = True
         raise KeyboardInterrupt(f"signal {signum}")
 
     def destroy_node(self):
         try:  # last word to PX4: motors off, disarm
-            self._publish_disarmed(self._node_ns())
+            self.stopping = True
+            now_ns = self._node_ns()
+            self.safety.request_disarm(now_ns / NS)
+            self.autopilot.armed_at(None)
+            self._publish_disarmed(now_ns)
             if self.p.disarm_on_shutdown:
-                self._send_command(arm_command(False))
-                self.command_pub.wait_for_all_acked(Duration(seconds=0.3))
+                self._disarm_until_acknowledged()
         except Exception as exc:  # shutting down anyway: report, never raise
             self.get_logger().warning(f"disarming PX4 at shutdown: {exc}")
         return super().destroy_node()
+
+    def _disarm_until_acknowledged(self):
+        """COMPONENT_ARM_DISARM(0) every RETRY_PERIOD_S until PX4 acknowledges it or shutdown_disarm_timeout_s
+        passes, spinning this node alone (run_node's executor is already shut down) to receive the ack."""
+        plan = ShutdownDisarm(time.monotonic(), RETRY_PERIOD_S, self.p.shutdown_disarm_timeout_s)
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        future = None
+        try:
+            while not plan.finished(time.monotonic()) and self.context.ok():
+                if future is not None and future.done() and future.result() is not None:
+                    plan.acknowledged(future.result()[0], time.monotonic())
+                    future = None
+                    continue
+                if plan.due(time.monotonic()):
+                    future = self._send_command(arm_command(False), confirmation=plan.sends)
+                    plan.sent(time.monotonic())
+                executor.spin_once(timeout_sec=SHUTDOWN_SPIN_S)
+        finally:
+            executor.remove_node(self)
+            executor.shutdown(timeout_sec=0)
+        log = self.get_logger().info if plan.result == ACK_ACCEPTED else self.get_logger().warning
+        log(f"shutdown: {plan.summary()}")
 
 
 def main(args=None):

@@ -1,21 +1,16 @@
 """PX4 VehicleOdometry (NED / FRD, microsecond timestamps) -> REP-103/105 odometry (no rclpy, no px4_msgs).
 
-One function per conversion. The frame changes themselves are mavlink_frames' (MAVLink and PX4 share the
-NED world / FRD body convention): positions and world velocities NED -> ENU, body vectors FRD -> FLU, the
-attitude body FRD -> NED to base_link FLU -> map ENU. PX4 ``VehicleOdometry`` (v1.16.0) carries the pose in
-``pose_frame`` (NED, or FRD = NED with an arbitrary heading), the velocity in ``velocity_frame`` (NED, FRD
-world or FRD body), body rates in FRD and per-axis variances. nav_msgs/Odometry wants the pose in map (ENU)
-and the twist in base_link (FLU), with 6x6 row-major covariances.
-
-Time: PX4 stamps are microseconds. ``timestamp_sample`` is when the state was valid, ``timestamp`` when
-PX4 published it (both on the same PX4 clock). With the uXRCE-DDS client's time synchronisation
-(UXRCE_DDS_SYNCT, default on) the client rewrites them onto the agent's clock, i.e. the companion's ROS
-clock: ``synced`` uses timestamp_sample as the ROS stamp. ``arrival`` never trusts PX4's clock base: the stamp
-is the arrival time on the node clock minus the age PX4 reported (timestamp - timestamp_sample).
+One function per conversion; the frame changes are mavlink_frames' (MAVLink and PX4 share NED / FRD): pose in
+``pose_frame`` (NED or FRD) -> map ENU, velocity in ``velocity_frame`` (NED, FRD world or FRD body) -> base_link
+FLU, per-axis variances -> 6x6 covariances. Samples the controller would refuse (a non-unit quaternion, with its
+tolerance) are refused here, not normalised. Time: ``synced`` takes timestamp_sample (us) as the ROS stamp (the
+uXRCE-DDS client's time sync puts PX4's stamps on the agent's clock); ``arrival`` never trusts PX4's clock base:
+the arrival time on the node clock minus the age PX4 reported (timestamp - timestamp_sample).
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -67,9 +62,19 @@ def px4_timestamp_us(ros_ns: int) -> int:
 
 
 # -------------------------------------------------------------------------------------------- frames
+@functools.cache
+def controller_quaternion_tolerance() -> float:
+    """The | |q| - 1 | beyond which the controller refuses odometry (btc_controller.yaml, supervisor.
+    quaternion_norm_tolerance): the bridge refuses the same samples rather than normalise them into attitudes."""
+    from btc_controller.params import load_controller_params
+
+    return load_controller_params().supervisor.quaternion_norm_tolerance
+
+
 def odometry_rejection_reason(pose_frame: int, velocity_frame: int, position, q, velocity,
-                              angular_velocity) -> str | None:
-    """Why a VehicleOdometry sample cannot become nav_msgs/Odometry (None: usable)."""
+                              angular_velocity, quaternion_tolerance: float | None = None) -> str | None:
+    """Why a VehicleOdometry sample cannot become nav_msgs/Odometry (None: usable). ``quaternion_tolerance``:
+    default the controller's (:func:`controller_quaternion_tolerance`)."""
     if pose_frame not in (POSE_FRAME_NED, POSE_FRAME_FRD):
         return f"pose_frame {pose_frame} is neither NED (1) nor FRD (2)"
     if velocity_frame not in (VELOCITY_FRAME_NED, VELOCITY_FRAME_FRD, VELOCITY_FRAME_BODY_FRD):
@@ -77,8 +82,10 @@ def odometry_rejection_reason(pose_frame: int, velocity_frame: int, position, q,
     values = np.concatenate([np.ravel(position), np.ravel(q), np.ravel(velocity), np.ravel(angular_velocity)])
     if values.size != 13 or not np.all(np.isfinite(values)):
         return "non-finite (invalid) position, attitude, velocity or rate"
-    if np.linalg.norm(np.asarray(q, dtype=float)) < 0.5:
-        return "attitude quaternion not of unit norm"
+    tolerance = controller_quaternion_tolerance() if quaternion_tolerance is None else quaternion_tolerance
+    norm = float(np.linalg.norm(np.asarray(q, dtype=float)))
+    if abs(norm - 1.0) > tolerance:
+        return f"attitude quaternion norm {norm:.4f} is not 1 (tolerance {tolerance:g}, the controller's)"
     return None
 
 

@@ -60,6 +60,8 @@ class Px4BridgeParams:
                                 "Hz", ge=100)
     status_rate_hz: float = param("bridge status publication rate", "Hz", gt=0)
     disarm_on_shutdown: bool = param("send a disarm VehicleCommand (and NaN outputs) when the node shuts down")
+    shutdown_disarm_timeout_s: float = param("at shutdown the disarm is repeated until PX4 acknowledges it, for at "
+                                             "most this long (steady)", "s", gt=0, le=4)
 
     def __post_init__(self):
         reason = motor_order_error(self.motor_order)

@@ -1,18 +1,10 @@
 """The px4_bridge's safety and command logic (no rclpy, no px4_msgs): BridgeSafety plus what PX4 adds.
 
-:class:`Px4BridgeSafety` is the MAVLink bridge's state machine (btc_hardware.bridge_safety: the same finite /
-range / stamp checks of every command, the same 100 ms stale-command failsafe, latch, arming refusals), driven
-with the node clock (sim time under use_sim_time), plus:
-
-- arming also needs fresh odometry from PX4 (a controller flying on stale or no odometry must not get motors);
-- a public :meth:`trip` for failsafes the node detects (PX4 disarmed or left offboard under us, an arming
-  handshake that failed, the node clock stopped);
-- :meth:`check_clock`: the steady-clock watchdog. The command timeout is judged on the node clock, so a
-  lockstep sim that slows down never trips it falsely; when that clock stops (/clock or the plant died), the
-  steady clock trips the failsafe after ``clock_stall_timeout_s``.
-
-The VehicleCommands of the arming handshake (MAVLink semantics, PX4 v1.16): DO_SET_MODE with custom main mode
-OFFBOARD, then COMPONENT_ARM_DISARM; each must be acknowledged ACCEPTED.
+:class:`Px4BridgeSafety` is the MAVLink bridge's state machine (the same command checks, 100 ms stale-command
+failsafe, latch and arming refusals) on the node clock, plus: arming needs fresh PX4 odometry; :meth:`trip` for
+failsafes the node detects (PX4 disarmed or left offboard, a failed handshake); :meth:`check_clock`, a steady-
+clock watchdog for a node clock that stops (a dead /clock). The handshake's VehicleCommands (MAVLink semantics,
+PX4 v1.16): DO_SET_MODE(custom, OFFBOARD), then COMPONENT_ARM_DISARM, each acknowledged ACCEPTED.
 """
 
 from __future__ import annotations

@@ -93,3 +93,7 @@ px4_bridge:
     poll_rate_hz: 500.0
     status_rate_hz: 10.0
     disarm_on_shutdown: true
+    # One disarm sample written just before the process exits is lost when PX4's reader lags (a loaded
+    # companion): it is sent again every 0.2 s until acknowledged, within this bound (launch escalates to
+    # SIGTERM after 5 s).
+    shutdown_disarm_timeout_s: 2.0

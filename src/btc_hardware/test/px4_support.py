@@ -1,5 +1,6 @@
 """What the px4_bridge integration tests share: starting the installed nodes, and a probe that plays both the
-BTC controller (answers every odometry with a motor command stamped like it) and a PX4 observer / publisher.
+BTC controller (answers every odometry with a motor command stamped like it) and a PX4 observer / publisher
+(odometry, statuses, and, when ``ack_with`` is set, a VehicleCommandAck for every VehicleCommand it sees).
 
 The probe is an rclpy node of the test process with its own context, spun in a background thread; it records
 what it observed, with the stamps the nodes gave it, and nothing else.
@@ -23,7 +24,7 @@ from btc_bringup.processes import NodeProcess, resolve_executable
 from btc_common.node_common import control_qos, status_qos
 from btc_common.odometry import stamp_to_ns
 from btc_msgs.msg import BridgeStatus, MotorCommands, RotorState
-from px4_msgs.msg import ActuatorMotors, VehicleOdometry, VehicleStatus
+from px4_msgs.msg import ActuatorMotors, VehicleCommand, VehicleCommandAck, VehicleOdometry, VehicleStatus
 
 PX4_OUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)  # what PX4's uXRCE-DDS client publishes with
@@ -57,9 +58,16 @@ class Px4Probe:
         self.answer_thrust_n: float | None = None  # controller role: None = silent (a stale command stream)
         self.answered: list[int] = []  # stamps (ns) of the commands sent
         self.sent: dict[int, float] = {}  # stamp (ns) -> thrust per rotor (N) of every command sent
+        self.commands: list[VehicleCommand] = []  # every VehicleCommand the bridge sent
+        # PX4 role: VehicleCommand -> the VehicleCommandAck to publish (None: silent, the stand-in answers)
+        self.ack_with = None
         n = self.node
         self.cmd_pub = n.create_publisher(MotorCommands, "/btc/motor_cmd", control_qos())
         self.px4_odom_pub = n.create_publisher(VehicleOdometry, "/fmu/out/vehicle_odometry", PX4_OUT_QOS)
+        self.px4_status_pub = n.create_publisher(VehicleStatus, "/fmu/out/vehicle_status_v1", PX4_OUT_QOS)
+        self.px4_ack_pub = n.create_publisher(VehicleCommandAck, "/fmu/out/vehicle_command_ack", PX4_OUT_QOS)
+        n.create_subscription(VehicleCommand, "/fmu/in/vehicle_command", self._on_vehicle_command,
+                              OBSERVE_BEST_EFFORT)
         n.create_subscription(Odometry, "/btc/odom", self._on_odom, OBSERVE_RELIABLE)
         n.create_subscription(BridgeStatus, "/btc/bridge_status", self._append(self.status), status_qos())
         n.create_subscription(ActuatorMotors, "/fmu/in/actuator_motors", self._append(self.motors),
@@ -79,6 +87,13 @@ class Px4Probe:
             with self.lock:
                 box.append(msg)
         return cb
+
+    def _on_vehicle_command(self, msg: VehicleCommand):
+        with self.lock:
+            self.commands.append(msg)
+            ack_with = self.ack_with
+        if ack_with is not None:
+            self.px4_ack_pub.publish(ack_with(msg))
 
     def _spin(self):
         while self._spinning and self.context.ok():

@@ -6,14 +6,17 @@ an autopilot that never acknowledges makes arming fail back to NaN outputs.
 Part 2 (bridge + px4_standin flying the plant core in lockstep, sim time): arming through the VehicleCommand /
 VehicleCommandAck handshake; hover (+) and inverted (-) thrust forwarded with the airframe's inverse curve, signs
 and magnitudes checked at PX4's input and at the plant; NaN within 100 ms (sim time, one 10 ms period of
-resolution) of a stale command stream; disarm on shutdown. Every timing is judged on the stamps the nodes
-published, never on the wall clock.
+resolution) of a stale command stream; disarm on shutdown while PX4's reader lags (the stand-in stopped, as a
+starved process on a loaded machine): the disarm is repeated until acknowledged. Every timing is judged on the
+stamps the nodes published, never on the wall clock.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
+import signal
 import sys
 import time
 
@@ -28,7 +31,7 @@ from px4_support import Px4Probe, f32, is_nan_output, motors_ours, ns, start_nod
 from btc_common.odometry import odometry_frame_error, odometry_to_estimate  # noqa: E402
 from btc_common.rotations import quat_from_euler_zyx, quat_to_rot  # noqa: E402
 from btc_common.vehicle import load_vehicle_params  # noqa: E402
-from px4_msgs.msg import VehicleOdometry, VehicleStatus  # noqa: E402
+from px4_msgs.msg import VehicleCommand, VehicleOdometry, VehicleStatus  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(170)]
 
@@ -159,10 +162,28 @@ def test_arm_forward_failsafe_and_disarm_through_the_standin(probe, tmp_path):
         after = [v for t, v in by_t.items() if t > nan_after[0].timestamp * 1000 + DT_S * 1e9]
         assert after and all(np.all(v == 0.0) for v in after), "PX4 did not stop the motors on NaN"
 
-        # Shutdown: the bridge disarms PX4.
-        assert bridge.stop() == 0
+        # Shutdown while PX4 cannot answer (the stand-in stopped): one disarm sample from a process about to exit
+        # is lost when the autopilot's reader lags; the bridge repeats it until PX4 acknowledges, then exits.
+        def disarms():
+            return [c for c in probe.snapshot(probe.commands)
+                    if c.command == VehicleCommand.VEHICLE_CMD_COMPONENT_ARM_DISARM and c.param1 == 0.0]
+
+        before = len(disarms())
+        os.kill(standin.pid, signal.SIGSTOP)
+        try:
+            bridge.send_signal(signal.SIGINT)
+            wait_until(lambda: len(disarms()) >= before + 2, 5.0, "the bridge repeating the unacknowledged disarm")
+        finally:
+            os.kill(standin.pid, signal.SIGCONT)
+        assert bridge.wait(5.0) == 0
         wait_until(lambda: probe.snapshot(probe.px4_status)[-1].arming_state == VehicleStatus.ARMING_STATE_DISARMED,
                    10.0, "PX4 disarmed by the bridge's shutdown")
+        sends = disarms()[before:]
+        confirmations = [c.confirmation for c in sends]  # MAVLink: 0 first, then the retransmissions counted
+        assert confirmations[0] == 0 and confirmations == sorted(set(confirmations)), confirmations
+        done = re.search(r"shutdown: disarm ACCEPTED after (\d+) send\(s\), (\d+) ms", bridge.output())
+        assert done and int(done.group(1)) >= max(2, len(sends)), bridge.output()[-600:]
+        print(f"shutdown: the disarm acknowledged after {done.group(1)} sends, {done.group(2)} ms")
     finally:
         bridge.stop()
         standin.stop()
