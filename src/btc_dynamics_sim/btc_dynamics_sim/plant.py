@@ -18,11 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from btc_common.rotations import quat_from_axis_angle, quat_from_yaw, quat_multiply, quat_to_rot
+from btc_common.rotations import quat_from_axis_angle, quat_from_yaw, quat_multiply
 from btc_common.vehicle import VehicleParams
 
-from .dynamics import ScalarModel, VehicleConstants, external_wrench
-from .dynamics_tick import MAX_SUBSTEPS, TickIntegrator, casadi_available
+from .dynamics import VehicleConstants, external_wrench
+from .dynamics_tick import MAX_SUBSTEPS, TickIntegrator
 from .outcome import CRASH_SPEED_M_S, LOC_ALTITUDE_LOSS_M, EpisodeOutcome
 from .params import IDEAL_PLANT_MODEL, PlantModelParams, validate_plant_model
 from .plant_events import EpisodeEvents, state_tilt_rad
@@ -30,7 +30,7 @@ from .plant_state import (  # noqa: F401 (Impulse, PlantState and arm_centre_poi
     Impulse,
     PlantState,
     arm_centre_point_body_m,
-    impulse_acts_in_substeps,
+    impulse_forces_in_substeps,
     impulse_forces_on_substep,
 )
 from .rotors import (
@@ -44,8 +44,10 @@ from .rotors import (
     spin_through_time_constant_s,
 )
 
-# Plant attributes besides the state vector and the episode's events that a snapshot carries (immutable values).
-_SNAPSHOT_FIELDS = ("_t0", "_k", "_cmd_eff", "_hold", "_plant_model", "vc", "_fast", "_dead_steps", "_esc")
+# Plant attributes besides the state vector and the episode's events that a snapshot carries (immutable values,
+# but for _ticks: the model's integrators, a cache that only grows).
+_SNAPSHOT_FIELDS = ("_t0", "_k", "_cmd_eff", "_hold", "_plant_model", "vc", "_ticks", "_dead_steps", "_esc")
+LONG_STEP_CHUNK = 10  # a step of more than MAX_SUBSTEPS substeps runs in calls of this many
 
 
 @dataclass(frozen=True)
@@ -59,17 +61,16 @@ class PlantSnapshot:
 
 
 class Plant:
-    """Single-episode plant with fixed-step RK4 (the hand-expanded ScalarModel; see dynamics.py).
+    """Single-episode plant with fixed-step RK4 substeps (dynamics.rk4_substep, run by dynamics_tick).
 
-    A force-free step without the ESC reversal model that starts airborne runs its RK4 substeps in one
-    compiled call (dynamics_tick.TickIntegrator: ScalarModel's operations bit for bit), those after a
-    ground contact and those on the ground one compiled substep each; ``compiled_tick = False`` (class or
-    instance) keeps every step on ScalarModel. The per-substep bookkeeping of a compiled call is skipped
-    when its summary shows that no rule can fire (plant_events.EpisodeEvents.tick_is_quiet: the same
-    outcome); ``quiet_ticks = False`` keeps the loop.
+    A step without the ESC reversal model that starts airborne runs its substeps, with the impulses acting on
+    each, in one call of a TickIntegrator; those after a ground contact, those on the ground and those of the
+    ESC reversal model run one call each (the same bits: ``whole_ticks = False``, class or instance, runs
+    every substep so). The per-substep bookkeeping of a whole tick is skipped when its summary shows that no
+    rule can fire (plant_events.EpisodeEvents.tick_is_quiet: the same outcome); ``quiet_ticks = False`` keeps it.
     """
 
-    compiled_tick = True
+    whole_ticks = True
     quiet_ticks = True
 
     def __init__(
@@ -92,7 +93,6 @@ class Plant:
         self._use_model(self.default_model)
         self._rotor_decay = math.exp(-self.h_s / vp.motor_time_constant_s)  # exact lag step when frozen
         self._impulses: list[Impulse] = []
-        self._integrators: dict = {}  # n -> (ScalarModel, its n-substep TickIntegrator or None), last used
         self._last_duration: tuple[float, int] = (math.nan, 0)  # (duration_s, substeps) of the last step
         self.reset(self.hover_state())
 
@@ -120,7 +120,7 @@ class Plant:
             return
         self._plant_model = model
         self.vc = VehicleConstants.from_params(self.vp, model)
-        self._fast = ScalarModel(self.vc)
+        self._ticks: dict[tuple[int, int], TickIntegrator] = {}  # (substeps, force slots) -> integrator of vc
         self._dead_steps = reversal_dead_time_steps(model.reversal_dead_time_s, self.physics_rate_hz)
         self._esc = model.esc_reversal
 
@@ -200,17 +200,54 @@ class Plant:
         self._cmd_eff = cmd
         if self._esc:
             self._x = self._substeps_with_esc_reversal(self._x, cmd, n)
-        elif not (n and not self._events.crashed and self.compiled_tick and self._compiled_substeps(self._x, cmd, n)):
-            self._x = self._scalar_substeps(self._x, cmd, n)
+        else:
+            self._x = self._substeps(self._x, cmd, n)
         self._state_cache = None
         return self.state
 
-    def _scalar_substeps(self, x: list, cmd: tuple, n: int) -> list:
-        """``n`` substeps of step one at a time: RK4 and the bookkeeping of each; frozen rotor lag once crashed.
+    def _substeps(self, x: list, cmd: tuple, n: int) -> list:
+        """The n substeps of ``step``: whole ticks while airborne (at most MAX_SUBSTEPS substeps a call), one by
+        one from the first substep that ends in contact (its bookkeeping changed the state) to the step's end."""
+        k_end = self._k + n
+        while self._k < k_end:
+            events = self._events
+            if not (self.whole_ticks and events.airborne and not events.crashed):
+                return self._substeps_one_by_one(x, cmd, k_end - self._k)
+            left = k_end - self._k
+            x, contact = self._whole_tick(x, cmd, left if left <= MAX_SUBSTEPS else LONG_STEP_CHUNK)
+            if contact:
+                return self._substeps_one_by_one(x, cmd, k_end - self._k)
+        return x
 
-        A substep without force is one compiled substep (the same bits) when ``compiled_tick`` allows it."""
-        h, rk4, events = self.h_s, self._fast.rk4_step, self._events
-        one = self._tick_integrator(1) if self.compiled_tick else None
+    def _whole_tick(self, x: list, cmd: tuple, n: int) -> tuple[list, bool]:
+        """n airborne substeps in one call: (the state after them, or after the first ending in contact; whether
+        one did). A quiet tick (EpisodeEvents.tick_is_quiet: no rule can fire) does its bookkeeping from the
+        call's summary; any other runs the per-substep bookkeeping on the substeps' states up to that contact
+        (z > 0 fails, NaN too)."""
+        forces = impulse_forces_in_substeps(self._impulses, self._t0, self._k, n, self.h_s) if self._impulses \
+            else None
+        ti = self._tick(n, max(map(len, forces)) if forces else 0)
+        states = ti.run(x, cmd, forces)
+        events = self._events
+        all_airborne, z_min, tilt_sine_max = ti.summary.tolist()
+        if self.quiet_ticks and events.tick_is_quiet(all_airborne, z_min, tilt_sine_max):
+            events.note_quiet_tick(z_min)
+            self._k += n
+            return states[-1].tolist(), False
+        t0, h, k, after = self._t0, self.h_s, self._k, events.after_substep
+        for row in states.tolist():
+            k += 1
+            contact = not row[2] > 0.0
+            after(row, t0 + k * h)
+            if contact:
+                self._k = k
+                return row, True
+        self._k = k
+        return row, False
+
+    def _substeps_one_by_one(self, x: list, cmd: tuple, n: int) -> list:
+        """``n`` substeps of step, one call and its bookkeeping each; frozen rotor lag once crashed."""
+        h, events = self.h_s, self._events
         for _ in range(n):
             if events.crashed:
                 decay = self._rotor_decay
@@ -218,16 +255,20 @@ class Plant:
                     x[13 + i] = cmd[i] + (x[13 + i] - cmd[i]) * decay
                 self._k += 1
                 continue
-            forces = self._forces_on_substep(self._t0 + self._k * h) if self._impulses else ()
-            x = rk4(x, cmd, forces, h) if forces or one is None else one.run(x, cmd)[0].tolist()
+            x = self._one_substep(x, cmd, self._t0 + self._k * h)
             self._k += 1
             events.after_substep(x, self._t0 + self._k * h)
         return x
 
+    def _one_substep(self, x: list, cmd: Sequence[float], t_s: float) -> list:
+        """The state one substep after ``x`` (starting at ``t_s``), the impulses acting on it included."""
+        forces = self._forces_on_substep(t_s) if self._impulses else ()
+        return self._tick(1, len(forces)).run(x, cmd, (forces,)).tolist()[0]
+
     def _substeps_with_esc_reversal(self, x: list, cmd: tuple, n: int) -> list:
         """``n`` substeps of step's loop with the 3D ESC (rotors.py: esc_tracked_command, rotor_reversal_crossed
-        and reversal_hold_update, hand-expanded like ScalarModel)."""
-        h, rk4, dead, decay, events = self.h_s, self._fast.rk4_step, self._dead_steps, self._rotor_decay, self._events
+        and reversal_hold_update, written out on floats)."""
+        h, dead, decay, events = self.h_s, self._dead_steps, self._rotor_decay, self._events
         hold = list(self._hold)
         for _ in range(n):
             tracked = [0.0 if hold[i] > 0 else cmd[i] for i in range(4)]
@@ -237,8 +278,7 @@ class Plant:
                 for i in range(4):
                     x[13 + i] = tracked[i] + (x[13 + i] - tracked[i]) * decay
             else:
-                forces = self._forces_on_substep(self._t0 + self._k * h) if self._impulses else ()
-                x = rk4(x, tracked, forces, h)
+                x = self._one_substep(x, tracked, self._t0 + self._k * h)
             self._k += 1
             for i in range(4):
                 if hold[i] > 0:
@@ -251,54 +291,12 @@ class Plant:
         self._hold = tuple(hold)
         return x
 
-    def _compiled_substeps(self, x: list, cmd: tuple, n: int) -> bool:
-        """The n substeps of ``step`` in one compiled call, when no force acts on them and the airframe is
-        airborne (on the ground every substep may touch: _scalar_substeps). False: nothing was changed.
-
-        A quiet tick (EpisodeEvents.tick_is_quiet: no rule can fire) does its bookkeeping from the call's
-        summary; any other runs the per-substep bookkeeping on the substeps' states, up to the first that
-        ends in contact (z > 0 fails, NaN too): the bookkeeping changes that state, so the substeps after
-        it go one by one from the changed state, as on ScalarModel."""
-        if self._impulses and impulse_acts_in_substeps(self._impulses, self._t0, self._k, n, self.h_s):
-            return False
-        ti = self._tick_integrator(n)
-        events = self._events
-        if ti is None or not events.airborne:
-            return False
-        states = ti.run(x, cmd)
-        all_airborne, z_min, tilt_sine_max = ti.summary.tolist()
-        if self.quiet_ticks and events.tick_is_quiet(all_airborne, z_min, tilt_sine_max):
-            events.note_quiet_tick(z_min)
-            self._k += n
-            self._x = states[-1].tolist()
-            return True
-        rows = states.tolist()
-        t0, h, k, after = self._t0, self.h_s, self._k, events.after_substep
-        for i, row in enumerate(rows):
-            k += 1
-            contact = not row[2] > 0.0
-            after(row, t0 + k * h)
-            if contact:
-                self._k = k
-                self._x = self._scalar_substeps(row, cmd, n - 1 - i)
-                return True
-        self._k = k
-        self._x = rows[-1]
-        return True
-
-    def _tick_integrator(self, n: int) -> TickIntegrator | None:
-        """The compiled n-substep integrator of the model in force (cached on its ScalarModel), or None."""
-        fast = self._fast
-        last = self._integrators.get(n)
-        if last is not None and last[0] is fast:
-            return last[1]
-        cache = fast.__dict__.setdefault("_tick_integrators", {})
-        key = (n, self.h_s)
-        if key not in cache:
-            usable = (fast.band == 0.0 and 1 <= n <= MAX_SUBSTEPS and casadi_available())
-            cache[key] = TickIntegrator(fast, self.h_s, n) if usable else None
-        self._integrators[n] = (fast, cache[key])
-        return cache[key]
+    def _tick(self, n: int, n_slots: int) -> TickIntegrator:
+        """The integrator of n substeps with ``n_slots`` force slots of the model in force (built on first use)."""
+        ti = self._ticks.get((n, n_slots))
+        if ti is None:
+            ti = self._ticks[(n, n_slots)] = TickIntegrator(self.vc, self.h_s, n, n_slots)
+        return ti
 
     def _forces_on_substep(self, t_s: float) -> list:
         return impulse_forces_on_substep(self._impulses, t_s, self.h_s)
@@ -347,8 +345,7 @@ class Plant:
 
     def ext_wrench(self) -> tuple[np.ndarray, np.ndarray]:
         """(f_world_n, m_body_nm) of the impulses acting on the substep that starts at state.t_s."""
-        forces = [(f[:3], f[3:]) for f in self._forces_on_substep(self.t_s)]
-        return external_wrench(quat_to_rot(np.asarray(self._x[6:10])), forces)
+        return external_wrench(self._x[6:10], self._forces_on_substep(self.t_s))
 
     def active_impulse_point_body_m(self) -> tuple[float, float, float] | None:
         """Application point of the strongest impulse acting now (for display), None if none acts."""

@@ -1,6 +1,6 @@
 """The plant's value types: PlantState, Impulse (and the substeps it acts on), the impact point (no rclpy).
 
-Split from plant.py (which re-exports them); the semantics: src/btc_dynamics_sim/README.md, "The plant's rules".
+The semantics: src/btc_dynamics_sim/README.md, "The plant's rules".
 """
 
 from __future__ import annotations
@@ -117,21 +117,26 @@ class Impulse:
 
 
 def impulse_forces_on_substep(impulses: Sequence[Impulse], t_s: float, h_s: float) -> list:
-    """(fx, fy, fz, px, py, pz) of each impulse acting on the substep [t_s, t_s + h_s) (ScalarModel's forces)."""
+    """(fx, fy, fz, px, py, pz) of each impulse acting on the substep [t_s, t_s + h_s), in schedule order."""
     return [imp.force_world_n + imp.point_body_m for imp in impulses if imp.acts_on_substep(t_s, h_s)]
 
 
-def impulse_acts_in_substeps(impulses: Sequence[Impulse], t0_s: float, k: int, n: int, h_s: float) -> bool:
-    """Whether an impulse acts on any of the n substeps starting at t0_s + (k + i) h_s (i < n), each
-    decided as the plant does (Impulse.acts_on_substep); impulses far from them are not looked at."""
+def impulse_forces_in_substeps(impulses: Sequence[Impulse], t0_s: float, k: int, n: int, h_s: float) -> list | None:
+    """impulse_forces_on_substep of each of the n substeps starting at t0_s + (k + i) h_s (i < n), each decided
+    as the plant does; None when none acts on any of them. Impulses far from them are not looked at."""
     first, last = t0_s + k * h_s, t0_s + (k + n) * h_s
-    for imp in impulses:
-        if imp.start_s > last + h_s or imp.start_s + imp.duration_s < first - h_s:
-            continue  # far outside these substeps
-        for i in range(n):
-            if imp.acts_on_substep(t0_s + (k + i) * h_s, h_s):
-                return True
-    return False
+    near = [imp for imp in impulses if not (imp.start_s > last + h_s or imp.start_s + imp.duration_s < first - h_s)]
+    if not near:
+        return None
+    mids = [t0_s + (k + i) * h_s + 0.5 * h_s for i in range(n)]  # Impulse.acts_on_substep's t_mid
+    forces, acting = [[] for _ in range(n)], False
+    for imp in near:
+        force, start, end = imp.force_world_n + imp.point_body_m, imp.start_s, imp.start_s + imp.duration_s
+        for i, t_mid in enumerate(mids):
+            if start <= t_mid < end:
+                forces[i].append(force)
+                acting = True
+    return forces if acting else None
 
 
 def arm_centre_point_body_m(vp: VehicleParams, arm: int = 1) -> tuple[float, float, float]:

@@ -75,14 +75,17 @@ def library_path(name: str, source: str, cc_path: str, cc_version: str) -> Path:
 
 
 def _reference_inputs(fn) -> list:
-    """Deterministic inputs of each of fn's arguments' sizes: ordinary values, extremes, a NaN."""
+    """Deterministic inputs of each of fn's arguments' shapes: ordinary values, extremes, zeros, a NaN."""
     rng = np.random.default_rng(20240611)
-    sizes = [fn.size1_in(i) * fn.size2_in(i) for i in range(fn.n_in())]
+    sizes = [(fn.size1_in(i), fn.size2_in(i)) for i in range(fn.n_in())]
     cases = [[rng.normal(0.0, 1.0, s) * 10.0 ** rng.integers(-3, 4, s) for s in sizes] for _ in range(6)]
     cases.append([np.full(s, 1e300) * rng.choice((-1.0, 1.0), s) for s in sizes])
     cases.append([np.full(s, 1e-310) * rng.choice((-1.0, 1.0), s) for s in sizes])
+    # signed zeros in half the places (an input that is 0.0, like a force slot that does not act, takes the
+    # other branch of a selection)
+    cases.append([np.where(rng.random(s) < 0.5, rng.choice((0.0, -0.0), s), rng.normal(0.0, 1.0, s)) for s in sizes])
     nan = [rng.normal(0.0, 1.0, s) for s in sizes]
-    nan[0][0] = np.nan
+    nan[0].flat[0] = np.nan
     cases.append(nan)
     return cases
 

@@ -1,6 +1,6 @@
-"""Plant core (DESIGN.md section 4): hover, reversed thrust, impulses, conservation laws, motor model,
-torque signs (ground contact and the crash rule: test_plant_ground.py). Numbers come from the physics,
-computed by hand here."""
+"""Plant core: hover, reversed thrust, impulses, conservation laws, motor model, torque signs, and the plant's
+transcription against Newton-Euler written here with matrices and cross products (ground contact and the crash
+rule: test_plant_ground.py). Numbers come from the physics, computed by hand here."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from btc_common.rotations import (
+    E3,
     euler_zyx_from_quat,
     quat_angle_between_rad,
     quat_derivative,
@@ -22,13 +23,17 @@ from btc_common.rotations import (
     tilt_angle_rad,
 )
 from btc_common.vehicle import load_vehicle_params
-from btc_dynamics_sim.dynamics import ScalarModel, VehicleConstants, rk4_step, state_derivative
-from btc_dynamics_sim.plant import Impulse, Plant, PlantState, arm_centre_point_body_m
+from btc_dynamics_sim.dynamics import VehicleConstants, state_derivative
+from btc_dynamics_sim.dynamics_tick import TickIntegrator
+from btc_dynamics_sim.params import plant_model
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse, PlantState, arm_centre_point_body_m
 from btc_dynamics_sim.rotors import (
     effective_rotor_command,
     motor_lag_derivative,
     rotor_reaction_torque_nm,
     rotor_thrust_n,
+    spin_through_time_constant_s,
 )
 
 H = 1e-3  # 1 kHz physics
@@ -343,9 +348,31 @@ def test_gyroscopic_term_sign(vp):
     assert xdot[10] == pytest.approx(0.0, abs=1e-12)
 
 
-def test_scalar_fast_path_matches_the_reference_derivative(vp):
-    vc = VehicleConstants.from_params(vp)
-    fast = ScalarModel(vc)
+def newton_euler(x: np.ndarray, cmd: np.ndarray, vc: VehicleConstants, forces=()) -> np.ndarray:
+    """dx/dt with matrices and cross products (rotors.py's equations): m dv/dt = R T e3 - m g e3 - K_lin v + sum F,
+    I dw/dt = sum r_i x F_i e3 + sum tau_i e3 + sum r_k x R^T F_k - w x I w - w x h_r - K_ang w."""
+    v, q, w, omega = x[3:6], x[6:10], x[10:13], x[13:17]
+    rot = quat_to_rot(q)
+    tau = spin_through_time_constant_s(omega, vc.tau_m_s, vc.spin_through_band_rad_s, vc.spin_through_lag_factor)
+    omega_dot = motor_lag_derivative(omega, cmd, tau)
+    thrusts = rotor_thrust_n(omega, vc.kf_fwd, vc.kf_rev)
+    reaction = rotor_reaction_torque_nm(omega, omega_dot, vc.spin, vc.km_fwd, vc.km_rev, vc.jr_kg_m2)
+    force = rot @ (thrusts.sum() * E3) - vc.mass_kg * vc.g_m_s2 * E3 - vc.k_lin_n_s_m * v
+    moment = np.cross(vc.rotor_positions_body_m, thrusts[:, None] * E3).sum(axis=0) + reaction.sum() * E3
+    for f in forces:
+        force = force + np.asarray(f[:3])
+        moment = moment + np.cross(f[3:], rot.T @ np.asarray(f[:3]))
+    h_rotors = vc.jr_kg_m2 * float(np.dot(vc.spin, omega)) * E3
+    i_w = vc.inertia_kg_m2 @ w
+    w_dot = vc.inertia_inv @ (moment - np.cross(w, i_w) - np.cross(w, h_rotors) - vc.k_ang_nm_s_rad * w)
+    return np.concatenate([v, force / vc.mass_kg, quat_derivative(q, w), w_dot, omega_dot])
+
+
+@pytest.mark.parametrize("model", [None, plant_model(spin_through_band_rad_s=300.0, spin_through_lag_factor=3.0),
+                                   plant_model(angular_drag_form="paper_eq2")], ids=["ideal", "band", "paper_eq2"])
+def test_the_transcription_is_newton_euler_and_its_substep_rk4(vp, model):
+    vc = VehicleConstants.from_params(vp, model)
+    substeps = [TickIntegrator(vc, H, 1, n) for n in range(3)]
     rng = np.random.default_rng(7)
     for _ in range(100):
         x = rng.normal(size=17)
@@ -353,14 +380,17 @@ def test_scalar_fast_path_matches_the_reference_derivative(vp):
         x[10:13] *= 5.0
         x[13:] *= 600.0
         cmd = rng.uniform(-1000.0, 1000.0, size=4)
-        forces = [(rng.normal(size=3) * 20, rng.normal(size=3) * 0.2) for _ in range(rng.integers(0, 3))]
-        ref = state_derivative(x, cmd, vc, forces)
-        got = np.array(fast.derivative(list(x), list(cmd), [tuple(f) + tuple(r) for f, r in forces]))
-        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-9)
-        x_ref = rk4_step(lambda xx, cmd=cmd, forces=forces: state_derivative(xx, cmd, vc, forces), x, H)
+        forces = [tuple(np.r_[rng.normal(size=3) * 20, rng.normal(size=3) * 0.2]) for _ in range(rng.integers(0, 3))]
+        np.testing.assert_allclose(state_derivative(x, cmd, vc, forces), newton_euler(x, cmd, vc, forces),
+                                   rtol=1e-12, atol=1e-9)
+        f = lambda xx, cmd=cmd, forces=forces: newton_euler(xx, cmd, vc, forces)  # noqa: E731
+        k1 = f(x)
+        k2 = f(x + 0.5 * H * k1)
+        k3 = f(x + 0.5 * H * k2)
+        k4 = f(x + H * k3)
+        x_ref = x + H / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         x_ref[6:10] /= np.linalg.norm(x_ref[6:10])
-        x_fast = fast.rk4_step(list(x), list(cmd), [tuple(f) + tuple(r) for f, r in forces], H)
-        np.testing.assert_allclose(x_fast, x_ref, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(substeps[len(forces)].run(x, cmd, (forces,))[0], x_ref, rtol=1e-12, atol=1e-10)
 
 
 def test_rotor_thrust_is_signed_kf_omega_abs_omega():

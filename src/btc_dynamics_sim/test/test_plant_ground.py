@@ -1,5 +1,4 @@
-"""Plant core (DESIGN.md section 4): ground contact, the crash rule and bad inputs. Numbers come from the
-physics, computed by hand here."""
+"""Plant core: ground contact, the crash rule and bad inputs. Numbers come from the physics, computed by hand here."""
 
 from __future__ import annotations
 

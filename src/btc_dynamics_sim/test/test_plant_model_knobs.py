@@ -1,4 +1,4 @@
-"""Model-honesty knobs of the plant (issue 13; params.PlantModelParams): the 3D ESC thrust reversal and the
+"""Model-honesty knobs of the plant (params.PlantModelParams): the 3D ESC thrust reversal and the
 paper's eq. 2 angular drag form. Numbers come from the physics (first-order lag, l K4 w_x), computed here."""
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ import pytest
 
 from btc_common.params_io import ParameterError, dataclass_from_dict, node_section, read_params_file
 from btc_common.vehicle import load_vehicle_params
-from btc_dynamics_sim.dynamics import ScalarModel, VehicleConstants, state_derivative
+from btc_dynamics_sim.dynamics import VehicleConstants, state_derivative
+from btc_dynamics_sim.dynamics_tick import TickIntegrator
 from btc_dynamics_sim.params import (
     IDEAL_PLANT_MODEL,
     PlantModelParams,
@@ -93,20 +94,20 @@ def test_a_hold_runs_out_whatever_the_command_does_meanwhile_and_a_rotor_at_rest
 
 
 def test_dead_time_0_is_bit_identical_to_the_plain_rk4_loop():
-    # The plant before the knobs: effective command, then ScalarModel RK4 substeps (airborne, no impulses).
+    # The plant before the knobs: effective command, then plain RK4 substeps (airborne, no impulses).
     model0 = plant_model(reversal_dead_time_s=0.0)
     plants = [Plant(VP), Plant(VP, model=model0), Plant(VP, model=IDEAL_PLANT_MODEL)]
     s0 = spinning_at((549.0, 560.0, 540.0, 551.0))
     for p in plants:
         p.reset(s0)
-    fast = ScalarModel(VehicleConstants.from_params(VP))
+    substep = TickIntegrator(VehicleConstants.from_params(VP), H, 1)
     x = list(s0.to_vector())
     rng = np.random.default_rng(7)
     for k in range(60):  # reversals through zero both ways, 10 ms commands
         cmd = rng.uniform(-900.0, 900.0, size=4) * (1 if k % 2 else -1)
         eff = tuple(float(c) for c in plants[0].effective_command(cmd))
         for _ in range(10):
-            x = fast.rk4_step(x, eff, (), H)
+            x = substep.run(x, eff)[0].tolist()
         for p in plants:
             assert np.array_equal(p.step(cmd, 0.01).to_vector(), np.array(x))
     assert all(p.reversal_hold_steps == (0, 0, 0, 0) for p in plants)
@@ -182,7 +183,6 @@ def test_roll_and_pitch_damping_torques_are_k4_k5_or_l_k4_l_k5(form):
     vc = VehicleConstants.from_params(VP, plant_model(angular_drag_form=form))
     np.testing.assert_allclose(vc.k_ang_nm_s_rad, expected, rtol=1e-15)
     ixx, iyy, izz = VP.inertia_diag_kg_m2
-    fast = ScalarModel(vc)
     for axis, inertia in enumerate((ixx, iyy, izz)):
         # Spinning about one principal axis with the rotors stopped: w x I w = 0, no rotor momentum, so
         # I dw/dt = -K w exactly: the damping torque is the only torque.
@@ -190,9 +190,7 @@ def test_roll_and_pitch_damping_torques_are_k4_k5_or_l_k4_l_k5(form):
         w[axis] = 2.0
         x = np.concatenate([(0, 0, 100.0), np.zeros(3), (1.0, 0, 0, 0), w, np.zeros(4)])
         torque_ref = inertia * state_derivative(x, np.zeros(4), vc)[10 + axis]
-        torque_fast = inertia * fast.derivative(list(x), (0.0,) * 4, ())[10 + axis]
         assert torque_ref == pytest.approx(-expected[axis] * 2.0, rel=1e-12)
-        assert torque_fast == pytest.approx(-expected[axis] * 2.0, rel=1e-12)
         # Through the plant: 10 ms of the decay w(t) = w0 exp(-K t / I), and its finite difference at t = 0.
         p = Plant(VP, model=plant_model(angular_drag_form=form))
         p.reset(PlantState(0.0, (0, 0, 100.0), (0, 0, 0), (1.0, 0, 0, 0), w, (0, 0, 0, 0)))

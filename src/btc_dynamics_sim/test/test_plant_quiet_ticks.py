@@ -1,7 +1,7 @@
 """The plant's quiet-tick fast path (plant_events.EpisodeEvents.tick_is_quiet) changes no bit: its tick summary
 is what the substeps hold, its tilt bound is conservative, and flights that cross every bookkeeping rule (peak
 tilt, LOC by tilt, by altitude loss and by touchdown, the crash-speed and inverted-at-ground crashes, sitting
-on the ground) are identical with it, with the per-substep loop and on ScalarModel alone. Also the float form
+on the ground) are identical with it, with the per-substep loop and one substep a call. Also the float form
 of noisy_estimate's attitude noise and PlantState.from_floats's finiteness check."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import pytest
 
 from btc_common.rotations import quat_from_axis_angle, quat_multiply
 from btc_common.vehicle import load_vehicle_params
-from btc_dynamics_sim.dynamics import ScalarModel, VehicleConstants
-from btc_dynamics_sim.dynamics_tick import SUMMARY, TickIntegrator, casadi_available
+from btc_dynamics_sim.dynamics import VehicleConstants
+from btc_dynamics_sim.dynamics_tick import SUMMARY, TickIntegrator
 from btc_dynamics_sim.impacts import body_rotated_quat
 from btc_dynamics_sim.outcome import CRASH_INVERTED, HALF_PI, LOC_GROUND, LOC_TILT
 from btc_dynamics_sim.plant import Impulse, Plant, PlantState, arm_centre_point_body_m
@@ -22,7 +22,6 @@ from btc_dynamics_sim.plant_events import HALF_PI_TILT_SINE_BOUND, state_tilt_ra
 
 VP = load_vehicle_params()
 HOVER = VP.hover_rotor_speed_rad_s
-needs_casadi = pytest.mark.skipif(not casadi_available(), reason="casadi not installed")
 
 
 def casadi_hypot():
@@ -34,10 +33,9 @@ def casadi_hypot():
     return lambda x, y: float(f(x, y))
 
 
-@needs_casadi
 def test_tick_summary_is_what_the_substeps_hold():
     rng = np.random.default_rng(3)
-    tick = TickIntegrator(ScalarModel(VehicleConstants.from_params(VP)), 1e-3, 10)
+    tick = TickIntegrator(VehicleConstants.from_params(VP), 1e-3, 10)
     hypot = casadi_hypot()
     base = np.array(Plant(VP).hover_state((0.0, 0.0, 0.05)).to_vector())
     for _ in range(200):
@@ -50,7 +48,6 @@ def test_tick_summary_is_what_the_substeps_hold():
         assert summary["tilt_sine_max"] == max(hypot(r[7], r[8]) for r in states.tolist())
 
 
-@needs_casadi
 def test_tilt_sine_bound_holds_for_every_tilt_just_above_it():
     """A quaternion tilted beyond ``peak`` has hypot(qx, qy) above tilt_sine_lower_bound(peak), for peaks just
     below its own tilt, at every scale from 1e-300 rad to pi (and the 90 deg bound for tilts beyond it)."""
@@ -86,8 +83,8 @@ def fly(plant: Plant, start: PlantState, commands, n_ticks: int, impulses=(), re
 
 
 def last_tick_was_quiet(plant: Plant) -> bool:
-    """Whether the summary of the plant's last compiled tick still reads quiet (true after a quiet tick)."""
-    ti = plant._tick_integrator(10)
+    """Whether the summary of the plant's last force-free 10-substep tick still reads quiet (true after one)."""
+    ti = plant._ticks.get((10, 0))
     return bool(ti is not None and plant._events.tick_is_quiet(*ti.summary.tolist()))
 
 
@@ -130,27 +127,25 @@ def levelling(z_m: float, roll_rad: float, roll_rate_rad_s: float) -> PlantState
     return PlantState(0.0, (0.0, 0.0, z_m), np.zeros(3), q, (roll_rate_rad_s, 0.0, 0.0), np.zeros(4))
 
 
-@needs_casadi
 @pytest.mark.parametrize("case", list(cases()))
-def test_quiet_ticks_per_substep_loop_and_scalar_model_fly_the_same(case):
+def test_quiet_ticks_per_substep_loop_and_one_substep_calls_fly_the_same(case):
     start, commands, n_ticks, impulses, ref, expect = cases()[case]
-    quiet, loop, scalar = Plant(VP), Plant(VP), Plant(VP)
+    quiet, loop, one_by_one = Plant(VP), Plant(VP), Plant(VP)
     loop.quiet_ticks = False
-    scalar.compiled_tick = False
+    one_by_one.whole_ticks = False
     a, oa = fly(quiet, start, commands, n_ticks, impulses, ref)
     b, ob = fly(loop, start, commands, n_ticks, impulses, ref)
-    c, oc = fly(scalar, start, commands, n_ticks, impulses, ref)
+    c, oc = fly(one_by_one, start, commands, n_ticks, impulses, ref)
     assert a == b == c
     assert oa == ob == oc
     for name, value in expect.items():
         assert getattr(oa, name) == value, (name, oa)
 
 
-@needs_casadi
 @pytest.mark.parametrize("hit_n", [8.0, 50.0])
 def test_closed_loop_hover_and_hit_is_mostly_quiet_and_the_same_without_it(hit_n):
     """A controlled hover is where the quiet path pays (open-loop flights drift to a new peak tilt every tick);
-    a mild and an Exp-2 hit, with sensor noise, log the same bits with it, with the loop and on ScalarModel."""
+    a mild and an Exp-2 hit, with sensor noise, log the same bits with it, with the loop and one substep a call."""
     from btc_controller.baselines import build_controller
     from btc_controller.geometric_se3 import load_se3_params
     from btc_controller.params import load_controller_params
@@ -161,9 +156,9 @@ def test_closed_loop_hover_and_hit_is_mostly_quiet_and_the_same_without_it(hit_n
     noise = np.random.default_rng(6).normal(0.0, 1.0, (301, 12)) * np.r_[[0.005] * 6, [0.002] * 3, [0.01] * 3]
     hit = Impulse((0.0, 0.0, hit_n), arm_centre_point_body_m(VP, 1), 1.5, 0.1)
     logs, quiet_ticks = [], []
-    for quiet, compiled in ((True, True), (False, True), (False, False)):
+    for quiet, whole in ((True, True), (False, True), (False, False)):
         plant = Plant(VP)
-        plant.quiet_ticks, plant.compiled_tick = quiet, compiled
+        plant.quiet_ticks, plant.whole_ticks = quiet, whole
         spec = hover_flight(plant, (0.0, 0.0, 2.0), 3.0, impulses=(hit,), sensor_noise=noise)
         quiet_ticks.append([])
         logs.append(fly_loop(plant, ctl, spec, ConstantRisk(0.0),

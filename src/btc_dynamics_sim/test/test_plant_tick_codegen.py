@@ -1,7 +1,7 @@
-"""The compiled tick's native code (tick_codegen) equals casadi's SX VM bit for bit, and its cache and
-fallbacks: BTC_PLANT_CODEGEN picks the backend, a missing or failing compiler falls back to the SX VM with
-one warning, a corrupt or foreign cached library is rebuilt, and processes starting together share one
-library."""
+"""The compiled tick's native code (tick_codegen) equals casadi's SX VM bit for bit (with force slots and the
+spin-through band too), and its cache and fallbacks: BTC_PLANT_CODEGEN picks the backend, a missing or failing
+compiler falls back to the SX VM with one warning, a corrupt or foreign cached library is rebuilt, and processes
+starting together share one library."""
 
 from __future__ import annotations
 
@@ -18,8 +18,9 @@ import pytest
 
 from btc_common.vehicle import load_vehicle_params
 from btc_dynamics_sim import dynamics_tick, tick_codegen
-from btc_dynamics_sim.dynamics import ScalarModel, VehicleConstants
+from btc_dynamics_sim.dynamics import CONSTANTS, VehicleConstants
 from btc_dynamics_sim.dynamics_tick import TickIntegrator
+from btc_dynamics_sim.params import plant_model
 from btc_dynamics_sim.plant import Plant
 
 H = 1e-3
@@ -37,8 +38,8 @@ def fresh_codegen(tmp_path, monkeypatch):
     dynamics_tick._compiled_tick_function.cache_clear()
 
 
-def model() -> ScalarModel:
-    return ScalarModel(VehicleConstants.from_params(VP))
+def model() -> VehicleConstants:
+    return VehicleConstants.from_params(VP)
 
 
 def assert_same_bits(a: np.ndarray, b: np.ndarray, what: str) -> None:
@@ -81,16 +82,22 @@ def test_compiled_tick_equals_the_sx_vm_bit_for_bit_on_random_and_extreme_inputs
     assert finite > 2000  # most cases are compared with NaN bits too
 
 
-@pytest.mark.parametrize("n", [1, 3])
-def test_compiled_tick_of_other_substep_counts_equals_the_sx_vm(n):
-    m = model()
-    compiled, vm = TickIntegrator(m, H, n, backend="compiled"), TickIntegrator(m, H, n, backend="sx_vm")
+@pytest.mark.parametrize(("n", "slots", "band"), [(1, 0, False), (3, 0, False), (1, 1, False), (10, 1, False),
+                                                   (1, 2, True), (3, 1, True)])
+def test_compiled_tick_of_other_substep_counts_force_slots_and_band_equals_the_sx_vm(n, slots, band):
+    m = VehicleConstants.from_params(VP, plant_model(spin_through_band_rad_s=80.0, spin_through_lag_factor=3.0)
+                                     if band else None)
+    compiled = TickIntegrator(m, H, n, slots, backend="compiled")
+    vm = TickIntegrator(m, H, n, slots, backend="sx_vm")
     assert compiled.backend == "compiled"
     rng = np.random.default_rng(n)
     for _ in range(300):
         x, cmd = rng.normal(0.0, 1.0, 17) * 10.0 ** rng.integers(-3, 4, 17), rng.uniform(-2000.0, 2000.0, 4)
-        assert compiled.run(x, cmd).tobytes() == vm.run(x, cmd).tobytes()
-        assert compiled.summary.tobytes() == vm.summary.tobytes()
+        x[rng.integers(0, 17, 2)] = rng.choice(SPECIALS, 2)
+        forces = [[tuple(rng.normal(0.0, 1.0, 6) * 10.0 ** rng.integers(-3, 3, 6))
+                   for _ in range(rng.integers(0, slots + 1))] for _ in range(n)] if slots else None
+        assert_same_bits(compiled.run(x, cmd, forces).copy(), vm.run(x, cmd, forces), "states")
+        assert_same_bits(compiled.summary.copy(), vm.summary, "summary")
 
 
 def test_env_var_selects_the_backend(monkeypatch):
@@ -188,7 +195,7 @@ def test_a_cached_library_that_loads_but_computes_something_else_is_rebuilt(fres
     cc_path, cc_version = tick_codegen._compiler()
     lib = tick_codegen.library_path(vm_fn.name(), cg.dump(), cc_path, cc_version)
     lib.parent.mkdir(parents=True)
-    xs, cs, ks = ca.SX.sym("x", 17), ca.SX.sym("c", 4), ca.SX.sym("k", 36)  # the same name and signature
+    xs, cs, ks = ca.SX.sym("x", 17), ca.SX.sym("c", 4), ca.SX.sym("k", len(CONSTANTS))  # same name, signature
     impostor = ca.Function(vm_fn.name(), [xs, cs, ks], [ca.repmat(2.0 * xs, 1, 2), ca.vertcat(cs[0], cs[1], ks[0])])
     cg = ca.CodeGenerator("impostor.c")
     cg.add(impostor)
