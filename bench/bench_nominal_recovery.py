@@ -13,7 +13,7 @@ controller that respects its velocity limits is still flying back when the sweep
 - late error / rise: max |p - p_sp| over the last ``--late`` seconds, and how far the vehicle rose within
   them (max z - z at the window's start): one that recovered does not wander or climb there, one still
   flying back from far away (velocity limits) descends, a fly-away (the heading-dependent limit cycle
-  of issue 13) keeps climbing, metres per second;
+  the nominal-loop fix removed) keeps climbing, metres per second;
 - peak tilt: the "< 60 deg" columns count the hits that never tipped the vehicle past 60 deg and how many
   of those were not back at the setpoint at the end (target: none).
 Prints one table per controller by impulse magnitude. A bench, not a test: it never fails on the numbers.
@@ -100,7 +100,7 @@ def table(rows: list[dict], name: str, tilt_deg: float) -> list[str]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=36, help="first N episodes of the default design (default 36; "
-                    "400 for the issue 13 comparison)")
+                    "400 for the nominal-loop before/after comparison)")
     ap.add_argument("--controllers", nargs="+", default=list(NAMES))
     ap.add_argument("--time-after", type=float, default=8.0, help="flight after the impulse ends, s (default 8)")
     ap.add_argument("--late", type=float, default=2.0, help="late window for the error / climb columns, s")

@@ -23,8 +23,9 @@ for pkg in ("btc_dynamics_sim", "btc_controller", "btc_frontend"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 from btc_frontend.fast import FastRiskPredictor  # noqa: E402
+from btc_frontend.inputs import CtrlState, Odom  # noqa: E402
 from btc_frontend.model_file import load_model_file  # noqa: E402
-from btc_frontend.window import NS, CtrlState, Odom, RiskPipeline  # noqa: E402
+from btc_frontend.window import NS, RiskPipeline  # noqa: E402
 
 MODELS = ROOT / "src" / "btc_frontend" / "models"
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Soak: the real-time node graph for minutes under CPU load; does it ride through jitter (issue 12, case 3)?
+"""Soak: the real-time node graph for minutes under CPU load; does it ride through jitter?
 
     source tools/env.sh && python bench/bench_soak.py [--minutes 10] [--load 2] [--json F] [--no-figure]
 
@@ -20,7 +20,7 @@ the inter-arrival numbers) records, timestamped on arrival with the monotonic cl
 - from the node logs: risk-window restarts and bridged gaps, rejected inputs.
 Writes <out>/bench_soak.json (or --json), a figure next to it (same stem, .png: mode over time, tick
 inter-arrival, latency, RSS) and the nodes' logs in <stem>_logs/. A benchmark: it prints and never fails
-on the numbers (exit 1 only if the graph could not be run). Target (issue 12): 0 spurious FAILSAFE,
+on the numbers (exit 1 only if the graph could not be run). Target: 0 spurious FAILSAFE,
 <= 2 DEGRADED entries in 10 min at 2x load.
 """
 

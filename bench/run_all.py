@@ -10,7 +10,7 @@ factor and its ratio to the core of the same run (both executors), real-time-mod
 beside a bare rclpy echo on the same odometry stream, the core against RotorPy (when installed), Monte Carlo
 throughput, the sweep worker against commit f4bc047 side by side, and the soak
 (the real-time graph under 2x CPU load: spurious FAILSAFE / DEGRADED, tick jitter, RSS growth; a 2-min soak
-here, `python bench/bench_soak.py` alone runs the 10 min of issue 12).
+here, `python bench/bench_soak.py` alone runs the 10-minute soak).
 Benchmarks never fail on timing; the exit status is 1 only if a script itself failed.
 """
 

@@ -18,7 +18,7 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 
 from btc_bringup.bag_io import BagWriter, bag_topics, read_bag
-from btc_common.node_common import s_to_stamp, stamp_to_s
+from btc_common.odometry import s_to_stamp, stamp_to_s
 from btc_common.vehicle import load_vehicle_params
 from btc_msgs.msg import ControllerState, MotorCommands, RiskEstimate
 

@@ -19,7 +19,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-from btc_common.node_common import EXECUTORS, EXIT_BAD_PARAMETERS, check_ros_command_line, run_nodes
+from btc_common.node_common import EXIT_BAD_PARAMETERS, check_ros_command_line, run_nodes
+from btc_common.node_executors import EXECUTORS
 from btc_common.params_io import ParameterError
 
 from .graph import GraphSpec, NodeSpec, default_graph_path, load_graph

@@ -14,7 +14,7 @@ from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 
 from btc_bringup.bag_io import read_bag
-from btc_common.node_common import stamp_to_s
+from btc_common.odometry import stamp_to_s
 
 
 @pytest.mark.integration

@@ -25,17 +25,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .node_executors import (  # noqa: F401 - re-exported (defined in node_executors)
-    EVENTS_SPIN_PERIOD_S,
-    EXECUTOR_PARAMETER,
-    EXECUTORS,
-    FALLBACK_EXECUTOR,
-    DeferredCall,
-    make_executor,
-    node_executor_kind,
-    spin,
-)
-from .odometry import s_to_stamp, stamp_to_s  # noqa: F401 - re-exported (defined in odometry)
+from .node_executors import EXECUTOR_PARAMETER, EXECUTORS, FALLBACK_EXECUTOR, make_executor, node_executor_kind, spin
 from .param_spec import param, parameter_specs, params_dataclass
 from .parameter_descriptors import describe
 from .params_file_check import check_ros_parameter_override, check_ros_params_file

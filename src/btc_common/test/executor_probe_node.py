@@ -13,7 +13,8 @@ import sys
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from btc_common.node_common import DeferredCall, control_qos, run_node, status_qos
+from btc_common.node_common import control_qos, run_node, status_qos
+from btc_common.node_executors import DeferredCall
 
 
 class ProbeNode(Node):

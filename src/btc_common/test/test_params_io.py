@@ -184,7 +184,7 @@ def test_vehicle_yaml_loads_and_its_errors_name_vehicle_keys():
         vehicle_from_section(section)
 
 
-# ------------------------------------------------ what rcl refuses in a params file, named (issue 12, case 5)
+# ------------------------------------------------ what rcl refuses in a params file, named
 
 ROS_PARAMS_FILE_ERRORS = {
     "malformed": ("/**:\n  ros__parameters:\n    a: [1.0, 2.0\n", "not valid YAML: .* at line 4"),

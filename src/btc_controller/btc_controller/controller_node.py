@@ -22,7 +22,8 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from btc_common.node_common import DeferredCall, control_qos, load_node_parameters, run_node, status_qos
+from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos
+from btc_common.node_executors import DeferredCall
 from btc_common.odometry import odometry_frame_error, odometry_to_estimate, s_to_stamp, stamp_to_ns, stamp_to_s
 from btc_common.params_io import dataclass_from_dict
 from btc_common.vehicle import vehicle_from_section

@@ -24,7 +24,8 @@ from btc_controller.params import load_controller_params
 from btc_controller.supervisor import Mode
 from btc_dynamics_sim.closed_loop import ClosedLoop, ConstantRisk, FlightLog, RiskSchedule, hover_flight
 from btc_dynamics_sim.experiments import EXP1, EXP2
-from btc_dynamics_sim.plant import Impulse, Plant
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse
 
 VP = load_vehicle_params()
 CP = load_controller_params()

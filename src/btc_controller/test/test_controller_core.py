@@ -12,6 +12,7 @@ import yaml
 
 from btc_common.params_io import ParameterError, package_config_path
 from btc_common.rotations import euler_zyx_from_quat, quat_from_axis_angle, quat_from_euler_zyx, quat_to_rot
+from btc_common.rotor_curve import rotor_thrust_n
 from btc_common.types import RiskSample, Setpoint, StateEstimate
 from btc_common.vehicle import load_vehicle_params
 from btc_controller.controller import BtcController, acting_accel_world
@@ -21,7 +22,7 @@ from btc_controller.rotor_lag import RotorLagModel
 from btc_controller.supervisor import Mode
 from btc_controller.thrust_map import attitude_quaternion_zyx, thrust_attitude_from_accel
 from btc_dynamics_sim.plant import Plant
-from btc_dynamics_sim.rotors import rotor_reaction_torque_nm, rotor_thrust_n
+from btc_dynamics_sim.rotors import rotor_reaction_torque_nm
 
 VP = load_vehicle_params()
 CP = load_controller_params()

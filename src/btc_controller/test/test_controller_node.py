@@ -12,7 +12,8 @@ import pytest
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
-from btc_common.node_common import control_qos, s_to_stamp, stamp_to_s
+from btc_common.node_common import control_qos
+from btc_common.odometry import s_to_stamp, stamp_to_s
 from btc_common.vehicle import load_vehicle_params
 from btc_msgs.msg import ControllerState, MotorCommands, RiskEstimate
 

@@ -22,7 +22,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
-from btc_common.node_common import control_qos, s_to_stamp, stamp_to_s, status_qos
+from btc_common.node_common import control_qos, status_qos
+from btc_common.odometry import s_to_stamp, stamp_to_s
 from btc_common.rotor_curve import rotor_speed_for_thrust_rad_s
 from btc_common.vehicle import load_vehicle_params
 from btc_controller.params import load_controller_node_params, load_controller_params

@@ -24,7 +24,8 @@ from btc_controller.geometric_se3 import load_se3_params
 from btc_controller.params import load_controller_params
 from btc_controller.thrust_map import thrust_attitude_from_accel
 from btc_dynamics_sim.closed_loop import ConstantRisk, FlightSpec, fly, stop_at_crash
-from btc_dynamics_sim.plant import Impulse, Plant
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse
 
 VP = load_vehicle_params()
 CP = load_controller_params()

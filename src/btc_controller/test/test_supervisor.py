@@ -199,7 +199,7 @@ def test_stale_risk_degrades_and_uses_the_rule_then_restores():
 
 
 def test_degraded_and_nominal_cannot_flap_on_a_jittery_risk_stream():
-    """Issue 12, case 3: risk stale for a tick every 200 ms: one DEGRADED entry, not one per gap."""
+    """Risk stale for a tick every 200 ms: one DEGRADED entry, not one per gap."""
     assert PRM.risk_restore_hold_s >= 0.2
     d = Driver()
     d.run(0.5)
@@ -229,7 +229,7 @@ def test_startup_without_odometry_commands_zero_and_never_latches():
 
 
 def test_risk_staleness_counts_the_controllers_own_ticks():
-    """Issue 12, case 3: a controller starved for 150 ms (no ticks) does not blame the risk stream."""
+    """A controller starved for 150 ms (no ticks) does not blame the risk stream."""
     import numpy as np
 
     from btc_common.vehicle import load_vehicle_params

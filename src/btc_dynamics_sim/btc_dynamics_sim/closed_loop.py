@@ -23,7 +23,8 @@ from btc_common.types import Controller, ControllerOutputLike, Mode, RiskSample,
 from .impacts import noisy_estimate
 from .outcome import EpisodeOutcome
 from .params import PlantModelParams
-from .plant import Impulse, Plant, PlantSnapshot, PlantState
+from .plant import Plant, PlantSnapshot
+from .plant_state import Impulse, PlantState
 
 TICK_S = 0.01  # the 100 Hz control period
 _SETPOINT_EPS_S = 1e-9  # a setpoint "from t" is in force at the tick stamped t despite round-off

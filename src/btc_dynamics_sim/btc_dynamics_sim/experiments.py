@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from btc_common.vehicle import VehicleParams
 
 from .closed_loop import FlightSpec, hover_flight
-from .plant import Impulse, Plant, arm_centre_point_body_m
+from .plant import Plant
+from .plant_state import Impulse, arm_centre_point_body_m
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ import numpy as np
 from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, rule
 from btc_common.types import StateEstimate
 
-from .plant import Impulse, PlantState
+from .plant_state import Impulse, PlantState
 
 # Direction classes by model version; v2's by the force's elevation in the map frame (force up = hit from below).
 DIRECTION_CLASSES = {1: ("below", "oblique", "lateral"),

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from btc_common.rotations import quat_from_axis_angle, quat_from_yaw, quat_multiply
+from btc_common.rotor_curve import rotor_thrust_n
 from btc_common.vehicle import VehicleParams
 
 from .dynamics import VehicleConstants, external_wrench
@@ -26,10 +27,9 @@ from .dynamics_tick import MAX_SUBSTEPS, TickIntegrator
 from .outcome import CRASH_SPEED_M_S, LOC_ALTITUDE_LOSS_M, EpisodeOutcome
 from .params import IDEAL_PLANT_MODEL, PlantModelParams, validate_plant_model
 from .plant_events import EpisodeEvents, state_tilt_rad
-from .plant_state import (  # noqa: F401 (Impulse, PlantState and arm_centre_point_body_m are re-exported)
+from .plant_state import (
     Impulse,
     PlantState,
-    arm_centre_point_body_m,
     impulse_forces_in_substeps,
     impulse_forces_on_substep,
 )
@@ -40,7 +40,6 @@ from .rotors import (
     motor_lag_derivative,
     reversal_dead_time_steps,
     rotor_reaction_torque_nm,
-    rotor_thrust_n,
     spin_through_time_constant_s,
 )
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from btc_common.rotor_curve import rotor_speed_for_thrust_rad_s, rotor_thrust_n, signed_coefficient  # noqa: F401
+from btc_common.rotor_curve import signed_coefficient
 
 
 def rotor_reaction_torque_nm(

@@ -37,8 +37,10 @@ from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.msg import MotorCommands, RotorState, SimStatus
 from btc_msgs.srv import InjectImpulse
 
+from .outcome import EpisodeOutcome
 from .params import PACKAGE, SimNodeParams
-from .plant import EpisodeOutcome, Plant, PlantState
+from .plant import Plant
+from .plant_state import PlantState
 from .sim_markers import AirframeMarkers
 from .sim_stepping import SimStepping, impulse_request
 

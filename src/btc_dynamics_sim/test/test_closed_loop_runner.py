@@ -32,7 +32,8 @@ from btc_dynamics_sim.closed_loop import (
     stop_at_loss_of_control,
 )
 from btc_dynamics_sim.experiments import EXP1, EXP2, EXPERIMENTS
-from btc_dynamics_sim.plant import Impulse, Plant
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse
 
 VP = load_vehicle_params()
 CP = load_controller_params()
@@ -131,7 +132,7 @@ def test_branching_in_the_middle_of_an_esc_reversal_dead_time_equals_the_straigh
 
 
 def test_a_branch_that_flies_differently_leaves_the_snapshot_intact():
-    # Counterfactual use (issue 13): from one snapshot, "don't flip" and "flip now" are both flown; then
+    # Counterfactual use: from one snapshot, "don't flip" and "flip now" are both flown; then
     # the snapshot still gives the straight "don't flip" flight.
     plant = Plant(VP)
     ctl = build_controller("btc_oracle", CP, VP, SE3)

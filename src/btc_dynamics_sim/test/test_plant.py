@@ -22,6 +22,7 @@ from btc_common.rotations import (
     rot_to_quat,
     tilt_angle_rad,
 )
+from btc_common.rotor_curve import rotor_thrust_n
 from btc_common.vehicle import load_vehicle_params
 from btc_dynamics_sim.dynamics import VehicleConstants, state_derivative
 from btc_dynamics_sim.dynamics_tick import TickIntegrator
@@ -32,7 +33,6 @@ from btc_dynamics_sim.rotors import (
     effective_rotor_command,
     motor_lag_derivative,
     rotor_reaction_torque_nm,
-    rotor_thrust_n,
     spin_through_time_constant_s,
 )
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from btc_common.vehicle import load_vehicle_params
-from btc_dynamics_sim.plant import Impulse, Plant, PlantState
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse, PlantState
 
 H = 1e-3  # 1 kHz physics
 

@@ -21,7 +21,8 @@ from btc_dynamics_sim.params import (
     load_sim_node_params,
     plant_model,
 )
-from btc_dynamics_sim.plant import Impulse, Plant, PlantState, arm_centre_point_body_m
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse, PlantState, arm_centre_point_body_m
 from btc_dynamics_sim.rotors import (
     esc_tracked_command,
     reversal_dead_time_steps,

@@ -17,8 +17,9 @@ from btc_dynamics_sim.dynamics import VehicleConstants
 from btc_dynamics_sim.dynamics_tick import SUMMARY, TickIntegrator
 from btc_dynamics_sim.impacts import body_rotated_quat
 from btc_dynamics_sim.outcome import CRASH_INVERTED, HALF_PI, LOC_GROUND, LOC_TILT
-from btc_dynamics_sim.plant import Impulse, Plant, PlantState, arm_centre_point_body_m
+from btc_dynamics_sim.plant import Plant
 from btc_dynamics_sim.plant_events import HALF_PI_TILT_SINE_BOUND, state_tilt_rad, tilt_sine_lower_bound
+from btc_dynamics_sim.plant_state import Impulse, PlantState, arm_centre_point_body_m
 
 VP = load_vehicle_params()
 HOVER = VP.hover_rotor_speed_rad_s

@@ -11,10 +11,12 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
-from btc_common.node_common import control_qos, s_to_stamp, stamp_to_s
+from btc_common.node_common import control_qos
+from btc_common.odometry import s_to_stamp, stamp_to_s
 from btc_common.rotations import quat_to_rot
 from btc_common.vehicle import load_vehicle_params
-from btc_dynamics_sim.plant import Impulse, Plant, arm_centre_point_body_m
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse, arm_centre_point_body_m
 from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.msg import MotorCommands
 from btc_msgs.srv import InjectImpulse

@@ -144,7 +144,7 @@ def run_decision_experiments(predictor, window_steps: int, stride: int, sweep_co
     from btc_controller.baselines import btc_params
     from btc_controller.controller import BtcController
     from btc_controller.params import load_controller_params
-    from btc_dynamics_sim.plant import arm_centre_point_body_m
+    from btc_dynamics_sim.plant_state import arm_centre_point_body_m
 
     from .counterfactual import Counterfactual
     from .params import load_sweep_params

@@ -57,7 +57,8 @@ from btc_dynamics_sim.impacts import (
     sensor_noise,
     uniform,
 )
-from btc_dynamics_sim.plant import Impulse, Plant, PlantState
+from btc_dynamics_sim.plant import Plant
+from btc_dynamics_sim.plant_state import Impulse, PlantState
 from btc_frontend.dataset import (
     FORMAT,
     OPTIONAL_META,

@@ -11,7 +11,10 @@ from dataclasses import dataclass, field
 
 from btc_common.stamp_policy import NS_PER_S, ClockWatch, StampGate
 
-from .window import CtrlState, Odom, RiskPipeline, StepResult
+from .inputs import CtrlState, Odom
+
+# Kinds of note; the node gives each its own log call (own throttle): a burst of bad input must not hide a gap.
+from .window import RiskPipeline, StepResult
 
 # Kinds of note; the node gives each its own log call (own throttle): a burst of bad input must not hide a gap.
 JUMP, REJECTED, BRIDGED, GAP, INVALID = "jump", "rejected", "bridged", "gap", "invalid"

@@ -25,10 +25,11 @@ from btc_common.params_io import ParameterError
 from btc_msgs.msg import ControllerState, RiskEstimate
 
 from .fast import FastRiskPredictor
+from .inputs import CtrlState, InputEnvelope, Odom
 from .model_file import MODEL_VERSION, ModelFileError, load_model_file
 from .params import PACKAGE, RiskNodeParams
 from .risk_inputs import BRIDGED, GAP, JUMP, REJECTED, Admitted, RiskInputs, result_note
-from .window import CtrlState, InputEnvelope, Odom, RiskPipeline
+from .window import RiskPipeline
 
 DEFAULT_MODEL = "gru_attention.pt"
 INPUT_QUEUE_DEPTH = 100

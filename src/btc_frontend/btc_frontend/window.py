@@ -24,8 +24,7 @@ from btc_common.types import RiskSample
 from .features import N_CHANNELS, PITCH, ROLL, TICK_PERIOD_S, YAW, tick_row, window_features
 from .inputs import CtrlState, InputEnvelope, Odom, ctrl_problem, odom_problem
 
-__all__ = ["NS", "CtrlState", "InputEnvelope", "Odom", "ctrl_problem", "odom_problem",
-           "stamp_ns", "StepResult", "bridge_rows", "CausalWindow", "both_probabilities", "RiskPipeline",
+__all__ = ["NS", "stamp_ns", "StepResult", "bridge_rows", "CausalWindow", "both_probabilities", "RiskPipeline",
            "offline_risk_trace", "LearnedRiskSource"]
 
 NS = 1_000_000_000

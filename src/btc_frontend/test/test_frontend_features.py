@@ -175,7 +175,7 @@ def test_pipeline_rejects_bad_input_and_restarts_the_window():
 
 
 def test_short_gaps_are_bridged_not_restarted():
-    """Issue 12, case 3: one skipped controller tick (a 20 ms gap) no longer restarts the 1-s window."""
+    """One skipped controller tick (a 20 ms gap) no longer restarts the 1-s window."""
     stamps, p, q, d, eta = _stream(300)
     got = []
     pipe = RiskPipeline(lambda w: got.append(w) or _mean_window(w), 100, 1)
@@ -216,7 +216,7 @@ def test_bridging_takes_the_short_arc_of_yaw_and_roll():
 
 
 def test_window_features_are_safe_for_absurd_finite_input():
-    """Issue 12, case 4: 1e300 overflowed the float32 cast (features.py:84) and warned."""
+    """1e300 overflowed the float32 cast (features.py:84) and warned."""
     rows = np.zeros((100, 9))
     rows[:, Z] = 2.0
     rows[-1, X], rows[3, Y], rows[5, 6] = 1e300, -1e300, 1e300

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from btc_frontend.inputs import CtrlState, Odom
 from btc_frontend.risk_inputs import BRIDGED, GAP, INVALID, JUMP, REJECTED, RiskInputs, result_note
-from btc_frontend.window import CtrlState, Odom, RiskPipeline, StepResult
+from btc_frontend.window import RiskPipeline, StepResult
 
 TICK_NS = 10_000_000
 WINDOW = 5

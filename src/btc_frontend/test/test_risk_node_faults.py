@@ -25,8 +25,9 @@ from rosgraph_msgs.msg import Clock
 
 from btc_common.node_common import status_qos
 from btc_common.odometry import ns_to_stamp
+from btc_frontend.inputs import CtrlState, Odom
 from btc_frontend.model_file import load_model_file
-from btc_frontend.window import NS, CtrlState, Odom, RiskPipeline
+from btc_frontend.window import NS, RiskPipeline
 from btc_msgs.msg import ControllerState, RiskEstimate
 
 pytestmark = pytest.mark.integration

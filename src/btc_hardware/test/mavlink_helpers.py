@@ -26,7 +26,8 @@ from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
 from btc_bringup.processes import NodeProcess, resolve_executable
-from btc_common.node_common import control_qos, s_to_stamp, stamp_to_s, status_qos
+from btc_common.node_common import control_qos, status_qos
+from btc_common.odometry import s_to_stamp, stamp_to_s
 from btc_msgs.msg import BridgeStatus, MotorCommands
 
 PEER_SCRIPT = Path(__file__).with_name("mavlink_peer.py")

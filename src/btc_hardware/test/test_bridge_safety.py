@@ -68,7 +68,7 @@ def test_invalid_and_older_commands_are_rejected_and_counted():
 
 
 def test_a_future_stamped_command_is_rejected_and_locks_nothing_out():
-    """Issue 12, case 1 at the bridge: stamped ahead of the node clock (beyond the stamp policy's tolerance)."""
+    """At the bridge: stamped ahead of the node clock (beyond the stamp policy's tolerance)."""
     s = armed_bridge()
     r = command(s, 0.01, CLOCK_S + 10.0, U)
     assert not r.accepted and not r.forward and "ahead of the node clock" in r.reason

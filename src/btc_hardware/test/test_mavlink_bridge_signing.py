@@ -28,7 +28,7 @@ from mavlink_helpers import (  # noqa: E402
     wait_until,
 )
 
-from btc_common.node_common import stamp_to_s  # noqa: E402
+from btc_common.odometry import stamp_to_s  # noqa: E402
 from btc_common.rotations import quat_from_euler_zyx, quat_to_rot  # noqa: E402
 from btc_msgs.msg import BridgeStatus  # noqa: E402
 
@@ -107,7 +107,7 @@ def test_signing_rejects_unsigned_and_wrong_keys(tmp_path):
 
 
 def test_signed_traffic_replayed_after_a_restart_is_rejected(tmp_path):
-    """Issue 12, case 6: a recording of a genuine signed session, replayed to the restarted bridge."""
+    """A recording of a genuine signed session, replayed to the restarted bridge."""
     key, _ = write_keys(tmp_path)
     peer = MavlinkPeer(tmp_path, key_file=key)
     params = {"connection_url": peer.url_for_bridge, **signing_params(key)}  # state file: the default, by the key
@@ -171,7 +171,7 @@ def test_corrupt_signing_state_refuses_to_start(tmp_path):
 
 @pytest.mark.parametrize("signed", [True, False], ids=["signed", "unsigned"])
 def test_outputs_go_only_to_the_authenticated_peer(tmp_path, signed):
-    """Issue 12, case 6: a bridge listening on UDP sends to the vehicle only, never to a peer without the key."""
+    """A bridge listening on UDP sends to the vehicle only, never to a peer without the key."""
     key, wrong = write_keys(tmp_path)
     port = free_udp_port()
     params = {"connection_url": f"udpin:127.0.0.1:{port}", **(signing_params(key) if signed else {})}

@@ -109,7 +109,7 @@ def test_a_forgery_with_a_future_timestamp_does_not_lock_out_the_genuine_stream(
 
 
 def test_replays_across_a_restart_are_rejected_with_the_persisted_state(tmp_path):
-    """Issue 12, case 6: signed traffic recorded 13.6 s ago, replayed to a restarted receiver."""
+    """Signed traffic recorded 13.6 s ago, replayed to a restarted receiver."""
     t_record = time.time() - 13.6
     vehicle = sender(timestamp=timestamp_from_unix(t_record))
     recording = [heartbeat(vehicle) for _ in range(5)]

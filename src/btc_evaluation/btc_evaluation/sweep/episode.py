@@ -38,7 +38,7 @@ COLUMNS = ("episode_id", "controller", "seed", "magnitude_n", "point_fraction", 
 def flight_spec(plant, sp, ep: Episode) -> FlightSpec:
     """Hover at the setpoint from t = 0 with the episode's impulse, gusts and sensor noise."""
     from btc_dynamics_sim.params import plant_model
-    from btc_dynamics_sim.plant import Impulse
+    from btc_dynamics_sim.plant_state import Impulse
 
     hit = (Impulse(ep.force_world_n, ep.point_body_m, ep.impulse_start_s, ep.impulse_duration_s),) \
         if ep.magnitude_n > 0 else ()
