@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .node_executors import EXECUTOR_PARAMETER, EXECUTORS, FALLBACK_EXECUTOR, make_executor, node_executor_kind, spin
-from .param_spec import param, parameter_specs, params_dataclass
+from .param_spec import param, parameter_specs, params_dataclass, rule
 from .parameter_descriptors import describe
 from .params_file_check import check_ros_parameter_override, check_ros_params_file
 from .params_io import (
@@ -39,6 +39,7 @@ from .params_io import (
     read_params_file,
     unflatten,
 )
+from .realtime import MAX_FIFO_PRIORITY, RealtimeRequest, apply_realtime, parse_cpu_list
 from .vehicle import VehicleParams, vehicle_config_path, vehicle_from_section
 
 # Parameters every rclpy node has or that ROS tooling adds; never "unknown".
@@ -57,6 +58,16 @@ class ShellParams:
     executor: str = param("rclpy executor run_node spins: single (SingleThreadedExecutor) or events "
                           "(rclpy.experimental.EventsExecutor, a spin_once loop); read at start-up",
                           choices=EXECUTORS)
+    lock_memory: bool = param("mlockall(current + future) before spinning: no page of the process is reclaimed "
+                              "and re-faulted in flight (needs CAP_IPC_LOCK or ulimit -l; else one warning)")
+    realtime_priority: int = param("SCHED_FIFO priority of the process before spinning, 0 = the default scheduler "
+                                   "(needs CAP_SYS_NICE or an rtprio limit; else one warning)", "1", ge=0,
+                                   le=MAX_FIFO_PRIORITY)
+    cpu_affinity: str = param("CPUs the process runs on, taskset -c's list form ('2', '0,2-3'); '' = any",
+                              rule=rule("a CPU list like '0,2-3'", lambda p, v: parse_cpu_list(v) is not None))
+
+    def realtime(self) -> RealtimeRequest:
+        return RealtimeRequest(self.lock_memory, self.realtime_priority, parse_cpu_list(self.cpu_affinity))
 
 
 def _plain(value: Any) -> Any:
@@ -121,7 +132,7 @@ def load_node_parameters(node: Node, package: str, node_key: str | None = None, 
 
 
 _SHELL_SPECS = parameter_specs(ShellParams)
-_SHELL_DEFAULTS = ShellParams(executor=FALLBACK_EXECUTOR)
+_SHELL_DEFAULTS = ShellParams(executor=FALLBACK_EXECUTOR, lock_memory=False, realtime_priority=0, cpu_affinity="")
 
 
 def _schema_blocks(schema: type | Mapping[str, type] | None, with_vehicle: bool) -> dict[str, type]:
@@ -314,6 +325,7 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
             raise ParameterError(EXECUTOR_PARAMETER, "the nodes of one process share one executor, but they ask "
                                  f"for {', '.join(f'{n}: {k}' for n, k in kinds.items())}")
         executor = make_executor(next(iter(kinds.values())))
+        _apply_realtime(nodes)
         for node in nodes:
             executor.add_node(node)
         if after_start is not None:
@@ -341,6 +353,32 @@ def run_nodes(factories: list[Callable[[], Node]], args: list[str] | None = None
         if rclpy.ok():
             rclpy.try_shutdown()
     return 0
+
+
+def node_realtime_request(node: Node) -> RealtimeRequest:
+    """The real-time practice ``node`` asks for (its shell parameters; none declared: nothing)."""
+    def value(name: str, default):
+        return node.get_parameter(name).value if node.has_parameter(name) else default
+
+    return RealtimeRequest(bool(value("lock_memory", False)), int(value("realtime_priority", 0)),
+                           parse_cpu_list(str(value("cpu_affinity", ""))))
+
+
+def _apply_realtime(nodes: list[Node]) -> None:
+    """Apply the nodes' one real-time request to this process (they share it: else ParameterError)."""
+    requests = {node.get_name(): node_realtime_request(node) for node in nodes}
+    if len(set(requests.values())) > 1:
+        raise ParameterError("lock_memory", "the nodes of one process share its real-time settings, but they ask "
+                             f"for {', '.join(f'{n}: {r.describe()}' for n, r in requests.items())}")
+    request = next(iter(requests.values()))
+    if not request.anything:
+        return
+    applied, warnings = apply_realtime(request)
+    logger = nodes[0].get_logger()
+    for text in warnings:
+        logger.warning(text)
+    if applied:
+        logger.info("real time: " + ", ".join(applied))
 
 
 def wall_time_s() -> float:

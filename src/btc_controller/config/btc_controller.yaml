@@ -109,3 +109,6 @@ geometric_se3:
 /**/controller_node:
   ros__parameters:
     executor: events
+    lock_memory: false
+    realtime_priority: 0
+    cpu_affinity: ""

@@ -26,3 +26,6 @@ sim_node:
 /**/sim_node:
   ros__parameters:
     executor: events
+    lock_memory: false
+    realtime_priority: 0
+    cpu_affinity: ""

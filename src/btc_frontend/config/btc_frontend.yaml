@@ -47,3 +47,6 @@ train:
 /**/risk_node:
   ros__parameters:
     executor: events
+    lock_memory: false
+    realtime_priority: 0
+    cpu_affinity: ""
