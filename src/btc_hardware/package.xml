@@ -9,6 +9,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>btc_msgs</exec_depend>
   <exec_depend>btc_common</exec_depend>
+  <exec_depend>btc_controller</exec_depend>  <!-- px4_bridge refuses odometry by the controller's own quaternion tolerance -->
   <exec_depend>px4_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
