@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The closed-loop core against RotorPy (the reference simulator of STYLE.md), same run, same window.
+"""The closed-loop core against RotorPy (a reference quadrotor simulator), same run, same window.
 
     python bench/bench_rotorpy.py [--seconds 10] [--repeats 3] [--json out.json]
 

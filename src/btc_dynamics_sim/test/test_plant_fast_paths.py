@@ -1,4 +1,4 @@
-"""The plant's fast paths equal their plain forms bit for bit (crazyswarm2's rule, STYLE.md): a whole tick of
+"""The plant's fast paths equal their plain forms bit for bit: a whole tick of
 substeps (with forces on some of them, in more slots than act) vs one-substep calls, whole flights with and
 without whole ticks, PlantState.from_floats vs the validated constructor, and the float-only effective command
 vs rotors.effective_rotor_command."""

@@ -4,40 +4,10 @@
     scan = cf.scan(stride_ticks=1, scan_s=1.0)   # scan.oracle_tick, scan.bound_survived, scan.no_flip_survived
     labels = training_labels(cf, window_s=0.3, stride_ticks=2)
 
-The parent flight is the episode (sweep.episode.flight_spec) flown by a BTC controller with the supervisor
-held NOMINAL (risk source ConstantRisk(0.0)) through btc_dynamics_sim.closed_loop.ClosedLoop. At tick k
-(the controller's tick at t_k, before it answers) the flight branches (snapshot / restore):
-- no flip: continue held NOMINAL. From a held-NOMINAL parent that is the parent flight itself, whatever k,
-  so it is flown once;
-- flip now: ``controller.command_flip(-1)`` right before tick k, so the supervisor enters FLIP at tick k
-  whatever its decision mode (the commanded flip bypasses the risk threshold and the risk stays 0, so
-  nothing flips back). It needs the risk below risk_rearm for risk_low_hold_s before k, which a
-  held-NOMINAL parent has from its first tick (the hold is 1 s, hits start at >= 1 s); where it is
-  refused (a tick before the hold is over) the branch is fed ConstantRisk(1.0) from tick k instead, which
-  with the threshold supervisor (``paper`` decision, and the 1-output fallback of ``advantage``) starts
-  the same flip bit for bit (the tests check it; btc_oracle's risk source is that). A branch whose
-  supervisor did not enter FLIP at tick k raises.
-Each branch is scored with the sweep's survival rule (sweep.outcomes: TickFlags + flight_outcome:
-survived = in control for the final control_hold_s, complete, no ground contact).
-
-Cost (exactness kept): a branch stops as soon as its outcome is decided: a crash, a ground contact or a
-tick of the final hold window out of control each make ``survived`` false whatever follows
-(sweep.outcomes.FlagsObserver.doomed). A surviving branch runs to the end: there is no early-success
-rule, because a hold window late in the flight can still be lost (a gust, a slow drift past the speed
-limit), and the scan stops at its first surviving flip, so at most one surviving branch per episode is
-flown by the oracle and the bound. A branch tick at which the parent itself has crashed, touched the
-ground or lost the final hold fails without flying (the outcome is already decided the same way).
-The scan therefore costs nothing beyond the parent flight where not flipping survives (the oracle never
-flips); elsewhere it re-flies the parent from the onset to the oracle tick plus one branch per scanned
-tick, each to its crash or the end.
-
-Definitions: onset = impulse start (tick round(onset_s / tick)); an episode without an impulse is not
-branched (nothing to flip after: the oracle never flips, the bound is the no-flip outcome). Scanned ticks
-= onset, onset + stride, ... up to min(onset + scan_s, n - hold) (a later flip cannot settle for the
-final hold).
-oracle = the earliest scanned tick where flipping survives and not flipping does not (None: none, e.g.
-not flipping survives); best choice (bound) = not flipping survives or some scanned flip does. With
-stride > 1 or a shorter window both are what the scanned ticks allow (a lower bound of the every-tick one).
+The parent flight is held NOMINAL; each branch (snapshot / restore) is scored by the sweep's survival rule and
+stops once its outcome is decided. oracle = the earliest scanned tick where flipping survives and not flipping
+does not; bound = not flipping survives or some scanned flip does. Branching rules, cost and definitions:
+docs/design.md, "Counterfactual truth".
 """
 
 from __future__ import annotations

@@ -1,18 +1,12 @@
 """Outcomes of one flight from per-tick flags and the plant's outcome (no rclpy).
 
-Per tick (the state at t_k, and at the end): *under control* = within control_tilt_rad of upright or
-inverted (above the controllers' 0.6 rad tilt limit: flying back is fine), tilt rate |(w_x, w_y)| below
-control_rate_rad_s and speed below control_speed_m_s; *at the setpoint* = also within
-recovery_position_m of it and slower than recovery_speed_m_s.
-
-Per flight: in_control = complete (no crash, all ticks flown) and under control for the last
-control_hold_s; recovered = also at the setpoint for that time; recovery time = impulse start -> the
-start of that final hover; survived = in control and no ground contact.
-
-:class:`FlagsObserver` records the flags as a closed-loop observer that branches with the flight
-(snapshot / restore) and says when a flight can no longer survive (:meth:`FlagsObserver.doomed`): a
-crash, a ground contact, or a tick of the final hold window not under control. Each of these makes
-``survived`` false whatever happens later, so a branch may stop there without changing its outcome.
+Per tick: *under control* = within control_tilt_rad of upright or inverted, tilt rate below control_rate_rad_s
+and speed below control_speed_m_s; *at the setpoint* = also within recovery_position_m and slower than
+recovery_speed_m_s. Per flight: in_control = complete and under control for the last control_hold_s;
+recovered = also at the setpoint then; recovery time = impulse start -> that final hover; survived = in
+control and no ground contact. :class:`FlagsObserver` records the flags (it branches with the flight) and
+says when a flight can no longer survive (:meth:`FlagsObserver.doomed`: a crash, a ground contact, a tick
+of the final hold out of control), so a branch may stop there without changing its outcome.
 """
 
 from __future__ import annotations

@@ -1,23 +1,11 @@
 """Risk sources: what each controller variant's supervisor is fed at every tick (no rclpy).
 
-Each variant's ``risk_source`` (btc_controller.baselines.VARIANTS) maps to one of the closed loop's risk
-sources (btc_dynamics_sim.closed_loop.RiskSource: reset / sample / observe / snapshot / restore), so the
-runner does not branch on the variant and a flight can be branched:
-zero -> ConstantRisk(0) (the supervisor stays NOMINAL), oracle -> RiskSchedule(oracle_risk),
-learned (the 1-output model) and decision (the 2-output one) -> btc_frontend.window.LearnedRiskSource,
-none / ignored -> NoRisk.
-
-Timing as the node graph runs it: the learned frontend gets tick k's row after the tick and its
-probability is read at tick k+1.
-
-The oracle is the counterfactual oracle (btc_evaluation.counterfactual): its risk is 0 until the
-earliest scanned tick after the impulse onset at which flipping survives and not flipping (the BTC
-flight held NOMINAL) does not, and 1 from that tick on, so the threshold supervisor starts the flip
-exactly there and, never re-armed, stays inverted; with no such tick it is 0 throughout (never flip).
-It replaced a forward-only oracle whose risk was 1 from (LOC time of the forward-only
-no-flip rollout - oracle_horizon_s): that one fired wherever the forward-only flight was lost, not where
-flipping beats not flipping. The sweep does not fly btc_oracle again: its row is the counterfactual's
-own flight at the oracle tick (sweep/chunk.py), which this source reproduces bit for bit.
+Each variant's ``risk_source`` (btc_controller.baselines.VARIANTS) maps to one closed-loop risk source, so the
+runner does not branch on the variant and a flight can be branched: zero -> ConstantRisk(0), oracle ->
+RiskSchedule(oracle_risk), learned / decision -> btc_frontend.window.LearnedRiskSource (tick k's row after the
+tick, read at tick k+1, as the graph runs it), none / ignored -> NoRisk. The oracle's risk is 0 until the
+counterfactual oracle tick and 1 from it on (docs/design.md, "Counterfactual truth"); the sweep takes
+btc_oracle's row from the counterfactual's own flight, which this source reproduces bit for bit.
 """
 
 from __future__ import annotations
