@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from btc_common.param_spec import DIMENSIONLESS, param, params_dataclass, require
+from btc_common.param_spec import DIMENSIONLESS, at_least, param, params_dataclass, rule
 from btc_common.params_io import dataclass_from_dict, node_section, package_config_path, read_params_file
 
 from .bridge_safety import SafetyConfig
@@ -37,7 +37,9 @@ class Px4BridgeParams:
     stamp_source: str = param("PX4 timestamps already on the ROS clock (synced: uXRCE-DDS time sync) or stamped "
                               "from the arrival time minus PX4's sample age (arrival)", choices=STAMP_SOURCES)
     motor_order: tuple[int, int, int, int] = param("PX4 motor slot (0-based control[] index, CA_ROTORn) of BTC rotors "
-                                                   "1..4", ONE, ge=0, le=11, constraints="four distinct slots")
+                                                   "1..4", ONE, ge=0, le=11,
+                                                   rule=rule("four distinct slots",
+                                                             lambda p, v: motor_order_error(v) is None))
     target_system: int = param("MAVLink system id of the autopilot (VehicleCommand.target_system)", ONE, ge=1, le=255)
     target_component: int = param("MAVLink component id of the autopilot (1 = autopilot)", ONE, ge=0, le=255)
     source_system: int = param("own MAVLink system id in VehicleCommand", ONE, ge=1, le=255)
@@ -50,7 +52,7 @@ class Px4BridgeParams:
                                          "time: failsafe", "s", gt=0, le=10)
     odometry_timeout_s: float = param("arming needs a VehicleOdometry sample at most this old (node clock)", "s", gt=0)
     link_timeout_s: float = param("no VehicleOdometry / VehicleStatus for this long: link down (arming refused, "
-                                  "failsafe while armed)", "s", gt=0)
+                                  "failsafe while armed)", "s", gt=0, rule=at_least("command_timeout_s"))
     ack_timeout_s: float = param("a VehicleCommand without VehicleCommandAck for this long (steady) failed", "s",
                                  gt=0, le=10)
     failsafe_latch: bool = param("true: a failsafe disarms and only the ~/arm service brings the outputs back")
@@ -62,11 +64,6 @@ class Px4BridgeParams:
     disarm_on_shutdown: bool = param("send a disarm VehicleCommand (and NaN outputs) when the node shuts down")
     shutdown_disarm_timeout_s: float = param("at shutdown the disarm is repeated until PX4 acknowledges it, for at "
                                              "most this long (steady)", "s", gt=0, le=4)
-
-    def __post_init__(self):
-        reason = motor_order_error(self.motor_order)
-        require(reason is None, "motor_order", reason or "")
-        require(self.link_timeout_s >= self.command_timeout_s, "link_timeout_s", "must be >= command_timeout_s")
 
     def topic(self, name: str) -> str:
         """A PX4 topic under the agent's namespace: topic('in/actuator_motors') -> /fmu/in/actuator_motors."""
