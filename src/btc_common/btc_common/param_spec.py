@@ -105,7 +105,6 @@ class ParamSpec:
     min_len: int | None = None
     ordered: bool = False
     topic: bool = False
-    constraints: str = ""  # the older form: the rule in words here, its check in __post_init__ (require)
     cross_rules: tuple[Rule, ...] = ()
 
     @property
@@ -149,8 +148,6 @@ class ParamSpec:
             out.append(f"at least {self.min_len} value(s)" if sequence else "must not be empty")
         if self.ordered:
             out.append("values must be non-decreasing ([min, max] with min <= max)")
-        if self.constraints:
-            out.append(self.constraints)
         out.extend(r.text for r in self.cross_rules)
         return out
 
@@ -186,7 +183,7 @@ class ParamSpec:
 def meta(description: str, unit: str = "", *, gt: float | None = None, ge: float | None = None,
          lt: float | None = None, le: float | None = None, choices: tuple[str, ...] = (),
          prefixes: tuple[str, ...] | str = (), min_len: int | None = None, ordered: bool = False,
-         topic: bool = False, constraints: str = "", rule: Rule | tuple[Rule, ...] = ()) -> dict[str, ParamSpec]:
+         topic: bool = False, rule: Rule | tuple[Rule, ...] = ()) -> dict[str, ParamSpec]:
     """Field metadata of a parameter: ``field(metadata=meta("tilt limit", "rad", gt=0, lt=pi / 2))``.
 
     ``description``: one line; ``unit``: SI symbol (``DIMENSIONLESS`` = "1" for ratios and counts, "" for
@@ -196,7 +193,6 @@ def meta(description: str, unit: str = "", *, gt: float | None = None, ge: float
     1 for a non-empty string); ``ordered``: elements non-decreasing (a [min, max] range); ``topic``: a
     topic name (:data:`TOPIC_RULE`, each element of a tuple); ``rule``: cross-field :class:`Rule` (s), the
     words shown in ROS ``additional_constraints`` and errors, checked after every field's own rules.
-    ``constraints`` (words only, checked by :func:`require` in ``__post_init__``) is the older form.
     """
     if not description or "\n" in description:
         raise ValueError("a parameter needs a one-line description")
@@ -205,7 +201,7 @@ def meta(description: str, unit: str = "", *, gt: float | None = None, ge: float
     prefixes = (prefixes,) if isinstance(prefixes, str) else tuple(prefixes)
     rules = (rule,) if isinstance(rule, Rule) else tuple(rule)
     return {SPEC_KEY: ParamSpec(description, unit, gt, ge, lt, le, tuple(choices), prefixes, min_len, ordered,
-                                topic, constraints, rules)}
+                                topic, rules)}
 
 
 def param(description: str, unit: str = "", **rules: Any) -> Any:
@@ -262,9 +258,3 @@ def parameter_specs(cls: type, prefix: str = "") -> dict[str, tuple[Any, ParamSp
         else:
             out[prefix + f.name] = (tp, spec_of(f))
     return out
-
-
-def require(cond: bool, key: str, message: str) -> None:
-    """Raise :class:`ParameterError` for ``key`` unless ``cond`` (the older form of a :class:`Rule`)."""
-    if not cond:
-        raise ParameterError(key, message)

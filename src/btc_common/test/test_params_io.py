@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from btc_common.param_spec import below, check_rule, meta, param, parameter_specs, params_dataclass, require
+from btc_common.param_spec import below, check_rule, meta, param, parameter_specs, params_dataclass
 from btc_common.param_spec import rule as cross_rule
 from btc_common.params_file_check import check_ros_parameter_override, check_ros_params_file
 from btc_common.params_io import ParameterError, ParameterFileError, dataclass_from_dict
@@ -37,16 +37,6 @@ class Outer:
     inner: Inner = param("a nested block", rule=cross_rule("steps must be < 100 at rate_hz < 20",
                                                      lambda p, v: p.rate_hz >= 20 or v.steps < 100))
     note: str = param("checked where its context is known", rule=cross_rule("must name rate_hz in the caller's words"))
-
-
-@params_dataclass
-class Legacy:
-    """The older form: the rule's words in ``constraints``, its check by ``require`` in ``__post_init__``."""
-
-    low: float = param("lower threshold", "1", constraints="must be < 1")
-
-    def __post_init__(self):
-        require(self.low < 1, "low", "must be < 1")
 
 
 def good() -> dict:
@@ -131,12 +121,6 @@ def test_a_rule_is_one_declaration_its_words_and_its_check():
     check_rule(p, "note", True, "")
     with pytest.raises(ParameterError, match=r"^parameter 'x.note': must name rate_hz .* words \(got 3\)$"):
         check_rule(p, "note", False, "got 3", prefix="x.")
-
-
-def test_the_older_constraints_and_require_form_still_works():
-    assert parameter_specs(Legacy)["low"][1].rules() == ["must be < 1"]
-    with pytest.raises(ParameterError, match="^parameter 'low': must be < 1$"):
-        Legacy(low=2.0)
 
 
 def test_construction_and_replace_validate_too():
