@@ -37,7 +37,8 @@ def test_one_process_graph_flies_lockstep_ticks(ros, tmp_path, executor):
         def flown() -> bool:
             la.check_alive()
             return bool(states) and any(s.mode == ControllerState.NOMINAL for s in states) and bool(odoms) \
-                and stamp_to_ns(odoms[-1].header.stamp) >= 1_700_000_000
+                and stamp_to_ns(odoms[-1].header.stamp) >= 1_700_000_000 \
+                and stamp_to_ns(odoms[-1].header.stamp) - stamp_to_ns(odoms[0].header.stamp) >= 1_700_000_000
 
         ros.spin_until(flown, 120.0, "1.7 s of lockstep sim time and NOMINAL (risk flowing)")
         ros.spin_for(0.1)  # what is in flight to the probe
@@ -47,7 +48,12 @@ def test_one_process_graph_flies_lockstep_ticks(ros, tmp_path, executor):
     cmd_ns = sorted({stamp_to_ns(c.header.stamp) for c in cmds})
     assert odom_ns and cmd_ns and risks
     assert all((b - a) % DT_NS == 0 and b > a for a, b in zip(odom_ns, odom_ns[1:], strict=False)), "odometry grid"
-    assert set(cmd_ns) <= set(odom_ns) | {odom_ns[-1] + DT_NS}, "every command answers an odometry stamp"
+    # every command carries a stamp of the sim's odometry grid: the probe's keep-last-1 subscriptions may miss a
+    # sample under load (or match one topic a tick before the other), so the grid, not the probe's set, decides
+    assert all((c - odom_ns[0]) % DT_NS == 0 and c <= odom_ns[-1] + DT_NS for c in cmd_ns), \
+        "every command answers an odometry stamp"
+    seen = [c for c in cmd_ns if c >= odom_ns[0]]  # from the probe's first odometry on
+    assert len(set(seen) & set(odom_ns)) >= 0.95 * len(seen), "commands stamped with odometry the probe saw"
     # lockstep: the state t_k+1 was written only after the command stamped t_k was (the sim never ran ahead of
     # the answers), on every pair the probe saw both of
     pairs = [(odom_written[t + DT_NS], cmd_written[t]) for t in cmd_written if t + DT_NS in odom_written]
