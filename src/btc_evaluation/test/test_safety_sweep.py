@@ -7,9 +7,12 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
+import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -233,19 +236,39 @@ def free_port() -> int:
 
 
 @pytest.fixture
-def ray_head(tmp_path):
+def ray_head():
+    """A Ray head of this test's own (`ray start --block`, every port its own, its own temp dir), stopped by
+    signalling that process: never `ray stop`, which kills every Ray cluster on the machine (another CI run's
+    too)."""
     ray = Path(sys.executable).with_name("ray")
     port = free_port()
-    env = {**os.environ, **RAY_ENV}
-    started = subprocess.run([str(ray), "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}",
-                              "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
-                             capture_output=True, text=True, timeout=120, env=env)
+    temp_dir = tempfile.mkdtemp(prefix="btcray")  # short: Ray's AF_UNIX socket paths live under it
+    log = Path(temp_dir) / "start.log"
+    own_ports = [f"--{name}={free_port()}" for name in (
+        "dashboard-agent-listen-port", "dashboard-agent-grpc-port",
+        "runtime-env-agent-port", "metrics-export-port", "node-manager-port", "object-manager-port")]
+    with log.open("w") as out:
+        head = subprocess.Popen([str(ray), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
+                                 f"--port={port}", f"--temp-dir={temp_dir}", "--num-cpus=2",
+                                 "--include-dashboard=false", "--disable-usage-stats", *own_ports],
+                                stdout=out, stderr=subprocess.STDOUT, env={**os.environ, **RAY_ENV},
+                                start_new_session=True)
     try:
-        assert started.returncode == 0, started.stdout + started.stderr
-        assert "Local node IP: 127.0.0.1" in started.stdout + started.stderr
+        deadline = time.monotonic() + 120.0
+        while "Ray runtime started" not in log.read_text():
+            assert head.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
+            time.sleep(0.1)
+        assert "Local node IP: 127.0.0.1" in log.read_text()
         yield f"127.0.0.1:{port}"
     finally:
-        subprocess.run([str(ray), "stop", "--force"], capture_output=True, text=True, timeout=120, env=env)
+        if head.poll() is None:
+            os.killpg(head.pid, signal.SIGTERM)  # ray start --block stops the processes it started
+            try:
+                head.wait(60)
+            except subprocess.TimeoutExpired:
+                os.killpg(head.pid, signal.SIGKILL)
+                head.wait(10)
+        shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 TINY = ["--magnitudes", "0 130", "--points", "1.0", "--directions", "below", "--durations", "0.05",
