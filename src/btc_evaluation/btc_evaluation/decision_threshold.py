@@ -5,8 +5,8 @@
 On the decision data set's validation (or test) episodes (btc_evaluation.decision_dataset: BTC flights held
 NOMINAL with gusts and sensor noise, counterfactual labels every few ticks after each impact), the 2-output
 model's (P(LOC | no flip), P(LOC | flip now)) trace is replayed through the supervisor's advantage rule
-(btc_controller.flip_decision: advantage_condition + the debounce on fresh samples + the paper's arming
-below risk_rearm for risk_low_hold_s) for every candidate (margin, floor, hold). The first firing on the
+(btc_controller.flip_decision: advantage_condition + the debounce on fresh samples; the supervisor starts
+armed, so the first firing needs no arming) for every candidate (margin, floor, hold). The first firing on the
 risk of row r is the flip at tick r + 1, i.e. the branch labelled on row r: its outcome is the label
 there (or at the next labelled row within one branch stride: a flip up to stride - 1 ticks later than
 the rule would start it); a firing where no flip branch is labelled (outside the window after the onset,
@@ -77,23 +77,23 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
     return out
 
 
-def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, rearm: float,
-                 low_hold_s: float) -> int | None:
-    """The row whose risk first fires the advantage rule (debounced, armed), None: never."""
+def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float) -> int | None:
+    """The row whose risk first fires the advantage rule (debounced), None: never.
+
+    The supervisor starts armed (Supervisor.reset) and disarms only when it fires, so its first firing needs
+    no arming: what re-arms it (risk below risk_rearm) matters only for a second flip, which the data set's
+    held-NOMINAL parent flight cannot label.
+    """
     from btc_controller.flip_decision import advantage_condition
 
     need = int(round(hold_s / TICK_S)) + 1  # consecutive fresh samples spanning hold_s
-    low_need = int(round(low_hold_s / TICK_S))
-    run = low = 0
-    armed = False
+    run = 0
     for r in range(len(tr.p_no_flip)):
         p, pf = tr.p_no_flip[r], tr.p_flip[r]
         if np.isnan(p):
             continue
-        low = low + 1 if p < rearm else 0
-        armed = armed or low >= low_need
         run = run + 1 if advantage_condition(p, pf, margin, floor) else 0
-        if armed and run >= need:
+        if run >= need:
             return r
     return None
 
@@ -108,11 +108,10 @@ def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, 
     return tr.no_flip_survived, False
 
 
-def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, rearm: float,
-          low_hold_s: float, branch_stride: int) -> dict:
+def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, branch_stride: int) -> dict:
     survived = flips = false = unknown = 0.0
     for tr in traces:
-        r = first_firing(tr, margin, floor, hold_s, rearm, low_hold_s)
+        r = first_firing(tr, margin, floor, hold_s)
         ok, known = outcome(tr, r, branch_stride)
         w = tr.weight
         survived += w * ok
@@ -150,7 +149,6 @@ def main(argv: list[str] | None = None) -> int:
                     help="ticks between the data set's flip branches (default: from its generator.json)")
     ap.add_argument("--json", help="write the whole table and the choice here")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
-    from btc_controller.params import load_controller_params
     from btc_frontend.dataset import load_episodes, split_episodes
     from btc_frontend.fast import FastRiskPredictor
     from btc_frontend.model_file import load_model_file
@@ -170,8 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     episodes = split_episodes(eps, tp.split_seed, tuple(tp.split_fractions))[args.split]
     traces = episode_traces(eps, episodes, FastRiskPredictor(loaded, threads=1), loaded.config.window_steps,
                             loaded.config.stride)
-    sup = load_controller_params().supervisor
-    rows = [score(traces, m, f, h, sup.risk_rearm, sup.risk_low_hold_s, stride)
+    rows = [score(traces, m, f, h, stride)
             for m, f, h in itertools.product(MARGINS, FLOORS, HOLDS_S)]
     b = bounds(traces)
     pick = choose(rows, b["no_flip_survived"], args.false_flip_budget)

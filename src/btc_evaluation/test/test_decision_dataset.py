@@ -11,6 +11,7 @@ from btc_common.vehicle import load_vehicle_params
 from btc_controller.baselines import btc_params
 from btc_controller.controller import BtcController
 from btc_controller.params import load_controller_params
+from btc_controller.supervisor import Mode, Supervisor, SupervisorInput
 from btc_dynamics_sim.plant import Plant
 from btc_evaluation.counterfactual import Counterfactual
 from btc_evaluation.decision_dataset import LabelPlan, decision_episode, design_params, measured_rows
@@ -79,16 +80,31 @@ def _trace(p_nf, p_f, survived_flip=None, known=None, no_flip_survived=False):
                         np.ones(n, bool) if known is None else np.asarray(known, bool), True)
 
 
-def test_the_replayed_rule_debounces_and_needs_the_trigger_armed():
-    calm = [0.0] * 100  # 1 s below risk_rearm arms the trigger
+def test_the_replayed_rule_debounces_and_fires_where_the_supervisor_flips():
+    calm = [0.0] * 100
     spike = _trace(calm + [0.9, 0.0, 0.0, 0.0], [0.0] * 104)
-    assert first_firing(spike, 0.2, 0.5, 0.0, 0.3, 1.0) == 100  # a single sample fires without a hold
-    assert first_firing(spike, 0.2, 0.5, 0.02, 0.3, 1.0) is None  # 20 ms of hold: a one-tick spike does not
+    assert first_firing(spike, 0.2, 0.5, 0.0) == 100  # a single sample fires without a hold
+    assert first_firing(spike, 0.2, 0.5, 0.02) is None  # 20 ms of hold: a one-tick spike does not
     held = _trace(calm + [0.9, 0.9, 0.9, 0.0], [0.1] * 104)
-    assert first_firing(held, 0.2, 0.5, 0.02, 0.3, 1.0) == 102
-    assert first_firing(held, 0.9, 0.5, 0.0, 0.3, 1.0) is None  # advantage 0.8 < margin 0.9
-    unarmed = _trace([0.5] * 50 + [0.9] * 5, [0.0] * 55)
-    assert first_firing(unarmed, 0.2, 0.5, 0.0, 0.3, 1.0) is None
+    assert first_firing(held, 0.2, 0.5, 0.02) == 102
+    assert first_firing(held, 0.9, 0.5, 0.0) is None  # advantage 0.8 < margin 0.9
+    # The supervisor starts armed: a risk that never fell below risk_rearm still flips on its first firing,
+    # here 0.5 s after the window filled (the replay once waited for 1 s below risk_rearm and never fired).
+    p_nf = [0.5] * 80 + [0.9] * 5 + [0.5] * 5
+    p_f = [0.45] * 80 + [0.3] * 10
+    tr = _trace(p_nf, p_f)
+    sup = dataclasses.replace(load_controller_params().supervisor, decision="advantage", flip_margin=0.2,
+                              advantage_risk_floor=0.6, decision_hold_s=0.02)
+    assert sup.risk_rearm < 0.5 and sup.risk_low_hold_s > 0.5
+    fired = first_firing(tr, sup.flip_margin, sup.advantage_risk_floor, sup.decision_hold_s)
+    supervisor, flipped_on = Supervisor(sup), None
+    for r in range(len(p_nf)):  # the sample of row r is the controller's input one tick later
+        now = round((r + 1) * 0.01, 10)
+        out = supervisor.update(SupervisorInput(now, "", p_nf[r], "", 1.0, 0.0, risk_flip=p_f[r],
+                                                risk_stamp_s=round(r * 0.01, 10)))
+        if out.phase == Mode.FLIP and flipped_on is None:
+            flipped_on = r
+    assert fired == 82 and flipped_on == fired
 
 
 def test_a_firing_takes_the_outcome_of_the_branch_it_starts_or_the_next_labelled_one():
