@@ -3,7 +3,8 @@
 ``paper`` (default): the learned risk >= ``risk_enter`` flips, once per arming (re-armed below ``risk_rearm``).
 ``advantage`` (a 2-output model): in NOMINAL, flip when P(LOC | no flip) - P(LOC | flip now) >= ``flip_margin``
 and P(LOC | no flip) >= ``advantage_risk_floor`` on every fresh risk sample for ``decision_hold_s`` (a debounce
-that a one-tick spike of the risk under sensor noise cannot pass), while armed; INVERTED and DEGRADED use the
+that a one-tick spike of the risk under sensor noise cannot pass), while armed and within
+``advantage_window_s`` of the last tick whose risk was below ``risk_rearm`` (:func:`within_window`); INVERTED and DEGRADED use the
 paper rule. A 1-output stream in advantage mode is judged by the paper rule (a documented fallback: the controller
 node cannot know which model the risk node loaded); where the model is known when a flight is built,
 :func:`check_decision_supported` refuses the pairing instead.
@@ -24,6 +25,15 @@ _STAMP_EPS_S = 1e-9
 def advantage_condition(p_no_flip: float, p_flip: float, flip_margin: float, risk_floor: float) -> bool:
     """P(LOC | no flip) - P(LOC | flip now) >= flip_margin and P(LOC | no flip) >= risk_floor."""
     return p_no_flip - p_flip >= flip_margin and p_no_flip >= risk_floor
+
+
+def within_window(low_last_s: float | None, now_s: float, window_s: float) -> bool:
+    """The advantage rule's decision window: the risk was below risk_rearm at most ``window_s`` ago.
+
+    The decision data label flips only up to labels.window_s (0.3 s) after a hit's onset; a risk that has
+    stayed above risk_rearm longer than that (a slow recovery, a drift) is outside what the model was taught
+    to decide, so the rule does not fire there."""
+    return low_last_s is not None and now_s - low_last_s <= window_s + _STAMP_EPS_S
 
 
 def debounce(since_s: float | None, last_stamp_s: float | None, stamp_s: float,

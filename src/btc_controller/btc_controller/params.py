@@ -135,6 +135,8 @@ class SupervisorParams:
                                    "(0: a single sample)", "s", ge=0, le=0.5)
     advantage_risk_floor: float = param("advantage: flip only when P(LOC | no flip) is at least this", ONE, ge=0,
                                         le=1)
+    advantage_window_s: float = param("advantage: flip only within this time of the last tick whose risk was below "
+                                      "risk_rearm (the decision data's flip-label window)", "s", gt=0, le=5)
     risk_enter: float = param("flip when the risk reaches this (paper; while INVERTED: flip back, both modes)",
                               ONE, gt=0, le=1)
     risk_rearm: float = param("re-arm the flip trigger only after the risk fell below this", ONE, ge=0,

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from btc_common.types import Mode
 
-from .flip_decision import ADVANTAGE, advantage_condition, debounce, held_long_enough
+from .flip_decision import ADVANTAGE, advantage_condition, debounce, held_long_enough, within_window
 from .input_faults import STAMP_EPS_S
 from .params import SupervisorParams
 
@@ -76,7 +76,7 @@ class Transition:
 _STATE_FIELDS = ("phase", "eta", "mode", "cause", "armed", "low_since", "settled_since", "failsafe_start",
                  "failsafe_eta", "valid_since", "ever_valid", "last_cos_tilt", "last_now", "pending_flip",
                  "risk_used", "risk_from_rule", "risk_fresh_since", "risk_flip_used", "advantage_since",
-                 "advantage_last_stamp")
+                 "advantage_last_stamp", "risk_low_last")
 
 
 class Supervisor:
@@ -106,6 +106,7 @@ class Supervisor:
         self.risk_flip_used = math.nan
         self.advantage_since: float | None = None  # advantage mode: stamp of the first sample of the held run
         self.advantage_last_stamp: float | None = None  # ... and of the last sample judged
+        self.risk_low_last: float | None = None  # last tick whose risk was below risk_rearm (None: not yet)
 
     def snapshot(self) -> tuple:
         """Every field of the supervisor's state, transitions included (all immutable values)."""
@@ -227,6 +228,7 @@ class Supervisor:
         self.risk_flip_used = math.nan if from_rule or inp.risk_flip is None else float(inp.risk_flip)
         if risk < prm.risk_rearm:
             self.armed = True
+            self.risk_low_last = now
             if self.low_since is None:
                 self.low_since = now
         else:
@@ -251,7 +253,8 @@ class Supervisor:
                          "P(LOC | flip now))" if hit else "")
         p_flip = float(inp.risk_flip)
         stamp = inp.now_s if inp.risk_stamp_s is None else inp.risk_stamp_s
-        cond = advantage_condition(p, p_flip, prm.flip_margin, prm.advantage_risk_floor)
+        cond = advantage_condition(p, p_flip, prm.flip_margin, prm.advantage_risk_floor) and within_window(
+            self.risk_low_last, inp.now_s, prm.advantage_window_s)
         self.advantage_since, self.advantage_last_stamp, held = debounce(
             self.advantage_since, self.advantage_last_stamp, stamp, cond)
         if not (self.armed and held_long_enough(held, prm.decision_hold_s)):

@@ -75,6 +75,7 @@ controller_node:
       flip_margin: 0.6
       decision_hold_s: 0.05
       advantage_risk_floor: 0.8
+      advantage_window_s: 0.3
       risk_enter: 0.8
       risk_rearm: 0.3
       risk_low_hold_s: 1.0

@@ -60,7 +60,8 @@ def test_the_shipped_default_is_the_paper_decision_and_every_new_parameter_has_m
     assert PRM.decision == "paper" and set(DECISIONS) == {"paper", "advantage"}
     specs = {f.name: f.metadata["btc_param"] for f in dataclasses.fields(SupervisorParams)}
     assert set(specs["decision"].choices) == set(DECISIONS)
-    for name, unit in (("flip_margin", "1"), ("decision_hold_s", "s"), ("advantage_risk_floor", "1")):
+    for name, unit in (("flip_margin", "1"), ("decision_hold_s", "s"), ("advantage_risk_floor", "1"),
+                       ("advantage_window_s", "s")):
         s = specs[name]
         assert s.description and s.unit == unit and s.has_bounds, name
     values = dataclasses.asdict(PRM)

@@ -5,8 +5,8 @@
 On the decision data set's validation (or test) episodes (btc_evaluation.decision_dataset: BTC flights held
 NOMINAL with gusts and sensor noise, counterfactual labels every few ticks after each impact), the 2-output
 model's (P(LOC | no flip), P(LOC | flip now)) trace is replayed through the supervisor's advantage rule
-(btc_controller.flip_decision: advantage_condition + the debounce on fresh samples; the supervisor starts
-armed, so the first firing needs no arming) for every candidate (margin, floor, hold). The first firing on the
+(btc_controller.flip_decision: advantage_condition within the decision window + the debounce on fresh samples;
+the supervisor starts armed, so the first firing needs no arming) for every candidate (margin, floor, hold). The first firing on the
 risk of row r is the flip at tick r + 1, i.e. the branch labelled on row r: its outcome is the label
 there (or at the next labelled row within one branch stride: a flip up to stride - 1 ticks later than
 the rule would start it); a firing where no flip branch is labelled (outside the window after the onset,
@@ -77,22 +77,27 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
     return out
 
 
-def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float) -> int | None:
-    """The row whose risk first fires the advantage rule (debounced), None: never.
+def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, rearm: float,
+                 window_s: float) -> int | None:
+    """The row whose risk first fires the advantage rule (debounced, within the decision window), None: never.
 
-    The supervisor starts armed (Supervisor.reset) and disarms only when it fires, so its first firing needs
-    no arming: what re-arms it (risk below risk_rearm) matters only for a second flip, which the data set's
-    held-NOMINAL parent flight cannot label.
+    As the supervisor: the condition holds on a row when advantage_condition does and the risk was below
+    ``rearm`` at most ``window_s`` before (flip_decision.within_window). The supervisor starts armed
+    (Supervisor.reset) and disarms only when it fires, so its first firing needs no arming: re-arming matters
+    only for a second flip, which the data set's held-NOMINAL parent flight cannot label.
     """
-    from btc_controller.flip_decision import advantage_condition
+    from btc_controller.flip_decision import advantage_condition, within_window
 
     need = int(round(hold_s / TICK_S)) + 1  # consecutive fresh samples spanning hold_s
-    run = 0
+    run, low_last = 0, None
     for r in range(len(tr.p_no_flip)):
         p, pf = tr.p_no_flip[r], tr.p_flip[r]
         if np.isnan(p):
             continue
-        run = run + 1 if advantage_condition(p, pf, margin, floor) else 0
+        if p < rearm:
+            low_last = r * TICK_S
+        ok = advantage_condition(p, pf, margin, floor) and within_window(low_last, r * TICK_S, window_s)
+        run = run + 1 if ok else 0
         if run >= need:
             return r
     return None
@@ -108,10 +113,11 @@ def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, 
     return tr.no_flip_survived, False
 
 
-def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, branch_stride: int) -> dict:
+def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, rearm: float, window_s: float,
+          branch_stride: int) -> dict:
     survived = flips = false = unknown = 0.0
     for tr in traces:
-        r = first_firing(tr, margin, floor, hold_s)
+        r = first_firing(tr, margin, floor, hold_s, rearm, window_s)
         ok, known = outcome(tr, r, branch_stride)
         w = tr.weight
         survived += w * ok
@@ -147,8 +153,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="false flips per episode where not flipping survives (default 0.02)")
     ap.add_argument("--branch-stride", type=int, default=None,
                     help="ticks between the data set's flip branches (default: from its generator.json)")
+    ap.add_argument("--controller-config", default=None,
+                    help="btc_controller.yaml whose supervisor.risk_rearm and advantage_window_s the replay uses "
+                         "(default: the package's)")
     ap.add_argument("--json", help="write the whole table and the choice here")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    from btc_controller.params import load_controller_params
     from btc_frontend.dataset import load_episodes, split_episodes
     from btc_frontend.fast import FastRiskPredictor
     from btc_frontend.model_file import load_model_file
@@ -168,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     episodes = split_episodes(eps, tp.split_seed, tuple(tp.split_fractions))[args.split]
     traces = episode_traces(eps, episodes, FastRiskPredictor(loaded, threads=1), loaded.config.window_steps,
                             loaded.config.stride)
-    rows = [score(traces, m, f, h, stride)
+    sup = load_controller_params(args.controller_config).supervisor
+    rows = [score(traces, m, f, h, sup.risk_rearm, sup.advantage_window_s, stride)
             for m, f, h in itertools.product(MARGINS, FLOORS, HOLDS_S)]
     b = bounds(traces)
     pick = choose(rows, b["no_flip_survived"], args.false_flip_budget)

@@ -83,28 +83,37 @@ def _trace(p_nf, p_f, survived_flip=None, known=None, no_flip_survived=False):
 def test_the_replayed_rule_debounces_and_fires_where_the_supervisor_flips():
     calm = [0.0] * 100
     spike = _trace(calm + [0.9, 0.0, 0.0, 0.0], [0.0] * 104)
-    assert first_firing(spike, 0.2, 0.5, 0.0) == 100  # a single sample fires without a hold
-    assert first_firing(spike, 0.2, 0.5, 0.02) is None  # 20 ms of hold: a one-tick spike does not
+    assert first_firing(spike, 0.2, 0.5, 0.0, 0.3, 0.3) == 100  # a single sample fires without a hold
+    assert first_firing(spike, 0.2, 0.5, 0.02, 0.3, 0.3) is None  # 20 ms of hold: a one-tick spike does not
     held = _trace(calm + [0.9, 0.9, 0.9, 0.0], [0.1] * 104)
-    assert first_firing(held, 0.2, 0.5, 0.02) == 102
-    assert first_firing(held, 0.9, 0.5, 0.0) is None  # advantage 0.8 < margin 0.9
-    # The supervisor starts armed: a risk that never fell below risk_rearm still flips on its first firing,
-    # here 0.5 s after the window filled (the replay once waited for 1 s below risk_rearm and never fired).
-    p_nf = [0.5] * 80 + [0.9] * 5 + [0.5] * 5
-    p_f = [0.45] * 80 + [0.3] * 10
-    tr = _trace(p_nf, p_f)
+    assert first_firing(held, 0.2, 0.5, 0.02, 0.3, 0.3) == 102
+    assert first_firing(held, 0.9, 0.5, 0.0, 0.3, 0.3) is None  # advantage 0.8 < margin 0.9
+    # The decision window: 0.5 s above risk_rearm before the advantage appears is outside a 0.3 s window.
+    late = _trace(calm + [0.5] * 50 + [0.9] * 5, [0.0] * 155)
+    assert first_firing(late, 0.2, 0.6, 0.0, 0.3, 0.3) is None
+    assert first_firing(late, 0.2, 0.6, 0.0, 0.3, 0.6) == 150
+    # The supervisor starts armed: a risk that fell below risk_rearm only 0.4 s before the hit still flips on
+    # its first firing (the replay once waited for 1 s below risk_rearm and never fired); the real Supervisor
+    # flips on the same row, and neither fires when the window has passed.
     sup = dataclasses.replace(load_controller_params().supervisor, decision="advantage", flip_margin=0.2,
-                              advantage_risk_floor=0.6, decision_hold_s=0.02)
-    assert sup.risk_rearm < 0.5 and sup.risk_low_hold_s > 0.5
-    fired = first_firing(tr, sup.flip_margin, sup.advantage_risk_floor, sup.decision_hold_s)
-    supervisor, flipped_on = Supervisor(sup), None
-    for r in range(len(p_nf)):  # the sample of row r is the controller's input one tick later
-        now = round((r + 1) * 0.01, 10)
-        out = supervisor.update(SupervisorInput(now, "", p_nf[r], "", 1.0, 0.0, risk_flip=p_f[r],
-                                                risk_stamp_s=round(r * 0.01, 10)))
-        if out.phase == Mode.FLIP and flipped_on is None:
-            flipped_on = r
-    assert fired == 82 and flipped_on == fired
+                              advantage_risk_floor=0.6, decision_hold_s=0.02, advantage_window_s=0.1)
+    assert sup.risk_rearm < 0.5 < sup.risk_low_hold_s
+
+    def flip_row(p_nf, p_f):
+        supervisor = Supervisor(sup)
+        for r in range(len(p_nf)):  # the sample of row r is the controller's input one tick later
+            out = supervisor.update(SupervisorInput(round((r + 1) * 0.01, 10), "", p_nf[r], "", 1.0, 0.0,
+                                                    risk_flip=p_f[r], risk_stamp_s=round(r * 0.01, 10)))
+            if out.phase == Mode.FLIP:
+                return r
+        return None
+
+    for n_mid, expected in ((5, 47), (12, None)):
+        p_nf = [0.5] * 30 + [0.1] * 10 + [0.5] * n_mid + [0.9] * 5 + [0.5] * 5
+        p_f = [0.45] * len(p_nf)
+        fired = first_firing(_trace(p_nf, p_f), sup.flip_margin, sup.advantage_risk_floor, sup.decision_hold_s,
+                             sup.risk_rearm, sup.advantage_window_s)
+        assert fired == expected and flip_row(p_nf, p_f) == fired
 
 
 def test_a_firing_takes_the_outcome_of_the_branch_it_starts_or_the_next_labelled_one():

@@ -91,6 +91,8 @@ class TrainParams:
                                       ONE, ge=0, le=1)
     max_positives_per_epoch: int = param("positive windows per epoch at most", ONE, ge=1)
     val_negative_stride: int = param("validation keeps every n-th negative window (weighted by n)", ONE, ge=1)
+    decision_weight: float = param("outputs = 2: extra loss weight of the windows where the choice matters (both "
+                                   "labels known and not both lost); 0: every window weighs 1", ONE, ge=0)
 
 
 def config_path() -> Path:

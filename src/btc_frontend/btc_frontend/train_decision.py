@@ -5,7 +5,8 @@
 Heads [P(LOC | no flip), P(LOC | flip now)] (models.py): what ``supervisor.decision = advantage`` needs. The
 windows are the full windows whose newest row has a known counterfactual label (dataset.DECISION_FIELDS); the loss
 (:func:`masked_bce`) is per head the mean BCE over the known labels, positives weighted by (#neg / #pos) **
-class_weight_power; calibration per head (``temperature`` or ``platt``, stored in the same two buffers);
+class_weight_power, windows where the choice matters by 1 + decision_weight (:func:`decision_window_weight`; the
+validation loss that stops training is unweighted); calibration per head (``temperature`` or ``platt``, stored in the same two buffers);
 validation metrics per head and of the decision (ROC-AUC of p_no_flip - p_flip for "only flipping survives").
 Step by step: src/btc_frontend/README.md.
 """
@@ -31,16 +32,27 @@ HEADS = OUTPUT_NAMES[2]  # ("p_loc_no_flip", "p_loc_flip_now")
 
 
 def masked_bce(logit: torch.Tensor, y: torch.Tensor, mask: torch.Tensor,
-               pos_weight: torch.Tensor | None = None) -> torch.Tensor:
-    """Sum over heads of the mean BCE-with-logits over the known labels of that head (module docstring).
+               pos_weight: torch.Tensor | None = None, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Sum over heads of the (weighted) mean BCE-with-logits over the known labels of that head (module docstring).
 
-    logit, y (B, H) float; mask (B, H) bool; pos_weight (H,) or None. Labels where ``mask`` is false are
-    replaced before the loss is formed, so their value (NaN included) changes neither the loss nor a gradient.
+    logit, y (B, H) float; mask (B, H) bool; pos_weight (H,) or None; weight (B,) per window or None (all 1).
+    Labels where ``mask`` is false are replaced before the loss is formed, so their value (NaN included) changes
+    neither the loss nor a gradient.
     """
     y = torch.where(mask, y, torch.zeros_like(y))
     loss = torch.nn.functional.binary_cross_entropy_with_logits(logit, y, pos_weight=pos_weight, reduction="none")
-    loss = torch.where(mask, loss, torch.zeros_like(loss))
-    return torch.sum(loss.sum(dim=0) / mask.to(loss.dtype).sum(dim=0).clamp(min=1.0))
+    w = mask.to(loss.dtype) if weight is None else mask.to(loss.dtype) * weight.to(loss.dtype)[:, None]
+    loss = torch.where(mask, loss * w, torch.zeros_like(loss))
+    return torch.sum(loss.sum(dim=0) / w.sum(dim=0).clamp(min=1e-12 if weight is not None else 1.0))
+
+
+def decision_window_weight(label: np.ndarray, mask: np.ndarray, decision_weight: float) -> np.ndarray:
+    """1 + decision_weight on the windows where the choice matters (both labels known, not both lost: only
+    flipping survives, only not flipping survives, or both survive and a flip would be needless), else 1."""
+    both = mask.all(axis=1)
+    y = np.where(mask, label, 0.0)
+    matters = both & ~((y[:, 0] > 0.5) & (y[:, 1] > 0.5))
+    return 1.0 + decision_weight * matters.astype(np.float64)
 
 
 def _masked_bce_np(logit: np.ndarray, ws: DecisionWindowSet, pos_weight: np.ndarray) -> float:
@@ -161,6 +173,7 @@ def train_decision(data: str | Path, out: str | Path, p: TrainParams, quiet: boo
 
     history, best = [], (math.inf, -1, None)
     pw = torch.tensor(pos_weight, dtype=torch.float32)
+    tr_weight = torch.from_numpy(decision_window_weight(tr.label, tr.mask, p.decision_weight))
     for epoch in range(p.max_epochs):
         t_epoch = time.time()
         model.train()
@@ -169,7 +182,8 @@ def train_decision(data: str | Path, out: str | Path, p: TrainParams, quiet: boo
         for i in range(0, len(order), p.batch_size):
             sel = np.sort(order[i:i + p.batch_size])
             x = torch.from_numpy(tr.features(sel))
-            loss = masked_bce(model.raw_logit(x), torch.from_numpy(tr.label[sel]), torch.from_numpy(tr.mask[sel]), pw)
+            loss = masked_bce(model.raw_logit(x), torch.from_numpy(tr.label[sel]), torch.from_numpy(tr.mask[sel]), pw,
+                              None if p.decision_weight == 0 else tr_weight[sel])
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), p.grad_clip)

@@ -42,6 +42,7 @@ train:
     class_weight_power: 0.0
     max_positives_per_epoch: 8000
     val_negative_stride: 8
+    decision_weight: 0.0
 
 # The ROS shell's own parameters (node_common.ShellParams), applied in any namespace.
 /**/risk_node:

@@ -25,7 +25,7 @@ from btc_frontend.labels import decision_columns
 from btc_frontend.model_file import load_model_file
 from btc_frontend.params import load_train_params
 from btc_frontend.train import train
-from btc_frontend.train_decision import calibrate, fit_platt, masked_bce
+from btc_frontend.train_decision import calibrate, decision_window_weight, fit_platt, masked_bce
 
 W = 20  # window steps of the tiny test model (stride 1)
 
@@ -100,6 +100,25 @@ def test_masked_labels_change_neither_the_loss_nor_its_gradient():
     weighted = torch.nn.functional.binary_cross_entropy_with_logits(logit.detach(), y, pos_weight=pw, reduction="none")
     assert masked_bce(logit, y, mask, pw).item() == pytest.approx(
         float(sum(weighted[mask[:, h], h].mean() for h in range(2))), rel=1e-6)
+
+
+def test_windows_where_the_choice_matters_weigh_more():
+    # rows: only flipping survives, both lost, both survive, only not flipping survives, flip label unknown
+    y = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 0.0], [0.0, 1.0], [0.0, np.nan]])
+    mask = np.array([[True, True], [True, True], [True, True], [True, True], [True, False]])
+    w = decision_window_weight(y, mask, 4.0)
+    assert w.tolist() == [5.0, 1.0, 5.0, 5.0, 1.0]
+    assert np.all(decision_window_weight(y, mask, 0.0) == 1.0)
+    torch.manual_seed(1)
+    logit = torch.randn(5, 2)
+    yt, mt = torch.from_numpy(np.nan_to_num(y)), torch.from_numpy(mask)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logit.double(), yt, reduction="none")
+    wt = torch.from_numpy(w)
+    expected = sum(float((bce[mt[:, h], h] * wt[mt[:, h]]).sum() / wt[mt[:, h]].sum()) for h in range(2))
+    assert masked_bce(logit.double(), yt, mt, weight=wt).item() == pytest.approx(expected, rel=1e-9)
+    # weights of 1 are the unweighted loss
+    assert masked_bce(logit.double(), yt, mt, weight=torch.ones(5, dtype=torch.float64)).item() == pytest.approx(
+        masked_bce(logit.double(), yt, mt).item(), rel=1e-12)
 
 
 def test_platt_recovers_a_known_affine_map():
