@@ -16,7 +16,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 RES=docs/results
 FRONTEND_DATA=${FRONTEND_DATA:-data/frontend/v3}
-DATA=${DECISION_DATA:-data/frontend/decision_v2}
+DATA=${DECISION_DATA:-data/frontend/decision_v3}
 MODEL=src/btc_frontend/models/gru_decision.pt
 SWEEP_EPISODES=${SWEEP_EPISODES:-}
 FRONTEND_EPISODES=${FRONTEND_EPISODES:-1500}
@@ -24,9 +24,9 @@ DECISION_EPISODES=${DECISION_EPISODES:-}
 TRAIN_EPOCHS=${TRAIN_EPOCHS:-}
 DEADTIME_EPISODES=${DEADTIME_EPISODES:-240}
 FALSE_FLIP_HOURS=${FALSE_FLIP_HOURS:-1}
-mkdir -p "$RES" out/results
+mkdir -p "$RES" "$RES/decision_v3" out/results
 
-echo "== 0/6 the frontend: data set (seed 0, sensor noise in half the episodes), both models, test-split metrics"
+echo "== 0/7 the frontend: data set (seed 0, sensor noise in half the episodes), both models, test-split metrics"
 python -m btc_evaluation.generate_dataset --out "$FRONTEND_DATA" --episodes "$FRONTEND_EPISODES" --seed 0
 python -m btc_frontend.train --data "$FRONTEND_DATA" --out src/btc_frontend/models/gru_attention.pt \
   ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS}
@@ -37,8 +37,11 @@ python -m btc_evaluation.evaluate_frontend --data "$FRONTEND_DATA" --split test 
 mkdir -p "$RES/frontend" && cp out/frontend_eval/metrics.md out/frontend_eval/*.json "$RES/frontend/" 2>/dev/null || true
 cp out/frontend_eval/*.png "$RES/frontend/" 2>/dev/null || true
 
-echo "== 1/6 decision data set (sweep design, seed 1, gusts + sensor noise, counterfactual labels)"
-python -m btc_evaluation.decision_dataset --out "$DATA" --seed 1 ${DECISION_EPISODES:+--episodes $DECISION_EPISODES}
+echo "== 1/7 decision data set (sweep design, seed 1, gusts + sensor noise, counterfactual labels, adaptive draws)"
+python -m btc_evaluation.decision_dataset --out "$DATA" --seed 1 --stride-ticks 2 --only-flip-draws 10 \
+  --boundary-draws 3 ${DECISION_EPISODES:+--episodes $DECISION_EPISODES}
+python -m btc_evaluation.decision_report --data "$DATA" --md "$RES/decision_v3/composition.md" \
+  --json "$RES/decision_v3/composition.json"
 python - "$DATA" "$RES/decision_dataset.json" <<'EOF'
 import hashlib, json, sys
 from pathlib import Path
@@ -54,7 +57,7 @@ Path(sys.argv[2]).write_text(json.dumps(d, indent=1, default=str))
 print(json.dumps(d, default=str))
 EOF
 
-echo "== 2/6 train the 2-output model (GRU + attention)"
+echo "== 2/7 train the 2-output model (GRU + attention)"
 python - "$DATA" "$MODEL" "$RES/gru_decision_metrics.json" "$TRAIN_EPOCHS" <<'EOF'
 import json, sys
 from pathlib import Path
@@ -68,11 +71,23 @@ m = train_decision(sys.argv[1], sys.argv[2], p, command="make results")
 Path(sys.argv[3]).write_text(json.dumps(m, indent=1, default=float))
 EOF
 
-echo "== 3/6 the advantage rule's margin / floor / hold on validation, and the test split"
+echo "== 3/7 the advantage rule's margin / floor / hold on validation, and the test split"
 python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split val --json "$RES/decision_threshold_val.json"
 python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split test --json "$RES/decision_threshold_test.json"
+python - "$RES/decision_threshold_val.json" src/btc_controller/config/btc_controller.yaml <<'EOF'
+import json, re, sys
+from pathlib import Path
+choice = json.loads(Path(sys.argv[1]).read_text())["choice"]
+path = Path(sys.argv[2])
+text = path.read_text()
+for key in ("flip_margin", "advantage_risk_floor", "decision_hold_s"):  # the package YAML keeps its comments
+    text, n = re.subn(rf"^(\s+{key}:) .*$", rf"\g<1> {choice[key]}", text, count=1, flags=re.M)
+    assert n == 1, key
+path.write_text(text)
+print("supervisor thresholds in", path, {k: choice[k] for k in ("flip_margin", "advantage_risk_floor", "decision_hold_s")})
+EOF
 
-echo "== 4/6 Exp 1 / Exp 2: the decision variable on the paper's experiments"
+echo "== 4/7 Exp 1 / Exp 2: the decision variable on the paper's experiments"
 python - "$MODEL" "$RES/experiments_decision.json" <<'EOF'
 import json, sys
 from pathlib import Path
@@ -88,7 +103,7 @@ Path(sys.argv[2]).write_text(json.dumps(out, indent=1))
 print(json.dumps(out, indent=1))
 EOF
 
-echo "== 5/6 safety sweep (default design, gusts + sensor noise, every controller)"
+echo "== 5/7 safety sweep (default design, gusts + sensor noise, every controller)"
 python -m btc_evaluation.sweep --out out/results/sweep --gusts --sensor-noise ${SWEEP_EPISODES:+--episodes $SWEEP_EPISODES}
 mkdir -p "$RES/sweep" && cp out/results/sweep/summary.md out/results/sweep/sweep.json "$RES/sweep/"
 cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
@@ -98,7 +113,14 @@ for dt in 0.0 0.025 0.05 0.1; do
   mkdir -p "$RES/deadtime" && cp "out/results/deadtime_$dt/summary.md" "$RES/deadtime/summary_$dt.md"
 done
 
-echo "== 6/6 impulse-free flight: false flips per hour"
+echo "== 6/7 impulse-free flight: false flips per hour"
 python bench/bench_false_flips.py --hours "$FALSE_FLIP_HOURS"
 cp bench/out/bench_false_flips.json "$RES/false_flips.json"
+
+echo "== 7/7 leave one class out: the decision trained without hits from above / rotor-tip strikes, swept on them"
+for h in direction=above point=tip; do
+  python -m btc_evaluation.leave_one_out --data "$DATA" --hold-out "$h" --out "out/loo/${h#*=}" \
+    --episodes "${LOO_EPISODES:-240}" ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS}
+  mkdir -p "$RES/loo/${h#*=}" && cp "out/loo/${h#*=}/sweep/summary.md" "out/loo/${h#*=}/threshold_val.json" "$RES/loo/${h#*=}/"
+done
 echo "results in $RES"
