@@ -19,7 +19,7 @@ help:
 	@echo "make setup      create .venv (pinned wheels from requirements.txt) and colcon-build ros2_ws"
 	@echo "make test       setup if needed, then ruff + every test in src/*/test and tests/ (real DDS, random ROS_DOMAIN_ID)"
 	@echo "make test-unit  setup if needed, then ruff + the pure-core tests only (not integration, replay or slow: no DDS)"
-	@echo "make demo       setup if needed, then run Exp 1 and Exp 2 through the node graph (bags + figures in out/)"
+	@echo "make demo       setup if needed, then run Exp 1, Exp 2 and Exp 3 through the node graph (bags + figures in out/)"
 	@echo "make bench      run every benchmark in bench/ and print one table"
 	@echo "make results    regenerate the flip decision's data set, model, thresholds and sweep tables (hours)"
 	@echo "make clean      remove the colcon build/install/log; make distclean also removes .venv"

@@ -170,7 +170,8 @@ def summarize(run: RunSeries, name: str, impulse_n: float, impulse_start_s: floa
 
 
 def plot_fig7(runs: list[tuple[str, RunSeries]], path: str | Path, impulse_start_s: float,
-              t_window: tuple[float, float] = (4.0, 9.0), risk_threshold: float | None = None) -> Path:
+              t_window: tuple[float, float] = (4.0, 9.0), risk_threshold: float | None = None,
+              impulse_duration_s: float = 0.1) -> Path:
     """Fig. 7 analogue: tilt (actual/desired), rotor speeds, risk, mode; one column per run.
     ``risk_threshold`` None: the supervisor's risk_enter (package YAML), drawn and labelled."""
     if risk_threshold is None:
@@ -204,7 +205,7 @@ def plot_fig7(runs: list[tuple[str, RunSeries]], path: str | Path, impulse_start
         ax[3].set_ylabel("mode")
         ax[3].set_xlabel("sim time [s]")
         for a in ax:
-            a.axvspan(impulse_start_s, impulse_start_s + 0.1, color="orange", alpha=0.25)
+            a.axvspan(impulse_start_s, impulse_start_s + impulse_duration_s, color="orange", alpha=0.25)
             a.grid(alpha=0.3)
         ax[3].set_xlim(*t_window)
     fig.tight_layout()

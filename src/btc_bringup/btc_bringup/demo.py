@@ -1,10 +1,13 @@
-"""demo: Exp 1 and Exp 2 of the paper through the real node graph, with bags, a figure and an animation.
+"""demo: Exp 1 and Exp 2 of the paper and Exp 3 through the real node graph, with bags, figures and an animation.
 
 For each experiment the full graph (sim_node in lockstep on /clock, risk_node with the shipped model,
-controller_node, recorder) is started as separate processes, an impulse is injected at the centre of
-arm 1 from below at t = 5 s (Exp 1: 10 N, Exp 2: 50 N, 0.1 s), the run goes on to t_end in sim time,
-and the bag is read back: a summary is printed, the Fig. 7 analogue is drawn (fig7.png) and the Exp 2
-flip is animated in 3-D (exp2_flip.gif, the Fig. 6 analogue).
+controller_node, recorder) is started as separate processes, an impulse is injected at t = 5 s (Exp 1 and
+Exp 2: at the centre of arm 1 from below, 10 N and 50 N, 0.1 s; Exp 3: a 100 N, 20 ms propeller strike from
+above, btc_dynamics_sim.experiments.EXP3), the run goes on to t_end in sim time, and the bag is read back: a
+summary is printed, the Fig. 7 analogue is drawn (fig7.png), the Exp 2 flip is animated in 3-D (exp2_flip.gif,
+the Fig. 6 analogue). Exp 3 is flown twice, with flipping disabled (controller_node
+supervisor.flip_enabled:=false: the forward-only loop) and as the graph stands, drawn side by side
+(fig_exp3.png).
 
     python -m btc_bringup.demo --out out/demo          (what `make demo` runs)
 """
@@ -27,7 +30,7 @@ from tqdm import tqdm
 from btc_common.node_common import control_qos
 from btc_common.odometry import s_to_stamp, stamp_to_s
 from btc_common.vehicle import load_vehicle_params
-from btc_dynamics_sim.experiments import EXPERIMENTS, Experiment
+from btc_dynamics_sim.experiments import DEMO_EXPERIMENTS, EXPERIMENTS, Experiment
 from btc_dynamics_sim.params import load_sim_node_params
 from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.srv import InjectImpulse
@@ -87,9 +90,9 @@ def wait_for_recorder(node, topics: list[str], timeout_s: float = 60.0) -> None:
 
 
 def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: float, wall_timeout_s: float,
-                   verbose: bool = True, record_topics: list[str] | None = None) -> Path:
-    """Run one experiment through the graph; returns the bag directory."""
-    bag = out_dir / exp.name
+                   verbose: bool = True, record_topics: list[str] | None = None, bag_name: str | None = None) -> Path:
+    """Run one experiment through the graph; returns the bag directory (``out_dir`` / bag_name or exp.name)."""
+    bag = out_dir / (bag_name or exp.name)
     if bag.exists():
         raise FileExistsError(f"{bag} exists; choose another --out or remove it")
     vp = load_vehicle_params()
@@ -136,7 +139,7 @@ def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: fl
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="out/demo", help="folder for bags, figure, animation (default: %(default)s)")
-    ap.add_argument("--experiments", nargs="+", choices=sorted(EXPERIMENTS), default=sorted(EXPERIMENTS))
+    ap.add_argument("--experiments", nargs="+", choices=sorted(DEMO_EXPERIMENTS), default=sorted(DEMO_EXPERIMENTS))
     ap.add_argument("--t-end", type=float, default=10.0, help="sim seconds per experiment (default: %(default)s)")
     ap.add_argument("--wall-timeout", type=float, default=600.0, help="wall seconds per experiment before failing")
     ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE", help="graph parameter override")
@@ -153,14 +156,21 @@ def main(argv=None) -> int:
     hover_point = sim.initial_position_m
     t0 = time.monotonic()
     rclpy.init()
-    runs, summaries = [], []
+    runs, summaries, exp3_runs = [], [], []
+    # (experiment, graph, bag name, label): Exp 3 also with flipping disabled, the forward-only loop
+    plan = []
+    for key in args.experiments:
+        exp = DEMO_EXPERIMENTS[key]
+        if key == "exp3":
+            no_flip = graph.with_parameters({"controller_node": {"supervisor.flip_enabled": False}})
+            plan.append((exp, no_flip, "exp3_no_flip", f"{exp.label}, flipping disabled"))
+        plan.append((exp, graph, exp.name, exp.label))
     try:
-        for key in args.experiments:
-            exp = EXPERIMENTS[key]
-            bag = run_experiment(exp, graph, out, args.t_end, args.wall_timeout)
+        for exp, g, bag_name, label in plan:
+            bag = run_experiment(exp, g, out, args.t_end, args.wall_timeout, bag_name=bag_name)
             run = load_run(bag, graph.namespace)
-            s = summarize(run, exp.label, exp.force_n, exp.start_s, hover_point)
-            runs.append((exp.label, run))
+            s = summarize(run, label, exp.force_n, exp.start_s, hover_point)
+            (exp3_runs if exp.name == "exp3" else runs).append((label, run))
             summaries.append(s)
             print("\n".join(s.lines()), flush=True)
     except (LaunchError, FileExistsError) as exc:
@@ -168,14 +178,21 @@ def main(argv=None) -> int:
         return 1
     finally:
         rclpy.try_shutdown()
-    fig = plot_fig7(runs, out / "fig7.png", impulse_start_s=EXPERIMENTS[args.experiments[0]].start_s)
-    print(f"figure: {fig}")
+    if runs:
+        paper = [k for k in args.experiments if k in EXPERIMENTS]
+        fig = plot_fig7(runs, out / "fig7.png", impulse_start_s=EXPERIMENTS[paper[0]].start_s)
+        print(f"figure: {fig}")
+    if exp3_runs:
+        exp3 = DEMO_EXPERIMENTS["exp3"]
+        fig = plot_fig7(exp3_runs, out / "fig_exp3.png", impulse_start_s=exp3.start_s,
+                        impulse_duration_s=exp3.hit_duration_s)
+        print(f"figure: {fig}")
     if not args.no_animation and "exp2" in args.experiments:
         run2 = dict(runs)["Exp 2"]
         gif = animate_flip(run2, vp.rotor_positions_body_m, vp.omega_max_rad_s, out / "exp2_flip.gif")
         print(f"animation: {gif}")
     (out / "summary.json").write_text(json.dumps([asdict(s) for s in summaries], indent=2))
-    print(f"bags: {', '.join(str(out / k.replace('exp', 'exp')) for k in args.experiments)}")
+    print(f"bags: {', '.join(str(out / bag_name) for _, _, bag_name, _ in plan)}")
     print(f"demo wall time: {time.monotonic() - t0:.1f} s")
     return 0
 

@@ -30,9 +30,9 @@ def advantage_condition(p_no_flip: float, p_flip: float, flip_margin: float, ris
 def within_window(low_last_s: float | None, now_s: float, window_s: float) -> bool:
     """The advantage rule's decision window: the risk was below risk_rearm at most ``window_s`` ago.
 
-    The decision data label flips only up to labels.window_s (0.3 s) after a hit's onset; a risk that has
-    stayed above risk_rearm longer than that (a slow recovery, a drift) is outside what the model was taught
-    to decide, so the rule does not fire there."""
+    The decision data label flips only up to 0.3 s after a hit's onset (btc_evaluation.decision_dataset,
+    LabelPlan.window_s); a risk that has stayed above risk_rearm longer than that (a slow recovery, a drift)
+    is outside what the model was taught to decide, so the rule does not fire there."""
     return low_last_s is not None and now_s - low_last_s <= window_s + _STAMP_EPS_S
 
 

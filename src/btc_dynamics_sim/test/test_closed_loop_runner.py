@@ -31,7 +31,7 @@ from btc_dynamics_sim.closed_loop import (
     stop_at_crash,
     stop_at_loss_of_control,
 )
-from btc_dynamics_sim.experiments import EXP1, EXP2, EXPERIMENTS
+from btc_dynamics_sim.experiments import DEMO_EXPERIMENTS, EXP1, EXP2, EXP3, EXPERIMENTS
 from btc_dynamics_sim.plant import Plant
 from btc_dynamics_sim.plant_state import Impulse
 
@@ -231,6 +231,30 @@ def test_sensor_noise_is_added_to_what_the_controller_sees_not_to_the_plant():
         np.testing.assert_allclose(w_seen - w_true, noise[k, 9:12], atol=1e-15)
     np.testing.assert_array_equal(log.p_world_m, [s[0] for s in seen])
     assert np.abs(log.p_world_m - (0.0, 0.0, 2.0)).max() > 1e-4  # the noise moved the vehicle: it flew on it
+
+
+def test_exp3_a_strike_from_above_that_only_a_flip_survives():
+    imp = EXP3.impulse(VP)
+    r, f = np.asarray(imp.point_body_m), np.asarray(imp.force_world_n)
+    assert np.linalg.norm(f) == pytest.approx(100.0) and f[2] == pytest.approx(-100.0 * math.sin(math.radians(80)))
+    assert np.linalg.norm(r) == pytest.approx(1.2 * np.linalg.norm(VP.rotor_positions_body_m[0]))  # past the hub
+    assert imp.duration_s == 0.02 and set(DEMO_EXPERIMENTS) == {"exp1", "exp2", "exp3"}
+    plant = Plant(VP)
+    from btc_controller.baselines import unidirectional_params
+    from btc_controller.controller import BtcController
+
+    # Forward-only, no flip: the strike tumbles it past 90 deg and it hits the ground from 2 m far above 1 m/s.
+    log = fly(plant, BtcController(unidirectional_params(CP), VP), EXP3.flight(plant, 7.0), ConstantRisk(0.0),
+              stop=stop_at_crash)
+    assert log.outcome.crashed and log.outcome.touchdown_speed_m_s > 3.0
+    assert tilt_angle_rad(log.q_wxyz).max() > math.radians(120)
+    # BTC told to flip on the strike (risk 1 from its onset) goes through 180 deg and holds inverted at 2 m.
+    btc = build_controller("btc_learned", CP, VP, SE3)
+    log = fly(plant, btc, EXP3.flight(plant, 8.0), RiskSchedule(lambda t: 1.0 if t >= 5.0 else 0.0))
+    assert not log.outcome.crashed and log.outcome.touchdown_speed_m_s is None
+    assert log.entries(Mode.FLIP) == 1 and log.eta[-1] == -1
+    assert tilt_angle_rad(log.q_wxyz[-1]) > math.radians(170)
+    assert abs(log.p_world_m[-1, 2] - 2.0) < 0.3
 
 
 def test_the_experiment_table_is_the_papers():
