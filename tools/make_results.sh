@@ -107,6 +107,7 @@ echo "== 5/7 safety sweep (default design, gusts + sensor noise, every controlle
 python -m btc_evaluation.sweep --out out/results/sweep --gusts --sensor-noise ${SWEEP_EPISODES:+--episodes $SWEEP_EPISODES}
 mkdir -p "$RES/sweep" && cp out/results/sweep/summary.md out/results/sweep/sweep.json "$RES/sweep/"
 cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
+python bench/bench_nothing_survives.py --sweep out/results/sweep --fly 40 --json "$RES/sweep/nothing_survives.json"
 for dt in 0.0 0.025 0.05 0.1; do
   python -m btc_evaluation.sweep --out "out/results/deadtime_$dt" --episodes "$DEADTIME_EPISODES" --gusts --sensor-noise \
     --reversal-dead-time "$dt" --controllers mpc_adrc_uni mpc_adrc_signed btc_decision btc_oracle
