@@ -63,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     sweep = Path(args.sweep)
     if not (sweep / "results.csv").is_file() or not (sweep / "sweep.json").is_file():
         raise SystemExit(f"{sweep}: no results.csv / sweep.json (a safety_sweep --out folder)")
-    sp = dataclass_from_dict(SweepParams, json.loads((sweep / "sweep.json").read_text())["config"])
+    config = json.loads((sweep / "sweep.json").read_text())["config"]
+    config.setdefault("vehicle_config", "")  # sweeps from before the option: btc_common's airframe
+    sp = dataclass_from_dict(SweepParams, config)
     vp = load_vehicle_params()
     thrust_max = vp.mass_kg * 9.81 * (vp.omega_max_rad_s / vp.hover_rotor_speed_rad_s) ** 2
     rows = list(csv.DictReader(open(sweep / "results.csv")))

@@ -194,6 +194,8 @@ class SweepParams:
                                      "(btc_frontend models/gru_decision.pt)")
     controller_config: str = param("btc_controller.yaml the BTC variants fly with (e.g. other decision "
                                    "thresholds); empty: the package's own")
+    vehicle_config: str = param("vehicle.yaml of the airframe the plant and every controller fly (an airframe "
+                                "variant: docs/results/airframe_heavy/vehicle.yaml); empty: btc_common's own")
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
@@ -220,8 +222,9 @@ class SweepParams:
         d = dataclass_to_dict(self)
         d.pop("controllers")
         d.pop("decision_model_path")  # which model flies btc_decision, as model_path, is checked by its sha256
-        if not d["controller_config"]:  # the package's controller: designs from before the option
-            d.pop("controller_config")
+        for key in ("controller_config", "vehicle_config"):
+            if not d[key]:  # the package's controller / airframe: designs from before the option
+                d.pop(key)
         d.update(episode_params(self.impacts, d.pop(IMPACTS_SECTION)))
         if self.gusts:
             d["gust_model"] = "btc_dynamics_sim.impacts"

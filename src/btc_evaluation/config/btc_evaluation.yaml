@@ -86,3 +86,4 @@ safety_sweep:
     model_path: ""
     decision_model_path: ""
     controller_config: ""
+    vehicle_config: ""

@@ -307,3 +307,29 @@ def test_the_reversal_dead_time_reaches_every_episode_plant():
     assert flight_spec(plant, sp, ep).plant_model.reversal_dead_time_s == 0.05
     ideal = dataclasses.replace(sp, reversal_dead_time_s=0.0)
     assert flight_spec(plant, ideal, ep).plant_model == IDEAL_PLANT_MODEL
+
+
+def test_an_airframe_variant_flies_every_controller_and_the_plant_and_is_part_of_the_design():
+    """--vehicle-config: the plant and the controllers of a chunk fly that airframe; the design hash knows it."""
+    import math
+
+    from btc_common.vehicle import load_vehicle_params
+    from btc_evaluation.sweep.cli import build_parser, params_from_args
+
+    heavy = Path(__file__).resolve().parents[3] / "docs" / "results" / "airframe_heavy" / "vehicle.yaml"
+    sp = params_from_args(build_parser().parse_args(["--out", "x", "--vehicle-config", str(heavy)]))
+    assert sp.vehicle_config == str(heavy)
+    base = sweep.load_sweep_params()
+    assert base.vehicle_config == "" and sp.design_hash() != base.design_hash()
+    vp = load_vehicle_params(heavy)
+    assert vp.mass_kg == 1.8 and load_vehicle_params().mass_kg == 1.4
+    # A no-impulse episode of the variant: every controller hovers it at sqrt(m g / 4 kf) = 623.2 rad/s.
+    sp = dataclasses.replace(sp, magnitudes_n=(0.0,), point_fractions=(1.0,), directions=("below",),
+                             durations_s=(0.05,), start_times_s=(1.5,), hover_altitudes_m=(1.0,), gusts=False,
+                             sensor_noise=False, controllers=("mpc_adrc_uni", "btc_rule"))
+    hover = math.sqrt(vp.mass_kg * vp.gravity_m_s2 / (4 * vp.kf_n_s2_rad2))
+    assert vp.hover_rotor_speed_rad_s == pytest.approx(hover) and hover == pytest.approx(623.2, abs=0.1)
+    rows_ = sweep.run_chunk(sp.to_json(), [0])
+    assert len(rows_) == 2 and all(int(r["survived"]) == 1 and float(r["max_altitude_loss_m"]) < 0.05 for r in rows_)
+    from btc_evaluation.sweep.chunk import process_state
+    assert process_state(sp.to_json())["vp"].mass_kg == 1.8

@@ -42,7 +42,7 @@ def process_state(config_json: str) -> dict:
 
     sp = dataclass_from_dict(SweepParams, json.loads(config_json))
     _CACHE.clear()
-    _CACHE.update(config=config_json, sp=sp, vp=load_vehicle_params(),
+    _CACHE.update(config=config_json, sp=sp, vp=load_vehicle_params(sp.vehicle_config or None),
                   cp=load_controller_params(sp.controller_config or None), se3=load_se3_params(), predictor=None,
                   decision_predictor=None)
     if "btc_learned" in sp.controllers:

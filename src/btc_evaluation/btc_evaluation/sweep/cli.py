@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--model", help="frontend model file (default: the shipped one)")
     ap.add_argument("--decision-model", help="btc_decision's 2-output model file (default: the shipped one)")
     ap.add_argument("--controller-config", help="btc_controller.yaml of the controllers (default: the package's)")
+    ap.add_argument("--vehicle-config", help="vehicle.yaml of the airframe the plant and the controllers fly "
+                                             "(default: btc_common's; an airframe variant: "
+                                             "docs/results/airframe_heavy/vehicle.yaml)")
     ap.add_argument("--executor", choices=EXECUTORS, default="process",
                     help="process: local process pool (default); ray: a Ray cluster; inline: this process")
     ap.add_argument("--workers", type=int, help="process pool size (default: all cores)")
@@ -111,6 +114,7 @@ def params_from_args(args) -> SweepParams:
             "replicates": args.replicates, "time_after_impulse_s": args.time_after, "gusts": args.gusts,
             "sensor_noise": args.sensor_noise, "model_path": args.model,
             "decision_model_path": args.decision_model, "controller_config": args.controller_config,
+            "vehicle_config": args.vehicle_config,
             "reversal_dead_time_s": args.reversal_dead_time}
     return dataclasses.replace(sp, **{k: v for k, v in over.items() if v is not None})
 
