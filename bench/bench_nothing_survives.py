@@ -95,13 +95,14 @@ def main(argv: list[str] | None = None) -> int:
         print("  " + key[3:] + ": " + ", ".join(f"{k} {v['bound_fails']} ({v['unreachable']} unreachable)"
                                                 for k, v in out[key].items()))
     if args.fly:
+        from tqdm import tqdm
+
         from btc_common.rotations import tilt_angle_rad
         from btc_controller.baselines import build_controller
         from btc_controller.geometric_se3 import load_se3_params
         from btc_controller.params import load_controller_params
         from btc_evaluation.counterfactual import Counterfactual
         from btc_evaluation.sweep.design import make_episode
-        from tqdm import tqdm
 
         cp, se3, plant = load_controller_params(sp.controller_config or None), load_se3_params(), Plant(vp)
         reasons = Counter()
@@ -125,9 +126,11 @@ def main(argv: list[str] | None = None) -> int:
         both = [f for f in flown if f["flip_touchdown_m_s"] and f["no_flip_touchdown_m_s"]]
         print(f"flip at the onset, {len(flown)} flown: " + ", ".join(f"{k} {v}" for k, v in reasons.items()))
         if both:
-            print("  touchdown speed p50: flip %.1f m/s, no flip %.1f m/s; ended %.2f s after the onset (p50)" % (
-                np.median([f["flip_touchdown_m_s"] for f in both]), np.median([f["no_flip_touchdown_m_s"] for f in both]),
-                np.median([f["flip_end_after_onset_s"] for f in flown])))
+            flip_td = np.median([f["flip_touchdown_m_s"] for f in both])
+            no_flip_td = np.median([f["no_flip_touchdown_m_s"] for f in both])
+            end_s = np.median([f["flip_end_after_onset_s"] for f in flown])
+            print(f"  touchdown speed p50: flip {flip_td:.1f} m/s, no flip {no_flip_td:.1f} m/s; ended {end_s:.2f} s "
+                  "after the onset (p50)")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.json}")

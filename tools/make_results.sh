@@ -108,6 +108,9 @@ python -m btc_evaluation.sweep --out out/results/sweep --gusts --sensor-noise ${
 mkdir -p "$RES/sweep" && cp out/results/sweep/summary.md out/results/sweep/sweep.json "$RES/sweep/"
 cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
 python bench/bench_nothing_survives.py --sweep out/results/sweep --fly 40 --json "$RES/sweep/nothing_survives.json"
+python -m btc_evaluation.sweep --out out/results/airframe_heavy --gusts --sensor-noise \
+  --vehicle-config docs/results/airframe_heavy/vehicle.yaml --episodes "${AIRFRAME_EPISODES:-360}"
+cp out/results/airframe_heavy/summary.md "$RES/airframe_heavy/summary.md"
 for dt in 0.0 0.025 0.05 0.1; do
   python -m btc_evaluation.sweep --out "out/results/deadtime_$dt" --episodes "$DEADTIME_EPISODES" --gusts --sensor-noise \
     --reversal-dead-time "$dt" --controllers mpc_adrc_uni mpc_adrc_signed btc_decision btc_oracle

@@ -12,7 +12,6 @@ inverted (docs/evaluation.md, "Exp 3").
 from __future__ import annotations
 
 import math
-
 from collections.abc import Sequence
 from dataclasses import dataclass
 

@@ -6,9 +6,9 @@ On the decision data set's validation (or test) episodes (btc_evaluation.decisio
 NOMINAL with gusts and sensor noise, counterfactual labels every few ticks after each impact), the 2-output
 model's (P(LOC | no flip), P(LOC | flip now)) trace is replayed through the supervisor's advantage rule
 (btc_controller.flip_decision: advantage_condition within the decision window + the debounce on fresh samples;
-the supervisor starts armed, so the first firing needs no arming) for every candidate (margin, floor, hold). The first firing on the
-risk of row r is the flip at tick r + 1, i.e. the branch labelled on row r: its outcome is the label
-there (or at the next labelled row within one branch stride: a flip up to stride - 1 ticks later than
+the supervisor starts armed, so the first firing needs no arming) for every candidate (margin, floor, hold).
+The first firing on the risk of row r is the flip at tick r + 1, i.e. the branch labelled on row r: its outcome
+is the label there (or at the next labelled row within one branch stride: a flip up to stride - 1 ticks later than
 the rule would start it); a firing where no flip branch is labelled (outside the window after the onset,
 or an impulse-free episode) counts as a flip of unknown outcome, scored as the no-flip outcome. Until a
 firing the flight is the held-NOMINAL parent, which is what the supervisor flies, so the rest is exact.

@@ -6,7 +6,8 @@ Heads [P(LOC | no flip), P(LOC | flip now)] (models.py): what ``supervisor.decis
 windows are the full windows whose newest row has a known counterfactual label (dataset.DECISION_FIELDS); the loss
 (:func:`masked_bce`) is per head the mean BCE over the known labels, positives weighted by (#neg / #pos) **
 class_weight_power, windows where the choice matters by 1 + decision_weight (:func:`decision_window_weight`; the
-validation loss that stops training is unweighted); calibration per head (``temperature`` or ``platt``, stored in the same two buffers);
+validation loss that stops training is unweighted); calibration per head (``temperature`` or ``platt``, stored
+in the same two buffers);
 validation metrics per head and of the decision (ROC-AUC of p_no_flip - p_flip for "only flipping survives").
 Step by step: src/btc_frontend/README.md.
 """

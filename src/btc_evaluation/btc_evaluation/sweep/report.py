@@ -236,7 +236,8 @@ def report(out_dir: Path, sp: SweepParams, stats: dict | None = None) -> dict:
     from .figures import make_figures
 
     res = with_point_class(store.read_results(out_dir / store.RESULTS), sp.impacts)
-    figs = make_figures(res, sp.controllers, out_dir / FIGURES, load_vehicle_params(sp.vehicle_config or None).arm_length_m)
+    arm_m = load_vehicle_params(sp.vehicle_config or None).arm_length_m
+    figs = make_figures(res, sp.controllers, out_dir / FIGURES, arm_m)
     meta = store.read_config(out_dir)
     nums = summary_numbers(res, sp.controllers)
     summary = write_summary(res, sp.controllers, out_dir / SUMMARY, stats, sp, meta.get("model_sha256"), nums)
