@@ -6,8 +6,8 @@ and P(LOC | no flip) >= ``advantage_risk_floor`` on every fresh risk sample for 
 that a one-tick spike of the risk under sensor noise cannot pass), while armed and within
 ``advantage_window_s`` of the last tick whose risk was below ``risk_rearm`` (:func:`within_window`); INVERTED
 and DEGRADED use the paper rule. A 1-output stream in advantage mode is judged by the paper rule (a documented
-fallback: the controller node cannot know which model the risk node loaded); where the model is known when a flight is built,
-:func:`check_decision_supported` refuses the pairing instead.
+fallback: the controller node cannot know which model the risk node loaded); where the model is known when a
+flight is built, :func:`check_decision_supported` refuses the pairing instead.
 """
 
 from __future__ import annotations
