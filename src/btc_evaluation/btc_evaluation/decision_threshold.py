@@ -17,7 +17,10 @@ Per candidate: episodes survived, flips, false flips (flips in an episode whose 
 flips of unknown outcome, each counted with the episode's design_weight (an adaptive data set's further
 draws weigh 1 / draws of their cell, so the sums are for the design). The choice: the most survived with
 false flips <= --false-flip-budget of the episodes where not flipping survives, ties to the largest margin,
-then floor, then hold (the most conservative rule that does as well).
+then floor, then hold (the most conservative rule that does as well). With --free-data, also at most
+--free-flip-budget flips per hour in that set's impulse-free flights (a generator's held-NOMINAL flights with
+gusts and manoeuvres: a firing there is a flip nothing called for; the decision data's own validation split
+holds only about 25 such flights).
 """
 
 from __future__ import annotations
@@ -75,6 +78,29 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
                                 t["y_flip"][sl] == 0, t["mask_flip"][sl].copy(), eps.meta["kind"][e] == "impulse",
                                 float(eps.meta["design_weight"][e])))
     return out
+
+
+def free_flight_traces(eps, predictor, window_steps: int, stride: int) -> tuple[list[EpisodeTrace], float]:
+    """The impulse-free episodes of an episode set (any generator's: kind "free", gusts and manoeuvres only) as
+    traces that survive without a flip, and their flight hours. A firing on one is a flip nothing called for."""
+    from btc_frontend.window import NS, offline_risk_trace
+
+    out, seconds = [], 0.0
+    for e in np.flatnonzero(eps.meta["kind"] == "free"):
+        sl = eps.episode_slice(int(e))
+        t = eps.ticks
+        stamps = np.round(t["t_s"][sl] * NS).astype(np.int64)
+        trace = offline_risk_trace(predictor, window_steps, stride, stamps, t["p_world_m"][sl], t["q_wxyz"][sl],
+                                   t["d_rad_s2"][sl], t["eta"][sl], with_flip=True)
+        n = len(stamps)
+        p_nf, p_f = np.full(n, np.nan), np.full(n, np.nan)
+        row = {int(s): i for i, s in enumerate(stamps)}
+        for s, p, pf in trace:
+            p_nf[row[int(s)]], p_f[row[int(s)]] = p, pf
+        out.append(EpisodeTrace(int(eps.meta["episode_id"][e]), p_nf, p_f, True, np.zeros(n, bool), np.zeros(n, bool),
+                                False))
+        seconds += float(t["t_s"][sl][-1] - t["t_s"][sl][0])
+    return out, seconds / 3600.0
 
 
 def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, rearm: float,
@@ -136,9 +162,13 @@ def bounds(traces: list[EpisodeTrace]) -> dict:
             "no_flip_survived": no_flip, "bound_survived": best}
 
 
-def choose(rows: list[dict], n_no_flip_survived: float, budget: float) -> dict:
-    """The candidate of the module docstring's rule (false flips within ``budget`` of the no-flip survivors)."""
-    ok = [r for r in rows if r["false_flips"] <= budget * n_no_flip_survived + 1e-9]
+def choose(rows: list[dict], n_no_flip_survived: float, budget: float, free_budget: float | None = None) -> dict:
+    """The candidate of the module docstring's rule (false flips within ``budget`` of the no-flip survivors; with
+    ``free_budget``, also at most that many flips in the impulse-free flights, rows' ``free_flips``)."""
+    ok = [r for r in rows if r["false_flips"] <= budget * n_no_flip_survived + 1e-9
+          and (free_budget is None or r["free_flips"] <= free_budget + 1e-9)]
+    if not ok:
+        raise SystemExit("no candidate meets the false-flip budgets")
     return max(ok, key=lambda r: (r["survived"], r["flip_margin"], r["advantage_risk_floor"], r["decision_hold_s"]))
 
 
@@ -156,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller-config", default=None,
                     help="btc_controller.yaml whose supervisor.risk_rearm and advantage_window_s the replay uses "
                          "(default: the package's)")
+    ap.add_argument("--free-data", help="episodes whose impulse-free flights (kind free) bound the flips nothing "
+                    "calls for, e.g. generate_dataset --out data/frontend/free_val --episodes 2000 --seed 7")
+    ap.add_argument("--free-flip-budget", type=float, default=0.0,
+                    help="with --free-data: flips per flight hour allowed there (default 0)")
     ap.add_argument("--json", help="write the whole table and the choice here")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from btc_controller.params import load_controller_params
@@ -182,20 +216,33 @@ def main(argv: list[str] | None = None) -> int:
     rows = [score(traces, m, f, h, sup.risk_rearm, sup.advantage_window_s, stride)
             for m, f, h in itertools.product(MARGINS, FLOORS, HOLDS_S)]
     b = bounds(traces)
-    pick = choose(rows, b["no_flip_survived"], args.false_flip_budget)
+    free_budget = None
+    if args.free_data:
+        free, hours = free_flight_traces(load_episodes(args.free_data), FastRiskPredictor(loaded, threads=1),
+                                         loaded.config.window_steps, loaded.config.stride)
+        for r in rows:
+            r["free_flips"] = sum(first_firing(tr, r["flip_margin"], r["advantage_risk_floor"], r["decision_hold_s"],
+                                               sup.risk_rearm, sup.advantage_window_s) is not None for tr in free)
+        free_budget = args.free_flip_budget * hours
+        b.update(free_flights=len(free), free_hours=hours)
+        print(f"free flights: {len(free)} impulse-free flights of {args.free_data}, {hours:.2f} h; "
+              f"budget {free_budget:.1f} flips")
+    pick = choose(rows, b["no_flip_survived"], args.false_flip_budget, free_budget)
     print(f"{args.split}: {b['drawn_episodes']} episodes drawn, {b['episodes']:.1f} by design weight "
           f"({b['impulse_episodes']:.1f} with an impulse); no flip survives {b['no_flip_survived']:.1f}, best choice "
           f"{b['bound_survived']:.1f}; false-flip budget {args.false_flip_budget * b['no_flip_survived']:.1f}")
-    print("margin floor hold  survived flips false unknown")
+    print("margin floor hold  survived flips false unknown free")
     for r in sorted(rows, key=lambda r: (-r["survived"], r["false_flips"]))[:12]:
         print(f"{r['flip_margin']:6.2f} {r['advantage_risk_floor']:5.2f} {r['decision_hold_s']:4.2f} "
-              f"{r['survived']:9.1f} {r['flips']:5.1f} {r['false_flips']:5.1f} {r['unknown_outcome_flips']:7.1f}")
+              f"{r['survived']:9.1f} {r['flips']:5.1f} {r['false_flips']:5.1f} {r['unknown_outcome_flips']:7.1f} "
+              f"{r.get('free_flips', '-'):>4}")
     print(f"choice: flip_margin {pick['flip_margin']}, advantage_risk_floor {pick['advantage_risk_floor']}, "
           f"decision_hold_s {pick['decision_hold_s']}: survived {pick['survived']:.1f}/{b['episodes']:.1f}, "
           f"{pick['flips']:.1f} flips, {pick['false_flips']:.1f} false")
     if args.json:
         Path(args.json).write_text(json.dumps({"split": args.split, "model": str(args.model), **b, "choice": pick,
-                                               "budget": args.false_flip_budget, "rows": rows}, indent=1))
+                                               "budget": args.false_flip_budget, "free_budget": free_budget,
+                                               "rows": rows}, indent=1))
     return 0
 
 

@@ -126,3 +126,37 @@ def test_a_firing_takes_the_outcome_of_the_branch_it_starts_or_the_next_labelled
     assert outcome(tr, 3, 3) == (False, True)
     assert outcome(tr, 4, 3) == (True, True)  # rows 4, 5, 6: branch 6
     assert outcome(tr, 7, 3) == (False, False)  # nothing labelled within the stride: unknown, no-flip outcome
+
+
+def test_impulse_free_flights_bound_the_choice():
+    from pathlib import Path
+
+    from btc_evaluation.decision_threshold import choose, free_flight_traces
+    from btc_frontend.dataset import load_episodes
+    from btc_frontend.fast import FastRiskPredictor
+    from btc_frontend.model_file import load_model_file
+
+    rows = [{"flip_margin": 0.1, "advantage_risk_floor": 0.5, "decision_hold_s": 0.0, "survived": 10.0,
+             "false_flips": 0.0, "free_flips": 3},
+            {"flip_margin": 0.4, "advantage_risk_floor": 0.8, "decision_hold_s": 0.0, "survived": 9.0,
+             "false_flips": 0.0, "free_flips": 0}]
+    assert choose(rows, 100.0, 0.02)["flip_margin"] == 0.1  # without free flights: the most survived
+    assert choose(rows, 100.0, 0.02, free_budget=0.0)["flip_margin"] == 0.4  # 0 flips allowed where nothing hits
+    with pytest.raises(SystemExit, match="no candidate"):
+        choose([rows[0]], 100.0, 0.02, free_budget=0.0)
+    # The impulse-free episodes of a generator's file, replayed through the shipped 2-output model: traces that
+    # survive without a flip, the model's two heads from the first full window on, and their hours.
+    root = Path(__file__).resolve().parents[2]
+    eps = load_episodes(root / "btc_frontend" / "test" / "data" / "test_episodes.npz")
+    loaded = load_model_file(root / "btc_frontend" / "models" / "gru_decision.pt")
+    free, hours = free_flight_traces(eps, FastRiskPredictor(loaded, threads=1), loaded.config.window_steps,
+                                     loaded.config.stride)
+    kinds = eps.meta["kind"]
+    assert len(free) == int(np.sum(kinds == "free")) > 0
+    seconds = sum(float(eps.times(int(e))[-1] - eps.times(int(e))[0]) for e in np.flatnonzero(kinds == "free"))
+    assert hours == pytest.approx(seconds / 3600.0)
+    for tr in free:
+        assert tr.no_flip_survived and not tr.impulse and not tr.flip_known.any()
+        full = ~np.isnan(tr.p_no_flip)
+        assert np.all(np.isnan(tr.p_no_flip[:99])) and full[99:].all()  # a 1-s window: rows from 99 on
+        assert np.all((tr.p_no_flip[full] >= 0) & (tr.p_no_flip[full] <= 1) & (tr.p_flip[full] >= 0))
