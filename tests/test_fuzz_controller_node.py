@@ -194,6 +194,13 @@ def controller(ros_module, launch_node_module):
     for pub in (h.pub_clock, h.pub_risk, h.pub_setpoint):
         ros_module.wait_for_subscriber(pub, 30.0)
     ros_module.wait_for_publishers("/btc/motor_cmd", "/btc/controller_state")
+    # Start-up: /clock and odometry travel on separate topics, so on a loaded machine the first odometry (t = 100 s)
+    # can reach the controller before its first /clock (its clock still at 0: a sample from the future, rejected,
+    # unanswered). Stream at 100 Hz until it answers one, then go on in lockstep.
+    n0, deadline = len(h.cmds), time.monotonic() + 60.0
+    while len(h.cmds) == n0:
+        assert time.monotonic() < deadline, "controller_node answered no odometry in 60 s: " + proc.output()[-3000:]
+        h.tick(wait=False)
     for _ in range(5):
         h.tick()
     h.log.mark()
