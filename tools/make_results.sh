@@ -72,7 +72,10 @@ Path(sys.argv[3]).write_text(json.dumps(m, indent=1, default=float))
 EOF
 
 echo "== 3/7 the advantage rule's margin / floor / hold on validation, and the test split"
-python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split val --json "$RES/decision_threshold_val.json"
+# impulse-free flights (the generator's held-NOMINAL flights with gusts, seed 7): 0 flips allowed there
+python -m btc_evaluation.generate_dataset --out data/frontend/free_val --episodes 2000 --seed 7
+python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split val --free-data data/frontend/free_val \
+  --json "$RES/decision_threshold_val.json"
 python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split test --json "$RES/decision_threshold_test.json"
 python - "$RES/decision_threshold_val.json" src/btc_controller/config/btc_controller.yaml <<'EOF'
 import json, re, sys

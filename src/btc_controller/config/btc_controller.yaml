@@ -72,9 +72,9 @@ controller_node:
     supervisor:
       flip_enabled: true
       decision: paper
-      flip_margin: 0.1
-      decision_hold_s: 0.03
-      advantage_risk_floor: 0.5
+      flip_margin: 0.05
+      decision_hold_s: 0.02
+      advantage_risk_floor: 0.8
       advantage_window_s: 0.3
       risk_enter: 0.8
       risk_rearm: 0.3
