@@ -1,26 +1,14 @@
 """Choose the advantage decision's flip_margin, advantage_risk_floor and decision_hold_s on validation (CLI).
 
-    choose_decision_threshold --data data/frontend/decision_v2 --model src/btc_frontend/models/gru_decision.pt
+    choose_decision_threshold --data data/frontend/decision_v3 --model src/btc_frontend/models/gru_decision.pt \
+      --free-data data/frontend/free_val
 
-On the decision data set's validation (or test) episodes (btc_evaluation.decision_dataset: BTC flights held
-NOMINAL with gusts and sensor noise, counterfactual labels every few ticks after each impact), the 2-output
-model's (P(LOC | no flip), P(LOC | flip now)) trace is replayed through the supervisor's advantage rule
-(btc_controller.flip_decision: advantage_condition within the decision window + the debounce on fresh samples;
-the supervisor starts armed, so the first firing needs no arming) for every candidate (margin, floor, hold).
-The first firing on the risk of row r is the flip at tick r + 1, i.e. the branch labelled on row r: its outcome
-is the label there (or at the next labelled row within one branch stride: a flip up to stride - 1 ticks later than
-the rule would start it); a firing where no flip branch is labelled (outside the window after the onset,
-or an impulse-free episode) counts as a flip of unknown outcome, scored as the no-flip outcome. Until a
-firing the flight is the held-NOMINAL parent, which is what the supervisor flies, so the rest is exact.
-
-Per candidate: episodes survived, flips, false flips (flips in an episode whose no-flip flight survives),
-flips of unknown outcome, each counted with the episode's design_weight (an adaptive data set's further
-draws weigh 1 / draws of their cell, so the sums are for the design). The choice: the most survived with
-false flips <= --false-flip-budget of the episodes where not flipping survives, ties to the largest margin,
-then floor, then hold (the most conservative rule that does as well). With --free-data, also at most
---free-flip-budget flips per hour in that set's impulse-free flights (a generator's held-NOMINAL flights with
-gusts and manoeuvres: a firing there is a flip nothing called for; the decision data's own validation split
-holds only about 25 such flights).
+Each candidate (margin, floor, hold) replays the 2-output model's trace on the decision data's validation (or
+test) episodes through the supervisor's advantage rule (:func:`first_firing`); a firing takes the outcome of the
+flip branch labelled there (:func:`outcome`). Counts are weighted by design_weight (:func:`score`). The choice:
+the most survived with false flips <= --false-flip-budget of the episodes where not flipping survives and, with
+--free-data, at most --free-flip-budget flips per hour in that set's impulse-free flights; ties to the largest
+margin, then floor, then hold (:func:`choose`).
 """
 
 from __future__ import annotations
@@ -54,21 +42,29 @@ class EpisodeTrace:
     weight: float = 1.0  # the episode's design_weight
 
 
-def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> list[EpisodeTrace]:
+def risk_rows(eps, e: int, predictor, window_steps: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """The 2-output model's (P(LOC | no flip), P(LOC | flip now)) on each row of episode ``e`` (NaN before the
+    window is full), as the node computes them (btc_frontend.window.offline_risk_trace)."""
     from btc_frontend.window import NS, offline_risk_trace
 
+    sl = eps.episode_slice(int(e))
+    t = eps.ticks
+    stamps = np.round(t["t_s"][sl] * NS).astype(np.int64)
+    trace = offline_risk_trace(predictor, window_steps, stride, stamps, t["p_world_m"][sl], t["q_wxyz"][sl],
+                               t["d_rad_s2"][sl], t["eta"][sl], with_flip=True)
+    p_nf, p_f = np.full(len(stamps), np.nan), np.full(len(stamps), np.nan)
+    row = {int(s): i for i, s in enumerate(stamps)}
+    for s, p, pf in trace:
+        p_nf[row[int(s)]], p_f[row[int(s)]] = p, pf
+    return p_nf, p_f
+
+
+def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> list[EpisodeTrace]:
     out = []
+    t = eps.ticks
     for e in episodes:
         sl = eps.episode_slice(int(e))
-        t = eps.ticks
-        stamps = np.round(t["t_s"][sl] * NS).astype(np.int64)
-        trace = offline_risk_trace(predictor, window_steps, stride, stamps, t["p_world_m"][sl], t["q_wxyz"][sl],
-                                   t["d_rad_s2"][sl], t["eta"][sl], with_flip=True)
-        n = len(stamps)
-        p_nf, p_f = np.full(n, np.nan), np.full(n, np.nan)
-        row = {int(s): i for i, s in enumerate(stamps)}
-        for s, p, pf in trace:
-            p_nf[row[int(s)]], p_f[row[int(s)]] = p, pf
+        p_nf, p_f = risk_rows(eps, e, predictor, window_steps, stride)
         m_nf = t["mask_no_flip"][sl]
         nf_lost = t["y_no_flip"][sl][m_nf]
         if len(nf_lost) and not np.all(nf_lost == nf_lost[0]):
@@ -83,23 +79,14 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
 def free_flight_traces(eps, predictor, window_steps: int, stride: int) -> tuple[list[EpisodeTrace], float]:
     """The impulse-free episodes of an episode set (any generator's: kind "free", gusts and manoeuvres only) as
     traces that survive without a flip, and their flight hours. A firing on one is a flip nothing called for."""
-    from btc_frontend.window import NS, offline_risk_trace
-
     out, seconds = [], 0.0
     for e in np.flatnonzero(eps.meta["kind"] == "free"):
-        sl = eps.episode_slice(int(e))
-        t = eps.ticks
-        stamps = np.round(t["t_s"][sl] * NS).astype(np.int64)
-        trace = offline_risk_trace(predictor, window_steps, stride, stamps, t["p_world_m"][sl], t["q_wxyz"][sl],
-                                   t["d_rad_s2"][sl], t["eta"][sl], with_flip=True)
-        n = len(stamps)
-        p_nf, p_f = np.full(n, np.nan), np.full(n, np.nan)
-        row = {int(s): i for i, s in enumerate(stamps)}
-        for s, p, pf in trace:
-            p_nf[row[int(s)]], p_f[row[int(s)]] = p, pf
+        p_nf, p_f = risk_rows(eps, e, predictor, window_steps, stride)
+        n = len(p_nf)
         out.append(EpisodeTrace(int(eps.meta["episode_id"][e]), p_nf, p_f, True, np.zeros(n, bool), np.zeros(n, bool),
                                 False))
-        seconds += float(t["t_s"][sl][-1] - t["t_s"][sl][0])
+        times = eps.times(int(e))
+        seconds += float(times[-1] - times[0])
     return out, seconds / 3600.0
 
 
@@ -130,7 +117,12 @@ def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, r
 
 
 def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, bool]:
-    """(survived, outcome known) of the episode when the rule fires on row ``r`` (None: never)."""
+    """(survived, outcome known) of the episode when the rule fires on row ``r`` (None: never).
+
+    The firing on row r's risk is the flip at tick r + 1, the branch labelled on row r: its label, or the next
+    labelled row's within ``branch_stride`` (a flip up to stride - 1 ticks late). No branch labelled there (past
+    the label window, an impulse-free episode): a flip of unknown outcome, scored as the no-flip outcome. Until
+    a firing the flight is the held-NOMINAL parent the supervisor flies, so the rest is exact."""
     if r is None:
         return tr.no_flip_survived, True
     for j in range(r, min(r + branch_stride, len(tr.flip_known))):
@@ -141,6 +133,9 @@ def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, 
 
 def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, rearm: float, window_s: float,
           branch_stride: int) -> dict:
+    """Survived, flips, false flips (in an episode whose no-flip flight survives) and flips of unknown outcome,
+    each weighted by the episode's design_weight (an adaptive data set's further draws weigh 1 / draws of their
+    cell, so the sums are for the design)."""
     survived = flips = false = unknown = 0.0
     for tr in traces:
         r = first_firing(tr, margin, floor, hold_s, rearm, window_s)
