@@ -159,15 +159,10 @@ class RosProbe:
         return box
 
     def wait_for_publishers(self, *topics: str, timeout_s: float = 30.0) -> None:
-        """Until every topic has a publisher on the graph and each of this node's subscriptions on it is matched
-        to one (rcl's matched-publisher count): a message published after that reaches the subscription. A
-        fixed pause after graph discovery was not enough on a loaded machine (the first answer was lost)."""
+        """Until every topic has a publisher on the graph, then a little more for endpoint matching."""
         for topic in topics:
-            name = self.node.resolve_topic_name(topic)
-            subs = [s for s in self.node.subscriptions if s.topic_name == name]
-            self.spin_until(lambda t=topic, subs=subs: self.node.count_publishers(t) > 0
-                            and all(s.get_publisher_count() > 0 for s in subs), timeout_s,
-                            f"a publisher on {topic} matched to the test's subscriptions")
+            self.spin_until(lambda t=topic: self.node.count_publishers(t) > 0, timeout_s, f"a publisher on {topic}")
+        self.spin_for(0.3)
 
     def wait_for_subscriber(self, publisher, timeout_s: float = 15.0) -> None:
         self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout_s,
