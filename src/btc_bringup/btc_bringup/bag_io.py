@@ -17,40 +17,13 @@ from pathlib import Path
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2 import storage_mcap as mcap_io
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
 
+from btc_common.wire import btc_msgs_dir, msg_share_dir, msg_types, typestore  # noqa: F401 (bag_io's API)
+
 BAG_VERSION = 9
 ROS_DISTRO = "jazzy"  # the distribution whose definitions and hashes the bag carries (Stores.ROS2_JAZZY)
-
-
-def msg_share_dir(package: str) -> Path:
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory(package))
-
-
-def btc_msgs_dir() -> Path:
-    return msg_share_dir("btc_msgs")
-
-
-def msg_types(share: Path) -> dict:
-    """The message definitions of an installed package (its share directory's msg/*.msg)."""
-    types = {}
-    for msg in sorted((share / "msg").glob("*.msg")):
-        types.update(get_types_from_msg(msg.read_text(), f"{share.name}/msg/{msg.stem}"))
-    return types
-
-
-def typestore(extra_msg_dirs: Sequence[Path] = ()) -> Typestore:
-    """Jazzy typestore with the btc_msgs messages (and any extra packages' msg dirs) registered."""
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types = {}
-    for share in [btc_msgs_dir(), *extra_msg_dirs]:
-        types.update(msg_types(share))
-    store.register(types)
-    return store
 
 
 def _with_distro(text: str) -> str:

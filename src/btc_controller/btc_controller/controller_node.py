@@ -18,15 +18,16 @@ import time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock as RclClock
-from rclpy.clock import ClockType
+from rclpy.clock import ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos
 from btc_common.node_executors import DeferredCall
-from btc_common.odometry import odometry_frame_error, odometry_to_estimate, s_to_stamp, stamp_to_ns, stamp_to_s
+from btc_common.odometry import odometry_frame_error, odometry_to_estimate, stamp_to_ns, stamp_to_s
 from btc_common.params_io import dataclass_from_dict
 from btc_common.vehicle import vehicle_from_section
+from btc_common.wire import CONTROLLER_STATE, MOTOR_COMMANDS, ODOMETRY, RISK_ESTIMATE, Decoder, encode, new_message
 from btc_msgs.msg import ControllerState, MotorCommands, RiskEstimate
 from btc_msgs.srv import CommandFlip
 
@@ -35,7 +36,7 @@ from .params import PACKAGE, ControllerNodeParams, ControllerParams, controller_
 from .tick_scheduler import ERROR, INFO, REJECT, WARN, Decision, SchedulerConfig, TickScheduler, risk_sample
 
 
-def risk_sample_from_msg(msg: RiskEstimate) -> tuple[RiskSample | None, str]:
+def risk_sample_from_msg(msg) -> tuple[RiskSample | None, str]:
     """RiskEstimate -> RiskSample, or (None, why not): see tick_scheduler.risk_sample."""
     return risk_sample(stamp_to_s(msg.header.stamp), msg.probability, msg.probability_flip)
 
@@ -50,27 +51,39 @@ class ControllerNode(Node):
         self.cp = controller_params_from_section(values)
         self.ctrl = BtcController(self.cp, vehicle_from_section(values))
         self.sched = TickScheduler(SchedulerConfig.from_params(self.np, self.cp))
-        self._msgs: tuple | None = None  # (MotorCommands, ControllerState), filled in place by publish()
+        # The per-tick messages (rosbags objects, btc_common.wire) are built once and filled in place by publish().
+        self._cmd, self._state = new_message(MOTOR_COMMANDS), new_message(CONTROLLER_STATE)
+        # raw subscriptions' bytes -> messages; bytes that are not one are dropped, counted and logged
+        self.decoded = Decoder(lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
+        # The per-tick topics travel as CDR bytes (raw subscriptions, bytes published): btc_common.wire.
         cq = control_qos()
         self.pub_cmd = self.create_publisher(MotorCommands, "motor_cmd", cq)
         self.pub_state = self.create_publisher(ControllerState, "controller_state", status_qos())
-        self.create_subscription(Odometry, "odom", self.on_odom, cq)
-        self.create_subscription(RiskEstimate, "risk", self.on_risk, cq)
+        self.create_subscription(Odometry, "odom", self.on_odom_raw, cq, raw=True)
+        self.create_subscription(RiskEstimate, "risk", self.on_risk_raw, cq, raw=True)
         self.create_subscription(PoseStamped, "setpoint", self.on_setpoint, status_qos())
         self.create_service(CommandFlip, "command_flip", self.on_command_flip)
         if self.get_parameter("use_sim_time").value:
-            # Sim time: check on every /clock message (a burst of them, e.g. from a replay, must not collapse
-            # into one). A ROS-time timer only wakes when rcl notices the clock jump, which misses ticks when
-            # sim time runs faster than real time.
-            self.create_subscription(Clock, "/clock", lambda m: self.on_watchdog(stamp_to_ns(m.clock)), status_qos())
+            # Sim time: check on every change of the node clock, i.e. on every /clock message that moves it
+            # (a burst of them, e.g. from a replay, must not collapse into one; a ROS-time timer only wakes when
+            # rcl notices the clock jump, which misses ticks when sim time runs faster than real time). The
+            # clock's own /clock subscription (rclpy's TimeSource) calls it: /clock is read once, not twice.
+            one_ns = Duration(nanoseconds=1)
+            self._jump = self.get_clock().create_jump_callback(
+                JumpThreshold(min_forward=one_ns, min_backward=Duration(nanoseconds=-1), on_clock_change=False),
+                post_callback=lambda jump: self.on_watchdog(self.now_ns()))
         else:
             self.create_timer(self.cp.dt_s, self.on_watchdog)
         self.stale_guard = DeferredCall(self, self.on_stale_confirm)  # works with either executor
+        # The steady timers wake only when they have work: the steady watchdog is restarted by every tick (it
+        # fires after a control period without one), the risk-sync time-out runs only while a tick waits.
         steady = RclClock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(self.cp.dt_s, self.on_steady_watchdog, clock=steady)
+        self.steady_timer = self.create_timer(self.cp.dt_s, self.on_steady_watchdog, clock=steady)
+        self.sync_timer = None
         if self.np.sync_risk:
-            self.create_timer(0.005, self.on_sync_timeout, clock=steady)
+            self.sync_timer = self.create_timer(0.005, self.on_sync_timeout, clock=steady)
+            self.sync_timer.cancel()
         self.get_logger().info(
             f"controller at {self.cp.rate_hz:.0f} Hz, flipping "
             f"{'enabled' if self.cp.supervisor.flip_enabled else 'disabled'}, "
@@ -84,14 +97,25 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------------ events -> scheduler
-    def on_odom(self, msg: Odometry) -> None:
+    def on_odom_raw(self, raw: bytes) -> None:
+        msg = self.decoded(raw, ODOMETRY)
+        if msg is not None:
+            self.on_odom(msg)
+
+    def on_risk_raw(self, raw: bytes) -> None:
+        msg = self.decoded(raw, RISK_ESTIMATE)
+        if msg is not None:
+            self.on_risk(msg)
+
+    def on_odom(self, msg) -> None:
+        """nav_msgs/Odometry (a rosbags object from on_odom_raw, or an rclpy message: the same fields)."""
         # Twist is in base_link (REP-105); the estimate carries world velocity. NaN passes through: the
         # core's odometry check turns it into FAILSAFE.
         self.run(self.sched.on_odom(self.now_ns(), time.monotonic_ns(), stamp_to_ns(msg.header.stamp),
                                     odometry_to_estimate(msg),
                                     odometry_frame_error(msg, self.np.frame_world, self.np.frame_body)))
 
-    def on_risk(self, msg: RiskEstimate) -> None:
+    def on_risk(self, msg) -> None:
         sample, why = risk_sample_from_msg(msg)
         self.run(self.sched.on_risk(self.now_ns(), time.monotonic_ns(), stamp_to_ns(msg.header.stamp), sample, why,
                                     msg.model_name))
@@ -143,8 +167,15 @@ class ControllerNode(Node):
             out = self.ctrl.step(tick.now_s, tick.estimate, tick.risk, tick.setpoint)
             self.publish(tick.now_s, out)
             self.log(self.sched.mode_seen(tick.now_s, out.mode, out.mode_cause))
+        if d.ticks:
+            self.steady_timer.reset()  # the steady watchdog: a control period from this tick
         if d.confirm_stale:
             self.stale_guard.trigger()  # -> on_stale_confirm, after the waiting subscriptions
+        if self.sync_timer is not None and (self.sched.pending is None) != self.sync_timer.is_canceled():
+            if self.sched.pending is None:
+                self.sync_timer.cancel()
+            else:
+                self.sync_timer.reset()
 
     def destroy_node(self) -> None:
         for line in self.sched.summaries():
@@ -152,22 +183,19 @@ class ControllerNode(Node):
         super().destroy_node()
 
     def publish(self, now_s: float, out: ControllerOutput) -> None:
-        """Motor command and controller state of a tick. Both messages are built once and filled in place (a
-        ControllerState costs more to construct than to fill; publishing converts it at once): every field
-        is set on every tick."""
-        stamp = s_to_stamp(now_s)
-        if self._msgs is None:
-            self._msgs = (MotorCommands(), ControllerState())
-        cmd, st = self._msgs
-        cmd.header.stamp = stamp
+        """Motor command and controller state of a tick, encoded to CDR (btc_common.wire). Both messages are
+        built once and filled in place: every field is set on every tick."""
+        sec, nanosec = divmod(int(round(now_s * 1e9)), 1_000_000_000)  # s_to_stamp
+        cmd, st = self._cmd, self._state
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nanosec
         cmd.header.frame_id = self.np.frame_body
-        cmd.rotor_speed_rad_s = [float(x) for x in out.rotor_speed_rad_s]
-        cmd.thrust_n = [float(x) for x in out.thrust_n]
-        cmd.normalized = [float(x) for x in out.normalized]
+        cmd.rotor_speed_rad_s[:] = out.rotor_speed_rad_s
+        cmd.thrust_n[:] = out.thrust_n
+        cmd.normalized[:] = out.normalized
         cmd.mode = int(out.mode)
-        self.pub_cmd.publish(cmd)
+        self.pub_cmd.publish(encode(cmd, MOTOR_COMMANDS))
 
-        st.header.stamp = stamp
+        st.header.stamp.sec, st.header.stamp.nanosec = sec, nanosec
         st.header.frame_id = self.np.frame_world
         st.mode = int(out.mode)
         st.mode_cause = out.mode_cause
@@ -188,7 +216,7 @@ class ControllerNode(Node):
         st.mpc_solve_time_s = float(out.mpc_solve_time_s)
         st.step_time_s = float(out.step_time_s)
         st.mpc_ok = bool(out.mpc_ok)
-        self.pub_state.publish(st)
+        self.pub_state.publish(encode(st, CONTROLLER_STATE))
 
 
 def main(args=None):

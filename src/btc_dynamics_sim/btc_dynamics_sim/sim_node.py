@@ -33,6 +33,7 @@ from btc_common.odometry import estimate_to_odometry, s_to_stamp, stamp_to_ns, s
 from btc_common.rotations import quat_to_rot
 from btc_common.types import StateEstimate
 from btc_common.vehicle import VehicleParams
+from btc_common.wire import CLOCK, MOTOR_COMMANDS, ODOMETRY, Decoder, encode, new_message
 from btc_msgs.msg import Impulse as ImpulseMsg
 from btc_msgs.msg import MotorCommands, RotorState, SimStatus
 from btc_msgs.srv import InjectImpulse
@@ -64,7 +65,11 @@ class SimNode(Node):
         self.stepping = SimStepping(state0.omega_rad_s, self.vehicle.omega_max_rad_s, self.p.command_timeout_s,
                                     self.p.lockstep, self.p.lockstep_start_delay_s)
         self.markers = AirframeMarkers(self.vehicle, self.p.frame_world)
-        self._msgs: tuple | None = None  # clock, odometry, rotor state, wrench: filled in place (publish_state)
+        self._msgs: tuple | None = None  # rotor state, wrench: filled in place (publish_state)
+        # /clock and odom go out as CDR bytes of rosbags objects filled in place, motor_cmd is read from its bytes
+        # (btc_common.wire: a tenth of rclpy's message conversion); bytes that are not a command are dropped.
+        self._clock_msg, self._odom_msg = new_message(CLOCK), new_message(ODOMETRY)
+        self.decoded = Decoder(lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
         cq = control_qos()
         self.pub_clock = self.create_publisher(Clock, "/clock", cq)
@@ -73,13 +78,14 @@ class SimNode(Node):
         self.pub_wrench = self.create_publisher(WrenchStamped, "ext_wrench", cq)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", status_qos())
         self.pub_status = self.create_publisher(SimStatus, "sim_status", status_qos())
-        self.create_subscription(MotorCommands, "motor_cmd", self.on_motor_cmd, cq)
+        self.create_subscription(MotorCommands, "motor_cmd", self.on_motor_cmd_raw, cq, raw=True)
         self.create_subscription(ImpulseMsg, "impulse", self.on_impulse, status_qos())
         self.create_service(InjectImpulse, "inject_impulse", self.on_inject_impulse)
 
         if self.p.lockstep:
-            # Poll for the answer; the period only bounds re-publication, not the stepping rate.
-            self.create_timer(self.p.lockstep_timeout_s, self.on_lockstep_timeout)
+            # Re-publication when an answer is overdue: restarted by every publication (publish_state), so it
+            # fires lockstep_timeout_s after the last one, never while the graph keeps answering.
+            self.republish_timer = self.create_timer(self.p.lockstep_timeout_s, self.on_lockstep_timeout)
             self.start_timer = self.create_timer(0.02, self.on_lockstep_start)
         else:
             self.create_timer(self.dt_s / self.p.real_time_factor, self.on_realtime_tick)
@@ -95,7 +101,13 @@ class SimNode(Node):
     command = property(lambda self: self.stepping.command, lambda self, v: setattr(self.stepping, "command", v))
 
     # ---------------------------------------------------------------- input
-    def on_motor_cmd(self, msg: MotorCommands) -> None:
+    def on_motor_cmd_raw(self, raw: bytes) -> None:
+        msg = self.decoded(raw, MOTOR_COMMANDS)
+        if msg is not None:
+            self.on_motor_cmd(msg)
+
+    def on_motor_cmd(self, msg) -> None:
+        """btc_msgs/MotorCommands (a rosbags object from on_motor_cmd_raw, or an rclpy message)."""
         reason, advance = self.stepping.on_command(np.array(msg.rotor_speed_rad_s, dtype=float),
                                                    stamp_to_ns(msg.header.stamp), self.plant.state.t_s)
         if reason is not None:
@@ -161,14 +173,17 @@ class SimNode(Node):
         st = self.plant.state
         stamp = s_to_stamp(st.t_s)
         if self._msgs is None:
-            self._msgs = (Clock(), Odometry(), RotorState(), WrenchStamped())
-        clock, odom, rs, w = self._msgs
-        clock.clock = stamp
-        self.pub_clock.publish(clock)
+            self._msgs = (RotorState(), WrenchStamped())
+        rs, w = self._msgs
+        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp.sec, stamp.nanosec
+        self.pub_clock.publish(encode(self._clock_msg, CLOCK))
 
         R = quat_to_rot(st.q_wxyz)
         est = StateEstimate(st.t_s, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s)
-        self.pub_odom.publish(estimate_to_odometry(est, self.p.frame_world, self.p.frame_body, out=odom))
+        self.pub_odom.publish(encode(estimate_to_odometry(est, self.p.frame_world, self.p.frame_body, out=self._odom_msg),
+                                     ODOMETRY))
+        if self.p.lockstep:
+            self.republish_timer.reset()
 
         # Ground truth and visualisation only for whoever listens: with no matched subscription a message
         # reaches no one (the QoS is volatile: a later subscriber never gets old samples either), so it is

@@ -22,6 +22,7 @@ from rclpy.node import Node
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos, typed_parameters
 from btc_common.odometry import stamp_to_ns
 from btc_common.params_io import ParameterError
+from btc_common.wire import CONTROLLER_STATE, ODOMETRY, RISK_ESTIMATE, Decoder, encode, new_message
 from btc_msgs.msg import ControllerState, RiskEstimate
 
 from .fast import FastRiskPredictor
@@ -71,7 +72,9 @@ class RiskNode(Node):
         self.window_length_s = float(cfg.window_length_s)
         self.window_samples = int(cfg.window_steps)
         self.published = 0
-        self._out: RiskEstimate | None = None  # the published message, reused (run)
+        self._out = new_message(RISK_ESTIMATE)  # the published message (rosbags object), filled in place (run)
+        # raw subscriptions' bytes -> messages; bytes that are not one are dropped, counted and logged
+        self.decoded = Decoder(lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
         # Inputs keep a queue (1 s), not "latest wins": the window needs every sample, and one dropped by a
         # scheduling hiccup would restart it (1 s without risk). Depth is not part of QoS matching.
@@ -79,9 +82,10 @@ class RiskNode(Node):
         in_qos.depth = INPUT_QUEUE_DEPTH
         if self.p.best_effort_input:
             in_qos.reliability = control_qos(best_effort=True).reliability
-        # Subscriptions first: a graph that waits for risk to appear then finds the inputs heard too.
-        self.create_subscription(Odometry, "odom", self.on_odom, in_qos)
-        self.create_subscription(ControllerState, "controller_state", self.on_state, in_qos)
+        # Subscriptions first: a graph that waits for risk to appear then finds the inputs heard too. Both take
+        # the CDR bytes and decode them (btc_common.wire: a tenth of rclpy's conversion); risk goes out as bytes.
+        self.create_subscription(Odometry, "odom", self.on_odom_raw, in_qos, raw=True)
+        self.create_subscription(ControllerState, "controller_state", self.on_state_raw, in_qos, raw=True)
         self.pub = self.create_publisher(RiskEstimate, "risk", status_qos())
         self.get_logger().info(
             f"risk model {path} ({cfg.architecture}, {cfg.outputs} output(s), {cfg.window_steps} samples x "
@@ -93,13 +97,24 @@ class RiskNode(Node):
         gc.collect()
         gc.freeze()
 
-    def on_odom(self, msg: Odometry) -> None:
+    def on_odom_raw(self, raw: bytes) -> None:
+        msg = self.decoded(raw, ODOMETRY)
+        if msg is not None:
+            self.on_odom(msg)
+
+    def on_state_raw(self, raw: bytes) -> None:
+        msg = self.decoded(raw, CONTROLLER_STATE)
+        if msg is not None:
+            self.on_state(msg)
+
+    def on_odom(self, msg) -> None:
+        """nav_msgs/Odometry (a rosbags object from on_odom_raw, or an rclpy message: the same fields)."""
         pos, o = msg.pose.pose.position, msg.pose.pose.orientation  # the window needs the pose only
         # Stamps pair by exact integer ns, not by the float seconds.
         m = Odom(stamp_to_ns(msg.header.stamp), np.array([pos.x, pos.y, pos.z]), np.array([o.w, o.x, o.y, o.z]))
         self.run(self.inputs.on_odom(m, self.get_clock().now().nanoseconds, time.monotonic_ns()))
 
-    def on_state(self, msg: ControllerState) -> None:
+    def on_state(self, msg) -> None:
         d = np.array([msg.disturbance_x, msg.disturbance_y, msg.disturbance_z])
         m = CtrlState(stamp_to_ns(msg.header.stamp), d, int(msg.eta))
         self.run(self.inputs.on_ctrl(m, self.get_clock().now().nanoseconds, time.monotonic_ns()))
@@ -135,9 +150,7 @@ class RiskNode(Node):
         self.log(result_note(result))
         if result.probability is None:
             return
-        if self._out is None:  # one message, filled in place every time (every field is set)
-            self._out = RiskEstimate()
-        out = self._out
+        out = self._out  # every field is set
         out.header.stamp.sec, out.header.stamp.nanosec = divmod(result.stamp_ns, 1_000_000_000)
         out.header.frame_id = self.p.frame_id
         out.probability = float(result.probability)
@@ -145,7 +158,7 @@ class RiskNode(Node):
         out.model_name = self.model_name
         out.window_length_s = self.window_length_s
         out.window_samples = self.window_samples
-        self.pub.publish(out)
+        self.pub.publish(encode(out, RISK_ESTIMATE))
         self.published += 1
 
 
