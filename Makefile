@@ -13,14 +13,15 @@ SRC_FILES := $(shell find src -type f \( -name '*.py' -o -name '*.msg' -o -name 
 	$(wildcard ros2_ws/colcon/*)
 PYTEST_ARGS ?=
 
-.PHONY: setup venv build test test-unit lint demo bench results clean distclean help
+.PHONY: setup venv build test test-unit lint demo bench soak results clean distclean help
 
 help:
 	@echo "make setup      create .venv (pinned wheels from requirements.txt) and colcon-build ros2_ws"
 	@echo "make test       setup if needed, then ruff + every test in src/*/test and tests/ (real DDS, random ROS_DOMAIN_ID)"
 	@echo "make test-unit  setup if needed, then ruff + the pure-core tests only (not integration, replay or slow: no DDS)"
 	@echo "make demo       setup if needed, then run Exp 1, Exp 2 and Exp 3 through the node graph (bags + figures in out/)"
-	@echo "make bench      run every benchmark in bench/ and print one table"
+	@echo "make bench      run every benchmark in bench/ and print one table (and the real-time targets)"
+	@echo "make soak       the 10-minute soak of the real-time graph at 2x CPU load (bench/bench_soak.py)"
 	@echo "make results    regenerate the flip decision's data set, model, thresholds and sweep tables (hours)"
 	@echo "make clean      remove the colcon build/install/log; make distclean also removes .venv"
 
@@ -54,6 +55,9 @@ demo: $(BUILD_STAMP)
 
 bench: $(BUILD_STAMP)
 	$(ENV) && python bench/run_all.py
+
+soak: $(BUILD_STAMP)
+	$(ENV) && python bench/bench_soak.py --minutes 10 --load 2 --json bench/out/bench_soak_10min.json
 
 results: $(BUILD_STAMP)
 	$(ENV) && bash tools/make_results.sh

@@ -7,7 +7,8 @@ RotorPy 3.0 (bench-only optional dependency, bench/requirements-bench.txt): Envi
 (quad_params of the hummingbird), SE3Control, HoverTraj) at its default sim_rate of 100 Hz, env.run() of
 --seconds of hover; ours: btc_dynamics_sim.closed_loop.fly of the same hover (1 kHz RK4 plant, MPC + ADRC
 100 Hz: mpc_adrc_uni; and BTC + the learned frontend), alternating, best of --repeats each. Prints both
-real-time factors and the ratio (target: core >= 10x RotorPy's hover). Without RotorPy it says so and
+real-time factors and the ratios (targets: MPC + ADRC >= 20x RotorPy's hover, BTC + frontend >= 10x).
+Without RotorPy it says so and
 prints ours only. Load average with every figure; never fails on timing.
 """
 
@@ -105,8 +106,10 @@ def main(argv=None) -> int:
         print("  RotorPy not installed (pip install -r bench/requirements-bench.txt): no ratio")
     else:
         out["ratio"] = best["mpc_adrc_uni"] / best["rotorpy_se3"]
+        out["ratio_btc_learned"] = best["btc_learned"] / best["rotorpy_se3"]
         print(f"  RotorPy 3.0 SE3Control hover at its default 100 Hz:          {best['rotorpy_se3']:.2f}x real time")
-        print(f"  ratio core (MPC + ADRC) / RotorPy: {out['ratio']:.1f}x (target >= 10x)")
+        print(f"  ratio core (MPC + ADRC) / RotorPy: {out['ratio']:.1f}x (target >= 20x)")
+        print(f"  ratio core (BTC + frontend) / RotorPy: {out['ratio_btc_learned']:.1f}x (target >= 10x)")
     if args.json:
         Path(args.json).write_text(json.dumps(out))
     return 0

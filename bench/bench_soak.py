@@ -27,6 +27,7 @@ on the numbers (exit 1 only if the graph could not be run). Target: 0 spurious F
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shutil
@@ -89,7 +90,7 @@ def stats_ms(a) -> dict:
     return {"n": int(a.size), "p50_ms": pct(a, 50), "p99_ms": pct(a, 99), "max_ms": float(a.max())}
 
 
-def soak(minutes: float, log_dir: Path) -> dict:
+def soak(minutes: float, log_dir: Path, flight_one_process: bool = False) -> dict:
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -97,36 +98,49 @@ def soak(minutes: float, log_dir: Path) -> dict:
     from btc_bringup.graph import default_graph_path, load_graph
     from btc_bringup.launcher import Launcher
     from btc_common.node_common import control_qos
+    from btc_common.wire import CONTROLLER_STATE, MOTOR_COMMANDS, ODOMETRY, RISK_ESTIMATE, decode
     from btc_msgs.msg import ControllerState, MotorCommands, RiskEstimate
 
     deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
     graph = load_graph(default_graph_path()).with_parameters(
         {"sim_node": {"lockstep": False}, "controller_node": {"node.sync_risk": False}})
+    if flight_one_process:  # risk_node + controller_node in one graph_container, the sim in its own process
+        graph = dataclasses.replace(graph, one_process=True, nodes=tuple(
+            dataclasses.replace(n, plugin="") if n.name == "sim_node" else n for n in graph.nodes))
 
     def stamp_ns(msg) -> int:
         return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
     rec = {"state": [], "cmd": [], "odom": {}, "cmd_at": {}, "risk": []}
 
-    def on_state(m):
-        rec["state"].append((time.monotonic(), stamp_ns(m), int(m.mode), m.mode_cause))
+    # The probe takes the CDR bytes and decodes them (btc_common.wire, as the nodes do): it is one more process on
+    # the loaded machine, and rclpy's message conversion would make it the heaviest one.
+    def on_state(raw):
+        t, m = time.monotonic(), decode(raw, CONTROLLER_STATE)
+        rec["state"].append((t, stamp_ns(m), int(m.mode), m.mode_cause))
 
-    def on_cmd(m):
-        t = time.monotonic()
+    def on_cmd(raw):
+        t, m = time.monotonic(), decode(raw, MOTOR_COMMANDS)
         rec["cmd"].append((t, stamp_ns(m)))
         rec["cmd_at"].setdefault(stamp_ns(m), t)
+
+    def on_odom(raw):
+        t = time.monotonic()
+        rec["odom"].setdefault(stamp_ns(decode(raw, ODOMETRY)), t)
+
+    def on_risk(raw):
+        t = time.monotonic()
+        rec["risk"].append((t, stamp_ns(decode(raw, RISK_ESTIMATE))))
 
     with Launcher(graph, log_dir, verbose=False) as launcher:
         node = rclpy.create_node("bench_soak_probe", namespace=graph.namespace)
         try:
             # Odometry first: when both are ready in one wake-up, the executor takes them in creation order.
-            node.create_subscription(Odometry, "odom",
-                                     lambda m: rec["odom"].setdefault(stamp_ns(m), time.monotonic()), control_qos())
-            node.create_subscription(MotorCommands, "motor_cmd", on_cmd, control_qos())
-            node.create_subscription(ControllerState, "controller_state", on_state, deep)
-            node.create_subscription(RiskEstimate, "risk", lambda m: rec["risk"].append((time.monotonic(),
-                                                                                         stamp_ns(m))), deep)
+            node.create_subscription(Odometry, "odom", on_odom, control_qos(), raw=True)
+            node.create_subscription(MotorCommands, "motor_cmd", on_cmd, control_qos(), raw=True)
+            node.create_subscription(ControllerState, "controller_state", on_state, deep, raw=True)
+            node.create_subscription(RiskEstimate, "risk", on_risk, deep, raw=True)
             pids = {name: launcher.procs[name].pid for name in NODES}
             t_start = time.monotonic()
             warm_deadline = t_start + 60.0
@@ -139,6 +153,8 @@ def soak(minutes: float, log_dir: Path) -> dict:
             n_warm = len(rec["state"])
             cpu0 = {name: cpu_s(pid) for name, pid in pids.items()}
             rss = {name: [] for name in NODES}
+            cpu_windows = {name: [] for name in NODES}  # CPU ms per 10 ms period over each 5-s window
+            cpu_prev, t_prev = dict(cpu0), t0
             next_rss = t0
             end = t0 + 60.0 * minutes
             while time.monotonic() < end:
@@ -147,6 +163,11 @@ def soak(minutes: float, log_dir: Path) -> dict:
                 if now >= next_rss:
                     for name, pid in pids.items():
                         rss[name].append((now - t0, rss_mb(pid)))
+                        c = cpu_s(pid)
+                        if now > t_prev and c is not None and cpu_prev[name] is not None:
+                            cpu_windows[name].append((c - cpu_prev[name]) * 1e3 / ((now - t_prev) / 0.01))
+                        cpu_prev[name] = c
+                    t_prev = now
                     next_rss = now + 5.0
                     launcher.check_alive()
             t1 = time.monotonic()
@@ -202,6 +223,10 @@ def soak(minutes: float, log_dir: Path) -> dict:
     # CPU per node over the soak window, per controller period (10 ms): what each node needs of a core.
     cpu_ms_per_tick = {name: (cpu1[name] - cpu0[name]) * 1e3 / max((t1 - t0) / 0.01, 1.0)
                        for name in NODES if cpu0[name] is not None and cpu1[name] is not None}
+    # the two flight nodes together: the sum of their processes, or their one process (--flight-one-process)
+    one = pids["risk_node"] == pids["controller_node"]
+    ctl, risk = cpu_ms_per_tick["controller_node"], cpu_ms_per_tick["risk_node"]
+    cpu_ms_per_tick["risk_node+controller_node"] = ctl if one else risk + ctl
     return {
         "minutes": (t1 - t0) / 60.0,
         "warm_up_s": t0 - t_start,
@@ -229,6 +254,13 @@ def soak(minutes: float, log_dir: Path) -> dict:
                                for ln in logs[name].splitlines() if "stamp policy:" in ln or "window:" in ln],
         "rss": rss_out,
         "cpu_ms_per_tick": cpu_ms_per_tick,
+        "flight_one_process": one,
+        # the same per 5-s window: p50 / p99 of the windows (with the sum of the two flight nodes per window)
+        "cpu_ms_per_tick_windows": {
+            **{name: {"p50": pct(w, 50), "p99": pct(w, 99), "n": len(w)} for name, w in cpu_windows.items()},
+            "risk_node+controller_node": (lambda w: {"p50": pct(w, 50), "p99": pct(w, 99), "n": len(w)})(
+                cpu_windows["controller_node"] if one else
+                [a + b for a, b in zip(cpu_windows["risk_node"], cpu_windows["controller_node"], strict=False)])},
         "series": {  # for the figure (decimated)
             "mode": [[s[0] - t0, s[2]] for s in states[::5]],
             "cmd_interarrival_ms": [[float(a - t0), float(b * 1e3)] for a, b in
@@ -285,6 +317,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the results here (default bench/out/bench_soak.json); the figure "
                                    "goes next to it with the .png suffix")
     ap.add_argument("--no-figure", action="store_true", help="skip the PNG")
+    ap.add_argument("--flight-one-process", action="store_true",
+                    help="risk_node + controller_node in one graph_container process (the sim in its own)")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -298,7 +332,7 @@ def main(argv=None) -> int:
     loadavg0 = os.getloadavg()
     rclpy.init()
     try:
-        res = soak(args.minutes, log_dir)
+        res = soak(args.minutes, log_dir, args.flight_one_process)
     except Exception as exc:  # the graph could not run: report, exit 1
         print(f"soak failed: {exc}", file=sys.stderr)
         return 1
@@ -334,6 +368,8 @@ def main(argv=None) -> int:
           f"logged {res['risk_window_restarts_logged']}, bridged gaps logged (throttled 5 s) "
           f"{res['risk_gaps_bridged_logged']}")
     print("  CPU per 10 ms period: " + ", ".join(f"{k} {v:.2f} ms" for k, v in res["cpu_ms_per_tick"].items()))
+    print("  CPU per 10 ms period over 5-s windows, p50 / p99: " + ", ".join(
+        f"{k} {v['p50']:.2f} / {v['p99']:.2f} ms" for k, v in res["cpu_ms_per_tick_windows"].items()))
     for line in res["shutdown_summaries"]:
         print(f"  {line}")
     for name, r in res["rss"].items():

@@ -9,8 +9,8 @@ plant steps/s and snapshot/restore time, closed-loop core sim real-time factor, 
 factor and its ratio to the core of the same run (both executors), real-time-mode latency odom -> motor_cmd
 beside a bare rclpy echo on the same odometry stream, the core against RotorPy (when installed), Monte Carlo
 throughput, the sweep worker against commit f4bc047 side by side, and the soak
-(the real-time graph under 2x CPU load: spurious FAILSAFE / DEGRADED, tick jitter, RSS growth; a 2-min soak
-here, `python bench/bench_soak.py` alone runs the 10-minute soak).
+(the real-time graph under 2x CPU load for 10 minutes: spurious FAILSAFE / DEGRADED, CPU per period, tick jitter,
+RSS growth), then a second table: each onboard real-time figure of the run against its target.
 Benchmarks never fail on timing; the exit status is 1 only if a script itself failed.
 """
 
@@ -29,8 +29,9 @@ BENCH = Path(__file__).resolve().parent
 OUT = BENCH / "out"
 
 
-# keep `make bench` short: the soak alone defaults to 10 min, the false-flip flights to 1 h per controller
-EXTRA_ARGS = {"bench_soak": ["--minutes", "2"], "bench_false_flips": ["--hours", "0.1"]}
+# the soak runs its full 10 minutes (the real-time targets are about 10 min; --soak-minutes shortens it); the
+# false-flip flights are cut to 0.1 h per controller (bench_false_flips.py alone flies 1 h each)
+EXTRA_ARGS = {"bench_soak": ["--minutes", "10"], "bench_false_flips": ["--hours", "0.1"]}
 
 
 def run(script: Path, timeout_s: float) -> tuple[dict | None, float, str]:
@@ -111,7 +112,10 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
         out.append(("hover RTF: core closed loop BTC + frontend", f"{d['rtf']['btc_learned']:.1f} x", ""))
         if d.get("rotorpy_installed"):
             out.append(("hover RTF: RotorPy 3.0 SE3Control, 100 Hz", f"{d['rtf']['rotorpy_se3']:.2f} x", ""))
-            out.append(("  RATIO core / RotorPy (target >= 10)", f"{d['ratio']:.1f}", f"load {d['load_average']:.2f}"))
+            out.append(("  RATIO core MPC + ADRC / RotorPy (target >= 20)", f"{d['ratio']:.1f}",
+                        f"load {d['load_average']:.2f}"))
+            out.append(("  RATIO core BTC + frontend / RotorPy (target >= 10)",
+                        f"{d['rtf']['btc_learned'] / d['rtf']['rotorpy_se3']:.1f}", ""))
         else:
             out.append(("  RATIO core / RotorPy", "RotorPy not installed", ""))
     elif name == "bench_sweep_compare":
@@ -154,27 +158,71 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
     return out
 
 
+def target_rows(results: dict[str, dict]) -> list[tuple[str, str, str, str]]:
+    """(figure, now, target, met) for the onboard real-time targets, from the scripts' results of this run."""
+    rows = []
+
+    def row(figure: str, value: float, fmt: str, target: float, at_most: bool, extra: str = "") -> None:
+        met = value <= target if at_most else value >= target
+        rows.append((figure, format(value, fmt) + extra, f"{'<=' if at_most else '>='} {target:g}",
+                     "met" if met else "NOT met"))
+
+    soak = results.get("bench_soak")
+    if soak:
+        w = soak.get("cpu_ms_per_tick_windows", {})
+        both = soak["cpu_ms_per_tick"]["risk_node+controller_node"]
+        pair = w.get("risk_node+controller_node", {})
+        row(f"CPU ms per 10 ms period, risk_node + controller_node ({soak['load']}x load; p50 / p99 of 5-s windows "
+            f"{pair.get('p50', float('nan')):.2f} / {pair.get('p99', float('nan')):.2f})", both, ".2f", 1.5, True)
+        sim = w.get("sim_node", {})
+        row(f"CPU ms per 10 ms period, sim_node (p50 / p99 of 5-s windows {sim.get('p50', float('nan')):.2f} / "
+            f"{sim.get('p99', float('nan')):.2f})", soak["cpu_ms_per_tick"]["sim_node"], ".2f", 0.6, True)
+        row(f"soak {soak['minutes']:.0f} min at {soak['load']}x load: FAILSAFE entries", soak["failsafe_entries"],
+            "d", 0, True)
+        row(f"soak {soak['minutes']:.0f} min at {soak['load']}x load: DEGRADED entries (target for 10 min)",
+            soak["degraded_entries"], "d", 2, True)
+    graph = results.get("bench_graph", {}).get("events", {})
+    ls, rt = graph.get("lockstep", {}), graph.get("realtime") or {}
+    if "graph_over_core" in ls:
+        row(f"lockstep graph / core with frontend (EventsExecutor, separate processes; load {ls['load']:.2f})",
+            ls["graph_over_core"], ".2f", 0.5, False)
+    if "p99_ms" in rt:
+        row(f"odom -> motor_cmd p99 / (echo p99 + tick p99) (load {rt['load']:.2f})",
+            rt["p99_ms"] / rt["latency_budget_p99_ms"], ".2f", 1.0, True)
+    rp = results.get("bench_rotorpy")
+    if rp and rp.get("rotorpy_installed"):
+        r = rp["rtf"]
+        row(f"core hover MPC + ADRC / RotorPy 3.0 hover (load {rp['load_average']:.2f})",
+            r["mpc_adrc_uni"] / r["rotorpy_se3"], ".1f", 20, False)
+        row("core hover BTC + frontend / RotorPy 3.0 hover", r["btc_learned"] / r["rotorpy_se3"], ".1f", 10, False)
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="+", help="run only these scripts (e.g. controller graph)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per script before it is stopped")
+    ap.add_argument("--soak-minutes", type=float, default=10.0, help="minutes of the soak (bench_soak --minutes)")
     args = ap.parse_args(argv)
+    EXTRA_ARGS["bench_soak"] = ["--minutes", f"{args.soak_minutes:g}"]
     # the table's order; scripts added later follow alphabetically
     order = ["bench_controller", "bench_predictor", "bench_plant", "bench_closed_loop", "bench_rotorpy",
              "bench_graph", "bench_monte_carlo", "bench_sweep_compare", "bench_soak"]
     scripts = sorted(BENCH.glob("bench_*.py"), key=lambda p: (order.index(p.stem) if p.stem in order else 99, p.stem))
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in args.only or s.stem in args.only]
-    table, failed = [], []
+    table, failed, results = [], [], {}
     t_all = time.monotonic()
     for s in scripts:
         print(f"[bench] {s.name} ...", end=" ", flush=True)
-        data, dt, err = run(s, args.timeout)
+        timeout = max(args.timeout, 60.0 * args.soak_minutes + 300.0) if s.stem == "bench_soak" else args.timeout
+        data, dt, err = run(s, timeout)
         print(f"{dt:.0f} s" + (f": FAILED, {err}" if err else ""), flush=True)
         if err:
             failed.append(s.name)
             table.append((f"{s.stem}: FAILED", err, ""))
         else:
+            results[s.stem] = data
             table.extend(rows_for(s.stem, data))
     w = max(len(r[0]) for r in table) + 2
     print()
@@ -184,6 +232,15 @@ def main(argv=None) -> int:
     print("-" * (w + 34))
     for metric, value, p99 in table:
         print(f"{metric:<{w}} {value:>20} {p99:>12}")
+    targets = target_rows(results)
+    if targets:
+        w = max(len(r[0]) for r in targets) + 2
+        print()
+        print("Onboard real time: each figure of this run against its target")
+        print(f"{'figure':<{w}} {'now':>8} {'target':>8} {'':>8}")
+        print("-" * (w + 28))
+        for figure, now, target, met in targets:
+            print(f"{figure:<{w}} {now:>8} {target:>8} {met:>8}")
     return 1 if failed else 0
 
 

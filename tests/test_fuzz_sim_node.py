@@ -177,3 +177,23 @@ class TestSimNodeFuzz:
             m = np.array([w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z])
             assert np.all(np.isfinite(f)) and np.all(np.isfinite(m)) and np.linalg.norm(f) <= MAX_IMPULSE_FORCE_N
         assert_no_python_warning(h.proc)
+
+    def test_bytes_that_are_not_a_command_are_dropped_and_the_next_command_flies(self, sim):
+        """motor_cmd is read as CDR bytes (btc_common.wire): truncated or random payloads are dropped with a
+        warning, the plant keeps its last valid command, and the next valid command is taken."""
+        from rclpy.serialization import serialize_message
+
+        h = sim
+        w_valid = np.full(4, HOVER + 1.5)
+        h.until_commanded(w_valid, "a valid command")
+        good = serialize_message(h.command(np.full(4, HOVER - 50.0), h.next_step()))
+        for payload in (good[:30], good[:-4], bytes(range(200)), b"\x00\x01\x00\x00"):
+            h.pub_cmd.publish(payload)
+        h.ros.spin_until(lambda: "bytes are not a btc_msgs/msg/MotorCommands" in h.proc.output()
+                         or not h.proc.alive(), ANSWER_TIMEOUT_S, "the bad payloads to be dropped")
+        assert h.proc.alive(), h.proc.output()[-3000:]
+        n = len(h.rotor)
+        h.next_step()
+        h.ros.spin_until(lambda: len(h.rotor) > n, ANSWER_TIMEOUT_S, "a rotor state after them")
+        assert np.allclose(h.rotor[-1].commanded_rad_s, w_valid, rtol=0, atol=1e-9)  # none reached the plant
+        h.until_commanded(np.full(4, HOVER), "the hover command after the bad payloads")

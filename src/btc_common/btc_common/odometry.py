@@ -17,7 +17,6 @@ import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from nav_msgs.msg import Odometry
 
-from .rotations import quat_to_rot
 from .types import StateEstimate
 
 FRAME_WORLD = "map"
@@ -59,8 +58,9 @@ def estimate_to_odometry(est: StateEstimate, frame_world: str = FRAME_WORLD, fra
     place instead of a new one (a publisher's per-tick message: constructing an Odometry costs more than
     filling it); every field it sets is set again, the others keep what the first call left.
     """
-    q = np.asarray(est.q_wxyz, dtype=float)
-    v_body = quat_to_rot(q).T @ np.asarray(est.v_world_m_s, dtype=float)
+    w, x, y, z = (float(c) for c in est.q_wxyz)
+    vx, vy, vz = (float(c) for c in est.v_world_m_s)
+    v_body = rotate_by_unit_quaternion(w, -x, -y, -z, vx, vy, vz)  # R^T v: the inverse rotation
     msg = Odometry() if out is None else out
     sec, nanosec = divmod(int(round(est.stamp_s * 1e9)), _NS_PER_S)  # s_to_stamp, into the message's stamp
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
@@ -69,9 +69,9 @@ def estimate_to_odometry(est: StateEstimate, frame_world: str = FRAME_WORLD, fra
     pose = msg.pose.pose
     pose.position.x, pose.position.y, pose.position.z = (float(x) for x in est.p_world_m)
     o = pose.orientation
-    o.w, o.x, o.y, o.z = (float(x) for x in q)
+    o.w, o.x, o.y, o.z = w, x, y, z
     tw = msg.twist.twist
-    tw.linear.x, tw.linear.y, tw.linear.z = (float(x) for x in v_body)
+    tw.linear.x, tw.linear.y, tw.linear.z = v_body
     tw.angular.x, tw.angular.y, tw.angular.z = (float(x) for x in est.w_body_rad_s)
     if pose_covariance is not None:
         msg.pose.covariance = _covariance(pose_covariance, "pose_covariance")
@@ -89,13 +89,23 @@ def odometry_to_estimate(msg: Odometry) -> StateEstimate:
     See :func:`odometry_frame_error` for the frame check.
     """
     pose, tw = msg.pose.pose, msg.twist.twist
-    q = np.array([pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z])
-    v_body = np.array([tw.linear.x, tw.linear.y, tw.linear.z])
-    with np.errstate(invalid="ignore"):
-        n = float(np.linalg.norm(q))
-        v_world = quat_to_rot(q / n) @ v_body if math.isfinite(n) and n > 0 else np.full(3, np.nan)
+    o, lin, ang = pose.orientation, tw.linear, tw.angular
+    q = (o.w, o.x, o.y, o.z)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if math.isfinite(n) and n > 0:
+        v_world = rotate_by_unit_quaternion(q[0] / n, q[1] / n, q[2] / n, q[3] / n, lin.x, lin.y, lin.z)
+    else:
+        v_world = (math.nan, math.nan, math.nan)
     return StateEstimate(stamp_to_s(msg.header.stamp), (pose.position.x, pose.position.y, pose.position.z),
-                         tuple(v_world), tuple(q), (tw.angular.x, tw.angular.y, tw.angular.z))
+                         v_world, q, (ang.x, ang.y, ang.z))
+
+
+def rotate_by_unit_quaternion(w: float, x: float, y: float, z: float, vx: float, vy: float,
+                              vz: float) -> tuple[float, float, float]:
+    """R(q) v for a unit quaternion q = (w, x, y, z), in scalars (rotations.quat_to_rot(q) @ v without arrays):
+    t = 2 (q_xyz x v), R(q) v = v + w t + q_xyz x t."""
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx))
 
 
 def odometry_frame_error(msg: Odometry, frame_world: str = FRAME_WORLD, frame_body: str = FRAME_BODY) -> str | None:

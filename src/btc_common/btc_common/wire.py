@@ -103,16 +103,18 @@ def new_message(msgtype: str, store: Typestore | None = None):
 
 
 class Decoder:
-    """:func:`decode` for a node's raw subscriptions: the message, or None for bytes that are not one (counted in
-    ``rejected`` and reported through ``warn``, e.g. a throttled logger warning); never an exception."""
+    """:func:`decode` of one raw subscription's bytes into ``msgtype``: the message, or None for bytes that are not
+    one (counted in ``rejected`` and reported through ``warn``, e.g. a throttled logger warning: one Decoder,
+    and one call site, per topic, so a burst on one topic cannot hide another's); never an exception."""
 
-    def __init__(self, warn: Callable[[str], None]):
+    def __init__(self, msgtype: str, warn: Callable[[str], None]):
+        self.msgtype = msgtype
         self.warn = warn
         self.rejected = 0
 
-    def __call__(self, raw: bytes, msgtype: str):
+    def __call__(self, raw: bytes):
         try:
-            return decode(raw, msgtype)
+            return decode(raw, self.msgtype)
         except WireError as exc:
             self.rejected += 1
             self.warn(f"dropped ({self.rejected} so far): {exc}")

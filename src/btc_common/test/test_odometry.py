@@ -13,6 +13,7 @@ from btc_common.odometry import (
     ns_to_stamp,
     odometry_frame_error,
     odometry_to_estimate,
+    rotate_by_unit_quaternion,
     s_to_stamp,
     stamp_to_ns,
     stamp_to_s,
@@ -104,3 +105,27 @@ def test_stamps():
     for k in range(0, 100_000, 997):
         t = k * 0.01
         assert stamp_to_ns(s_to_stamp(stamp_to_s(s_to_stamp(t)))) == stamp_to_ns(s_to_stamp(t)) == round(t * 1e9)
+
+
+def test_scalar_rotation_is_the_rotation_matrix_and_its_transpose():
+    """rotate_by_unit_quaternion(q, v) = R(q) v, and with the conjugate R(q)^T v, for random unit quaternions."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        q = rng.standard_normal(4)
+        q /= np.linalg.norm(q)
+        v = rng.standard_normal(3) * 5.0
+        R = quat_to_rot(q)
+        np.testing.assert_allclose(rotate_by_unit_quaternion(*q, *v), R @ v, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(rotate_by_unit_quaternion(q[0], *(-q[1:]), *v), R.T @ v, rtol=0, atol=1e-13)
+
+
+def test_a_rosbags_message_reads_like_an_rclpy_one():
+    """The raw subscriptions' decoded objects (btc_common.wire) convert to the same estimate as rclpy's message."""
+    from rclpy.serialization import serialize_message
+
+    from btc_common.wire import ODOMETRY, decode
+
+    msg = estimate_to_odometry(estimate())
+    decoded = decode(serialize_message(msg), ODOMETRY)
+    assert odometry_to_estimate(decoded) == odometry_to_estimate(msg)
+    assert odometry_frame_error(decoded) is None

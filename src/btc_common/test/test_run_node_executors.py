@@ -47,8 +47,9 @@ def test_node_answers_then_shuts_down_cleanly_on_a_signal(ros, tmp_path, executo
             pub.publish(h)
 
         ros.spin_until(lambda: answered("direct") or ping(), 30.0, "an answer from the node's callback")
-        first = min(answered("direct"))
-        ros.spin_until(lambda: first in answered("deferred"), 30.0, "the DeferredCall's answer")
+        # Triggers before the deferred call ran coalesce (it answers the newest ping then): the last ping sent,
+        # which no later one replaces, is answered through it.
+        ros.spin_until(lambda: sent in answered("deferred"), 30.0, "the DeferredCall's answer to the last ping")
         proc.send_signal(sig)
         rc = proc.wait(20.0)
         assert rc == 0, f"exit {rc} after {sig.name} with the {executor} executor:\n{proc.output()}"

@@ -53,8 +53,9 @@ class ControllerNode(Node):
         self.sched = TickScheduler(SchedulerConfig.from_params(self.np, self.cp))
         # The per-tick messages (rosbags objects, btc_common.wire) are built once and filled in place by publish().
         self._cmd, self._state = new_message(MOTOR_COMMANDS), new_message(CONTROLLER_STATE)
-        # raw subscriptions' bytes -> messages; bytes that are not one are dropped, counted and logged
-        self.decoded = Decoder(lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
+        # raw subscriptions' bytes -> messages; bytes that are not one are dropped, counted, logged (per topic)
+        self.odom_wire = Decoder(ODOMETRY, lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
+        self.risk_wire = Decoder(RISK_ESTIMATE, lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
         # The per-tick topics travel as CDR bytes (raw subscriptions, bytes published): btc_common.wire.
         cq = control_qos()
@@ -98,12 +99,12 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ events -> scheduler
     def on_odom_raw(self, raw: bytes) -> None:
-        msg = self.decoded(raw, ODOMETRY)
+        msg = self.odom_wire(raw)
         if msg is not None:
             self.on_odom(msg)
 
     def on_risk_raw(self, raw: bytes) -> None:
-        msg = self.decoded(raw, RISK_ESTIMATE)
+        msg = self.risk_wire(raw)
         if msg is not None:
             self.on_risk(msg)
 

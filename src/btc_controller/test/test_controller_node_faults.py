@@ -232,3 +232,28 @@ def test_killing_the_sim_under_sim_time_gives_failsafe_published_repeatedly(ros,
     assert_valid(cmds)
     assert ctrl.alive() and "steady-clock watchdog" in ctrl.output()
     assert math.isfinite(fs[-1].collective_thrust_n)
+
+
+def test_bytes_that_are_not_a_message_are_dropped_and_the_loop_flies_on(ros, launch_node):
+    """The per-tick topics are read as CDR bytes (btc_common.wire): a truncated or random payload on odom or
+    risk is dropped with a warning, never answered, and the next valid samples are."""
+    from rclpy.serialization import serialize_message
+
+    h = Harness(ros, launch_node)
+    h.run(60)
+    assert h.states[-1].mode == ControllerState.NOMINAL
+    t0 = h.t
+    n_cmds = len(h.cmds)
+    good = serialize_message(odom(t0 + DT))
+    for payload in (good[:40], good[:-8], bytes(range(256)) * 3, b"\x00\x01\x00\x00"):
+        h.pub_odom.publish(payload)
+        h.pub_risk.publish(payload[:24])
+    ros.spin_until(lambda: h.ctrl.output().count("dropped") >= 2 or not h.ctrl.alive(), WAIT_S,
+                   "the bad payloads to be dropped")
+    assert h.ctrl.alive(), h.ctrl.output()[-3000:]
+    assert "bytes are not a nav_msgs/msg/Odometry" in h.ctrl.output()
+    assert "bytes are not a btc_msgs/msg/RiskEstimate" in h.ctrl.output()
+    assert all(stamp_to_s(c.header.stamp) <= t0 + 1e-6 for c in h.cmds[n_cmds:])  # none of them answered
+    t = h.run(5)  # valid samples after them: answered, NOMINAL
+    assert h.states[-1].mode == ControllerState.NOMINAL and abs(stamp_to_s(h.states[-1].header.stamp) - t) < 1e-6
+    assert_valid(h.cmds)

@@ -69,7 +69,7 @@ class SimNode(Node):
         # /clock and odom go out as CDR bytes of rosbags objects filled in place, motor_cmd is read from its bytes
         # (btc_common.wire: a tenth of rclpy's message conversion); bytes that are not a command are dropped.
         self._clock_msg, self._odom_msg = new_message(CLOCK), new_message(ODOMETRY)
-        self.decoded = Decoder(lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
+        self.cmd_wire = Decoder(MOTOR_COMMANDS, lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
         cq = control_qos()
         self.pub_clock = self.create_publisher(Clock, "/clock", cq)
@@ -102,7 +102,7 @@ class SimNode(Node):
 
     # ---------------------------------------------------------------- input
     def on_motor_cmd_raw(self, raw: bytes) -> None:
-        msg = self.decoded(raw, MOTOR_COMMANDS)
+        msg = self.cmd_wire(raw)
         if msg is not None:
             self.on_motor_cmd(msg)
 
@@ -178,10 +178,9 @@ class SimNode(Node):
         self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp.sec, stamp.nanosec
         self.pub_clock.publish(encode(self._clock_msg, CLOCK))
 
-        R = quat_to_rot(st.q_wxyz)
         est = StateEstimate(st.t_s, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s)
-        self.pub_odom.publish(encode(estimate_to_odometry(est, self.p.frame_world, self.p.frame_body, out=self._odom_msg),
-                                     ODOMETRY))
+        odom = estimate_to_odometry(est, self.p.frame_world, self.p.frame_body, out=self._odom_msg)
+        self.pub_odom.publish(encode(odom, ODOMETRY))
         if self.p.lockstep:
             self.republish_timer.reset()
 
@@ -202,6 +201,7 @@ class SimNode(Node):
         want_wrench = self.pub_wrench.get_subscription_count() > 0
         if want_markers or want_wrench:
             f_world, m_body = self.plant.ext_wrench()
+            R = quat_to_rot(st.q_wxyz)
         if want_wrench:
             f_body = R.T @ np.asarray(f_world)
             w.header.stamp = stamp

@@ -73,8 +73,10 @@ class RiskNode(Node):
         self.window_samples = int(cfg.window_steps)
         self.published = 0
         self._out = new_message(RISK_ESTIMATE)  # the published message (rosbags object), filled in place (run)
-        # raw subscriptions' bytes -> messages; bytes that are not one are dropped, counted and logged
-        self.decoded = Decoder(lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
+        # raw subscriptions' bytes -> messages; bytes that are not one are dropped, counted, logged (per topic)
+        self.odom_wire = Decoder(ODOMETRY, lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
+        self.state_wire = Decoder(CONTROLLER_STATE,
+                                  lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
         # Inputs keep a queue (1 s), not "latest wins": the window needs every sample, and one dropped by a
         # scheduling hiccup would restart it (1 s without risk). Depth is not part of QoS matching.
@@ -98,12 +100,12 @@ class RiskNode(Node):
         gc.freeze()
 
     def on_odom_raw(self, raw: bytes) -> None:
-        msg = self.decoded(raw, ODOMETRY)
+        msg = self.odom_wire(raw)
         if msg is not None:
             self.on_odom(msg)
 
     def on_state_raw(self, raw: bytes) -> None:
-        msg = self.decoded(raw, CONTROLLER_STATE)
+        msg = self.state_wire(raw)
         if msg is not None:
             self.on_state(msg)
 
