@@ -2,6 +2,7 @@
 """Hits from above near the ground: does not flipping, flipping at the onset, or the best flip survive?
 
     python bench/bench_flip_from_above.py [--magnitudes 40 60 80] [--altitudes 1 1.5 2] [--png out.png]
+        [--json out.json]
 
 A grid of hits from above (force elevation, application point along arm 1, magnitude, altitude; 0.1 s,
 sensor noise and gusts off) through the counterfactual machinery (btc_evaluation.counterfactual): per hit
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--altitudes", type=float, nargs="+", default=[1.0, 1.5, 2.0], help="hover altitude, m")
     ap.add_argument("--scan-s", type=float, default=0.3, help="oracle scan after the onset, s")
     ap.add_argument("--png", help="write touchdown speed vs altitude here")
+    ap.add_argument("--json", help="write the survival counts here (make bench's table)")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     from tqdm import tqdm
 
@@ -88,6 +90,12 @@ def main(argv: list[str] | None = None) -> int:
     delays = [r["oracle_delay_ticks"] for r in rows if r["oracle_delay_ticks"] is not None]
     if delays:
         print(f"oracle flip after the onset: {sorted(delays)} ticks")
+    if args.json:
+        import json
+        from pathlib import Path
+
+        Path(args.json).write_text(json.dumps({"hits": tot[0], "no_flip": tot[1], "flip_onset": tot[2],
+                                               "bound": tot[3], "rows": rows}))
     if args.png:
         import matplotlib.pyplot as plt
 

@@ -34,6 +34,10 @@ OUT = BENCH / "out"
 EXTRA_ARGS = {"bench_soak": ["--minutes", "10"], "bench_false_flips": ["--hours", "0.1"]}
 
 
+# analyses of a finished sweep, not benchmarks: `make results` runs them on the sweep it made
+NOT_BENCHMARKS = {"bench_nothing_survives"}
+
+
 def run(script: Path, timeout_s: float) -> tuple[dict | None, float, str]:
     OUT.mkdir(parents=True, exist_ok=True)
     js = OUT / f"{script.stem}.json"
@@ -139,6 +143,9 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
         for c, r in d["controllers"].items():
             out.append((f"Monte Carlo: {c} single-process episodes/s",
                         f"{r['single_process_episodes_per_s']:.2f} /s", ""))
+    elif name == "bench_flip_from_above":
+        out.append((f"hits from above near the ground ({d['hits']}): survived no flip / flip at the onset / bound",
+                    f"{d['no_flip']} / {d['flip_onset']} / {d['bound']}", ""))
     elif name == "bench_soak":
         m, ld = d["minutes"], d["load"]
         out.append((f"soak {m:.0f} min at {ld}x load: spurious FAILSAFE / DEGRADED entries",
@@ -208,7 +215,8 @@ def main(argv=None) -> int:
     # the table's order; scripts added later follow alphabetically
     order = ["bench_controller", "bench_predictor", "bench_plant", "bench_closed_loop", "bench_rotorpy",
              "bench_graph", "bench_monte_carlo", "bench_sweep_compare", "bench_soak"]
-    scripts = sorted(BENCH.glob("bench_*.py"), key=lambda p: (order.index(p.stem) if p.stem in order else 99, p.stem))
+    scripts = sorted((p for p in BENCH.glob("bench_*.py") if p.stem not in NOT_BENCHMARKS),
+                     key=lambda p: (order.index(p.stem) if p.stem in order else 99, p.stem))
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in args.only or s.stem in args.only]
     table, failed, results = [], [], {}
