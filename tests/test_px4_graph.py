@@ -95,6 +95,7 @@ def fly_exp2_px4(graph: GraphSpec, out_dir: Path) -> Path:
                 assert time.monotonic() < deadline, f"sim time {clock['t']:.2f} s after {WALL_TIMEOUT_S:.0f} s wall"
         finally:
             node.destroy_node()
+    launcher.check_exited_cleanly("recorder")  # it closed the bag (a loaded run once left it unfinished)
     return bag
 
 

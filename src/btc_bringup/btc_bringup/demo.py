@@ -133,6 +133,7 @@ def run_experiment(exp: Experiment, graph: GraphSpec, out_dir: Path, t_end_s: fl
                         raise LaunchError(f"{exp.label}: sim time {clock['t']:.2f} s after {wall_timeout_s:.0f} s wall")
         finally:
             node.destroy_node()
+    launcher.check_exited_cleanly("recorder")  # else the bag may be unfinished: say so here, not when reading it
     return bag
 
 

@@ -38,6 +38,7 @@ class Launcher:
         self.ready_timeout_s = ready_timeout_s
         self.verbose = verbose
         self.procs: dict[str, NodeProcess] = {}
+        self.exit_codes: dict[str, int | None] = {}  # each node's exit status, once stopped (stop, __exit__)
         self._probe: Node | None = None
         self._own_rclpy = False
 
@@ -52,6 +53,13 @@ class Launcher:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+    def check_exited_cleanly(self, name: str) -> None:
+        """After the stop: LaunchError unless node ``name`` exited with status 0 (a recorder that did not close
+        its bag, a node that crashed on the signal), with the tail of its output."""
+        rc = self.exit_codes.get(name)
+        if rc != 0:
+            raise LaunchError(f"{name} exited with {rc} when stopped:\n{tail(self.procs[name].output())}")
 
     def log(self, text: str) -> None:
         if self.verbose:
@@ -151,6 +159,7 @@ class Launcher:
             if id(proc) not in stopped:
                 stopped[id(proc)] = self.stop_node(name)
             codes[name] = stopped[id(proc)]
+        self.exit_codes.update(codes)
         if self._probe is not None:
             self._probe.destroy_node()
             self._probe = None
