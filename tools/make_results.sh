@@ -127,7 +127,7 @@ cp bench/out/bench_false_flips.json "$RES/false_flips.json"
 echo "== 7/7 leave one class out: the decision trained without hits from above / rotor-tip strikes, swept on them"
 for h in direction=above point=tip; do
   python -m btc_evaluation.leave_one_out --data "$DATA" --hold-out "$h" --out "out/loo/${h#*=}" \
-    --episodes "${LOO_EPISODES:-240}" ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS}
+    --free-data data/frontend/free_val --episodes "${LOO_EPISODES:-240}" ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS}
   mkdir -p "$RES/loo/${h#*=}" && cp "out/loo/${h#*=}/sweep/summary.md" "out/loo/${h#*=}/threshold_val.json" "$RES/loo/${h#*=}/"
 done
 echo "results in $RES"

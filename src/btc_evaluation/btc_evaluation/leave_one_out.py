@@ -4,8 +4,9 @@
 
 Steps: the decision data set without the held-out class (impulse-free episodes stay), the 2-output model
 trained on it (train_decision), its margin / floor / hold chosen on that set's validation split
-(decision_threshold), then the safety sweep restricted to the held-out class (every variant and the bound)
-with that model and those thresholds: hits of a kind the decision never saw.
+(decision_threshold; with --free-data also under the impulse-free flip budget, as the shipped thresholds), then
+the safety sweep restricted to the held-out class (every variant and the bound) with that model and those
+thresholds: hits of a kind the decision never saw.
 """
 
 from __future__ import annotations
@@ -59,6 +60,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-epochs", type=int, default=None, help="training epochs (default: the package YAML)")
     ap.add_argument("--episodes", type=int, default=None, help="sweep only the first N episodes of its design")
     ap.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
+    ap.add_argument("--free-data", help="impulse-free flights that bound the thresholds' flips, as for the shipped "
+                                        "thresholds (decision_threshold --free-data; e.g. data/frontend/free_val)")
+    ap.add_argument("--reuse-model", action="store_true",
+                    help="keep <out>/model.pt from an earlier run of the same hold-out instead of training again")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
     kind, _, name = args.hold_out.partition("=")
     if kind not in ("direction", "point") or not name:
@@ -85,9 +90,13 @@ def main(argv: list[str] | None = None) -> int:
     p = dataclasses.replace(load_train_params(), outputs=2)
     if args.max_epochs:
         p = dataclasses.replace(p, max_epochs=args.max_epochs)
-    info = train_decision(data, model, p, quiet=True, command=f"leave_one_out --hold-out {args.hold_out}")
-    (out / "train.json").write_text(json.dumps(info, indent=1, default=float))
-    decision_threshold.main(["--data", str(data), "--model", str(model), "--split", "val",
+    if args.reuse_model and model.is_file():
+        print(f"reusing {model} (--reuse-model)", flush=True)
+    else:
+        info = train_decision(data, model, p, quiet=True, command=f"leave_one_out --hold-out {args.hold_out}")
+        (out / "train.json").write_text(json.dumps(info, indent=1, default=float))
+    free = ["--free-data", args.free_data] if args.free_data else []
+    decision_threshold.main(["--data", str(data), "--model", str(model), "--split", "val", *free,
                              "--json", str(out / "threshold_val.json")])
     choice = json.loads((out / "threshold_val.json").read_text())["choice"]
     cfg = controller_config_with(choice, out / "btc_controller.yaml")
