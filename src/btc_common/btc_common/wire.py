@@ -119,3 +119,11 @@ class Decoder:
             self.rejected += 1
             self.warn(f"dropped ({self.rejected} so far): {exc}")
             return None
+
+    def into(self, callback: Callable[[object], None]) -> Callable[[bytes], None]:
+        """A raw subscription's callback: the decoded message to ``callback``, bytes that are not one dropped."""
+        def take(raw: bytes) -> None:
+            msg = self(raw)
+            if msg is not None:
+                callback(msg)
+        return take

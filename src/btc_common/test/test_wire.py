@@ -87,3 +87,13 @@ def test_bytes_that_are_not_the_message_raise_wire_error_and_the_decoder_counts_
     good = serialize_message(Odometry())
     assert dec(good) is not None and dec.rejected == 1
     assert dec(good[:-20]) is None and dec.rejected == 2
+
+
+def test_into_hands_decoded_messages_on_and_drops_the_rest():
+    got, said = [], []
+    take = Decoder(RISK_ESTIMATE, said.append).into(got.append)
+    r = RiskEstimate()
+    r.probability, r.model_name = 0.25, "gru"
+    take(serialize_message(r))
+    take(b"\x00\x01\x00\x00")
+    assert len(got) == 1 and got[0].probability == 0.25 and got[0].model_name == "gru" and len(said) == 1

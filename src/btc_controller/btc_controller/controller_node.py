@@ -61,8 +61,8 @@ class ControllerNode(Node):
         cq = control_qos()
         self.pub_cmd = self.create_publisher(MotorCommands, "motor_cmd", cq)
         self.pub_state = self.create_publisher(ControllerState, "controller_state", status_qos())
-        self.create_subscription(Odometry, "odom", self.on_odom_raw, cq, raw=True)
-        self.create_subscription(RiskEstimate, "risk", self.on_risk_raw, cq, raw=True)
+        self.create_subscription(Odometry, "odom", self.odom_wire.into(self.on_odom), cq, raw=True)
+        self.create_subscription(RiskEstimate, "risk", self.risk_wire.into(self.on_risk), cq, raw=True)
         self.create_subscription(PoseStamped, "setpoint", self.on_setpoint, status_qos())
         self.create_service(CommandFlip, "command_flip", self.on_command_flip)
         if self.get_parameter("use_sim_time").value:
@@ -98,18 +98,8 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds
 
     # ------------------------------------------------------------------ events -> scheduler
-    def on_odom_raw(self, raw: bytes) -> None:
-        msg = self.odom_wire(raw)
-        if msg is not None:
-            self.on_odom(msg)
-
-    def on_risk_raw(self, raw: bytes) -> None:
-        msg = self.risk_wire(raw)
-        if msg is not None:
-            self.on_risk(msg)
-
     def on_odom(self, msg) -> None:
-        """nav_msgs/Odometry (a rosbags object from on_odom_raw, or an rclpy message: the same fields)."""
+        """nav_msgs/Odometry (a rosbags object from the raw subscription, or an rclpy message: the same fields)."""
         # Twist is in base_link (REP-105); the estimate carries world velocity. NaN passes through: the
         # core's odometry check turns it into FAILSAFE.
         self.run(self.sched.on_odom(self.now_ns(), time.monotonic_ns(), stamp_to_ns(msg.header.stamp),

@@ -78,7 +78,7 @@ class SimNode(Node):
         self.pub_wrench = self.create_publisher(WrenchStamped, "ext_wrench", cq)
         self.pub_markers = self.create_publisher(MarkerArray, "markers", status_qos())
         self.pub_status = self.create_publisher(SimStatus, "sim_status", status_qos())
-        self.create_subscription(MotorCommands, "motor_cmd", self.on_motor_cmd_raw, cq, raw=True)
+        self.create_subscription(MotorCommands, "motor_cmd", self.cmd_wire.into(self.on_motor_cmd), cq, raw=True)
         self.create_subscription(ImpulseMsg, "impulse", self.on_impulse, status_qos())
         self.create_service(InjectImpulse, "inject_impulse", self.on_inject_impulse)
 
@@ -101,13 +101,8 @@ class SimNode(Node):
     command = property(lambda self: self.stepping.command, lambda self, v: setattr(self.stepping, "command", v))
 
     # ---------------------------------------------------------------- input
-    def on_motor_cmd_raw(self, raw: bytes) -> None:
-        msg = self.cmd_wire(raw)
-        if msg is not None:
-            self.on_motor_cmd(msg)
-
     def on_motor_cmd(self, msg) -> None:
-        """btc_msgs/MotorCommands (a rosbags object from on_motor_cmd_raw, or an rclpy message)."""
+        """btc_msgs/MotorCommands (a rosbags object from the raw subscription, or an rclpy message)."""
         reason, advance = self.stepping.on_command(np.array(msg.rotor_speed_rad_s, dtype=float),
                                                    stamp_to_ns(msg.header.stamp), self.plant.state.t_s)
         if reason is not None:

@@ -86,8 +86,9 @@ class RiskNode(Node):
             in_qos.reliability = control_qos(best_effort=True).reliability
         # Subscriptions first: a graph that waits for risk to appear then finds the inputs heard too. Both take
         # the CDR bytes and decode them (btc_common.wire: a tenth of rclpy's conversion); risk goes out as bytes.
-        self.create_subscription(Odometry, "odom", self.on_odom_raw, in_qos, raw=True)
-        self.create_subscription(ControllerState, "controller_state", self.on_state_raw, in_qos, raw=True)
+        self.create_subscription(Odometry, "odom", self.odom_wire.into(self.on_odom), in_qos, raw=True)
+        self.create_subscription(ControllerState, "controller_state", self.state_wire.into(self.on_state), in_qos,
+                                 raw=True)
         self.pub = self.create_publisher(RiskEstimate, "risk", status_qos())
         self.get_logger().info(
             f"risk model {path} ({cfg.architecture}, {cfg.outputs} output(s), {cfg.window_steps} samples x "
@@ -99,18 +100,8 @@ class RiskNode(Node):
         gc.collect()
         gc.freeze()
 
-    def on_odom_raw(self, raw: bytes) -> None:
-        msg = self.odom_wire(raw)
-        if msg is not None:
-            self.on_odom(msg)
-
-    def on_state_raw(self, raw: bytes) -> None:
-        msg = self.state_wire(raw)
-        if msg is not None:
-            self.on_state(msg)
-
     def on_odom(self, msg) -> None:
-        """nav_msgs/Odometry (a rosbags object from on_odom_raw, or an rclpy message: the same fields)."""
+        """nav_msgs/Odometry (a rosbags object from the raw subscription, or an rclpy message: the same fields)."""
         pos, o = msg.pose.pose.position, msg.pose.pose.orientation  # the window needs the pose only
         # Stamps pair by exact integer ns, not by the float seconds.
         m = Odom(stamp_to_ns(msg.header.stamp), np.array([pos.x, pos.y, pos.z]), np.array([o.w, o.x, o.y, o.z]))
