@@ -32,7 +32,13 @@ def stamp_to_s(stamp: TimeMsg) -> float:
 
 def s_to_stamp(t_s: float) -> TimeMsg:
     """Seconds -> builtin_interfaces/Time, rounded to the nearest ns (nanosec always in [0, 1e9))."""
-    return ns_to_stamp(int(round(t_s * 1e9)))
+    sec, nanosec = s_to_sec_nanosec(t_s)
+    return TimeMsg(sec=sec, nanosec=nanosec)
+
+
+def s_to_sec_nanosec(t_s: float) -> tuple[int, int]:
+    """Seconds -> the (sec, nanosec) of :func:`s_to_stamp`, for filling a message's stamp in place."""
+    return divmod(int(round(t_s * 1e9)), _NS_PER_S)
 
 
 def stamp_to_ns(stamp: TimeMsg) -> int:
@@ -62,8 +68,7 @@ def estimate_to_odometry(est: StateEstimate, frame_world: str = FRAME_WORLD, fra
     vx, vy, vz = (float(c) for c in est.v_world_m_s)
     v_body = rotate_by_unit_quaternion(w, -x, -y, -z, vx, vy, vz)  # R^T v: the inverse rotation
     msg = Odometry() if out is None else out
-    sec, nanosec = divmod(int(round(est.stamp_s * 1e9)), _NS_PER_S)  # s_to_stamp, into the message's stamp
-    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    msg.header.stamp.sec, msg.header.stamp.nanosec = s_to_sec_nanosec(est.stamp_s)
     msg.header.frame_id = frame_world
     msg.child_frame_id = frame_body
     pose = msg.pose.pose

@@ -80,23 +80,25 @@ def encode(msg, msgtype: str) -> bytes:
 
 
 def _default(store: Typestore, spec):
+    """The zero value of one field: a nested message, 0 / 0.0 / '' / False, a zero array, an empty sequence."""
     kind, detail = spec
     if kind == Nodetype.NAME:
         return new_message(detail, store)
     if kind == Nodetype.BASE:
         name = detail[0]
         return "" if name == "string" else False if name == "bool" else 0.0 if name.startswith("float") else 0
-    if kind == Nodetype.ARRAY:
-        (sub_kind, sub), length = detail
-        if sub_kind == Nodetype.BASE and sub[0] not in ("string", "bool"):
-            return np.zeros(length, dtype=np.dtype(sub[0]))
-        return [_default(store, (sub_kind, sub)) for _ in range(length)]
-    return [] if kind != Nodetype.SEQUENCE or detail[0][0] != Nodetype.BASE else np.zeros(0, dtype=detail[0][1][0])
+    (sub_kind, sub), length = detail  # ARRAY: (element, length); SEQUENCE: (element, bound)
+    numeric = sub_kind == Nodetype.BASE and sub[0] not in ("string", "bool")
+    if kind == Nodetype.SEQUENCE:
+        return np.zeros(0, dtype=np.dtype(sub[0])) if numeric else []
+    return np.zeros(length, dtype=np.dtype(sub[0])) if numeric else [_default(store, (sub_kind, sub))
+                                                                      for _ in range(length)]
 
 
 def new_message(msgtype: str, store: Typestore | None = None):
-    """A rosbags message object of ``msgtype`` with every field at its ROS default (0, '', False, zero arrays):
-    a publisher's per-tick message, filled in place and encoded."""
+    """A rosbags message object of ``msgtype`` with every field at zero (0, '', False, zero arrays): a publisher's
+    per-tick message, filled in place and encoded. The .msg files' own defaults (Quaternion w = 1) are not
+    applied, rosbags' definitions carry none: the publisher sets every field."""
     store = store or wire_store()
     _, fields = store.fielddefs[msgtype]
     return store.types[msgtype](**{name: _default(store, spec) for name, spec in fields})

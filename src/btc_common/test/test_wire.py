@@ -97,3 +97,13 @@ def test_into_hands_decoded_messages_on_and_drops_the_rest():
     take(serialize_message(r))
     take(b"\x00\x01\x00\x00")
     assert len(got) == 1 and got[0].probability == 0.25 and got[0].model_name == "gru" and len(said) == 1
+
+
+def test_a_new_message_with_sequences_encodes_to_the_rclpy_default():
+    """Sequences (of numbers, strings, messages) start empty, as rclpy's."""
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import MarkerArray
+
+    for msgtype, cls in (("sensor_msgs/msg/JointState", JointState), ("visualization_msgs/msg/MarkerArray",
+                                                                       MarkerArray)):
+        assert deserialize_message(encode(new_message(msgtype), msgtype), cls) == cls()

@@ -24,7 +24,7 @@ from rclpy.node import Node
 
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos
 from btc_common.node_executors import DeferredCall
-from btc_common.odometry import odometry_frame_error, odometry_to_estimate, stamp_to_ns, stamp_to_s
+from btc_common.odometry import odometry_frame_error, odometry_to_estimate, s_to_sec_nanosec, stamp_to_ns, stamp_to_s
 from btc_common.params_io import dataclass_from_dict
 from btc_common.vehicle import vehicle_from_section
 from btc_common.wire import CONTROLLER_STATE, MOTOR_COMMANDS, ODOMETRY, RISK_ESTIMATE, Decoder, encode, new_message
@@ -176,7 +176,7 @@ class ControllerNode(Node):
     def publish(self, now_s: float, out: ControllerOutput) -> None:
         """Motor command and controller state of a tick, encoded to CDR (btc_common.wire). Both messages are
         built once and filled in place: every field is set on every tick."""
-        sec, nanosec = divmod(int(round(now_s * 1e9)), 1_000_000_000)  # s_to_stamp
+        sec, nanosec = s_to_sec_nanosec(now_s)
         cmd, st = self._cmd, self._state
         cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nanosec
         cmd.header.frame_id = self.np.frame_body
