@@ -71,7 +71,7 @@ m = train_decision(sys.argv[1], sys.argv[2], p, command="make results")
 Path(sys.argv[3]).write_text(json.dumps(m, indent=1, default=float))
 EOF
 
-echo "== 3/7 the advantage rule's margin / floor / hold on validation, and the test split"
+echo "== 3/7 the advantage rule's margin / floor / hold / disturbance gate on validation, and the test split"
 # impulse-free flights (the generator's held-NOMINAL flights with gusts, seed 7): 0 flips allowed there
 python -m btc_evaluation.generate_dataset --out data/frontend/free_val --episodes 2000 --seed 7
 python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split val --free-data data/frontend/free_val \
@@ -83,11 +83,12 @@ from pathlib import Path
 choice = json.loads(Path(sys.argv[1]).read_text())["choice"]
 path = Path(sys.argv[2])
 text = path.read_text()
-for key in ("flip_margin", "advantage_risk_floor", "decision_hold_s"):  # the package YAML keeps its comments
+KEYS = ("flip_margin", "advantage_risk_floor", "decision_hold_s", "advantage_disturbance_gate_rad_s2")
+for key in KEYS:  # the package YAML keeps its comments
     text, n = re.subn(rf"^(\s+{key}:) .*$", rf"\g<1> {choice[key]}", text, count=1, flags=re.M)
     assert n == 1, key
 path.write_text(text)
-print("supervisor thresholds in", path, {k: choice[k] for k in ("flip_margin", "advantage_risk_floor", "decision_hold_s")})
+print("supervisor thresholds in", path, {k: choice[k] for k in KEYS})
 EOF
 
 echo "== 4/7 Exp 1 / Exp 2: the decision variable on the paper's experiments"

@@ -201,7 +201,13 @@ class BtcController:
         return self.supervisor.update(SupervisorInput(
             now_s, meas.odom_fault, None if r_fault else float(risk.probability), r_fault, meas.cos_tilt,
             meas.tilt_rate_rad_s, None if last is None else last.z_error,
-            None if last is None else last.rate_error_rad_s, **learned_risk_extras(risk, r_fault)))
+            None if last is None else last.rate_error_rad_s, **learned_risk_extras(risk, r_fault),
+            disturbance_rad_s2=self._disturbance_norm()))
+
+    def _disturbance_norm(self) -> float:
+        """|d| of the ESOs' disturbance estimates as the last tick left them (what its controller_state carried)."""
+        x, y, z = (ch.eso.z3 for ch in self.channels)
+        return math.sqrt(x * x + y * y + z * z)
 
     def _risk_fault(self, now_s: float, risk: RiskSample | None) -> str:
         """risk_fault, with staleness counted in this controller's unanswered ticks (module docstring)."""

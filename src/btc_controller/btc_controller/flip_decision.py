@@ -4,7 +4,9 @@
 ``advantage`` (a 2-output model): in NOMINAL, flip when P(LOC | no flip) - P(LOC | flip now) >= ``flip_margin``
 and P(LOC | no flip) >= ``advantage_risk_floor`` on every fresh risk sample for ``decision_hold_s`` (a debounce
 that a one-tick spike of the risk under sensor noise cannot pass), while armed and within
-``advantage_window_s`` of the last tick whose risk was below ``risk_rearm`` (:func:`within_window`); INVERTED
+``advantage_window_s`` of the last tick whose risk was below ``risk_rearm`` (:func:`within_window`) and, with
+``advantage_disturbance_gate_rad_s2`` > 0, of the last tick whose observer disturbance reached the gate
+(:func:`disturbance_reached`: an impact in progress, not a gust); INVERTED
 and DEGRADED use the paper rule. A 1-output stream in advantage mode is judged by the paper rule (a documented
 fallback: the controller node cannot know which model the risk node loaded); where the model is known when a
 flight is built, :func:`check_decision_supported` refuses the pairing instead.
@@ -34,6 +36,16 @@ def within_window(low_last_s: float | None, now_s: float, window_s: float) -> bo
     LabelPlan.window_s); a risk that has stayed above risk_rearm longer than that (a slow recovery, a drift)
     is outside what the model was taught to decide, so the rule does not fire there."""
     return low_last_s is not None and now_s - low_last_s <= window_s + _STAMP_EPS_S
+
+
+def disturbance_reached(d_norm_rad_s2: float | None, gate_rad_s2: float) -> bool:
+    """|d| of the observer (the ESO's disturbance estimate of the three attitude channels) >= the gate.
+
+    Why a gate on |d|: the disturbance estimate is what an impact shows first and a gust hardly moves. In
+    2000 episodes of an independent generator run (468 impulse-free flights, 0.91 h, gusts and sensor noise)
+    |d| peaked at 52 rad/s^2; over the decision data's impacts its peak has p10 65 and p50 650 rad/s^2
+    (docs/design.md, "Supervisor modes"). A gate of 0 is off (always reached)."""
+    return gate_rad_s2 <= 0.0 or (d_norm_rad_s2 is not None and d_norm_rad_s2 >= gate_rad_s2)
 
 
 def debounce(since_s: float | None, last_stamp_s: float | None, stamp_s: float,

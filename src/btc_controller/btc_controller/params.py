@@ -137,6 +137,9 @@ class SupervisorParams:
                                         le=1)
     advantage_window_s: float = param("advantage: flip only within this time of the last tick whose risk was below "
                                       "risk_rearm (the decision data's flip-label window)", "s", gt=0, le=5)
+    advantage_disturbance_gate_rad_s2: float = param(
+        "advantage: flip only within advantage_window_s of a tick whose observer disturbance |d| (the ESO's z3 of "
+        "the three attitude channels) reached this: an impact, not a gust (0: no gate)", "rad/s^2", ge=0)
     risk_enter: float = param("flip when the risk reaches this (paper; while INVERTED: flip back, both modes)",
                               ONE, gt=0, le=1)
     risk_rearm: float = param("re-arm the flip trigger only after the risk fell below this", ONE, ge=0,

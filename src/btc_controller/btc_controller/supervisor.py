@@ -18,7 +18,14 @@ from dataclasses import dataclass
 
 from btc_common.types import Mode
 
-from .flip_decision import ADVANTAGE, advantage_condition, debounce, held_long_enough, within_window
+from .flip_decision import (
+    ADVANTAGE,
+    advantage_condition,
+    debounce,
+    disturbance_reached,
+    held_long_enough,
+    within_window,
+)
 from .input_faults import STAMP_EPS_S
 from .params import SupervisorParams
 
@@ -49,6 +56,7 @@ class SupervisorInput:
     rate_error_rad_s: float | None = None  # flip law |e_w| (last tick)
     risk_flip: float | None = None  # P(LOC | flip now) of a 2-output model; None: absent or no usable risk
     risk_stamp_s: float | None = None  # stamp of the risk sample (fresh-sample test); None: each tick is one
+    disturbance_rad_s2: float | None = None  # |d| of the observer's disturbance estimate (None: not known)
 
 
 @dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
@@ -76,7 +84,7 @@ class Transition:
 _STATE_FIELDS = ("phase", "eta", "mode", "cause", "armed", "low_since", "settled_since", "failsafe_start",
                  "failsafe_eta", "valid_since", "ever_valid", "last_cos_tilt", "last_now", "pending_flip",
                  "risk_used", "risk_from_rule", "risk_fresh_since", "risk_flip_used", "advantage_since",
-                 "advantage_last_stamp", "risk_low_last")
+                 "advantage_last_stamp", "risk_low_last", "disturbance_high_last")
 
 
 class Supervisor:
@@ -107,6 +115,7 @@ class Supervisor:
         self.advantage_since: float | None = None  # advantage mode: stamp of the first sample of the held run
         self.advantage_last_stamp: float | None = None  # ... and of the last sample judged
         self.risk_low_last: float | None = None  # last tick whose risk was below risk_rearm (None: not yet)
+        self.disturbance_high_last: float | None = None  # last tick whose |d| reached the gate (None: not yet)
 
     def snapshot(self) -> tuple:
         """Every field of the supervisor's state, transitions included (all immutable values)."""
@@ -233,6 +242,8 @@ class Supervisor:
                 self.low_since = now
         else:
             self.low_since = None
+        if disturbance_reached(inp.disturbance_rad_s2, prm.advantage_disturbance_gate_rad_s2):
+            self.disturbance_high_last = now
         why = ""
         if prm.decision == ADVANTAGE and self.phase == Mode.NOMINAL and not from_rule:
             hit, why = self._advantage_hit(inp, risk)
@@ -253,8 +264,9 @@ class Supervisor:
                          "P(LOC | flip now))" if hit else "")
         p_flip = float(inp.risk_flip)
         stamp = inp.now_s if inp.risk_stamp_s is None else inp.risk_stamp_s
-        cond = advantage_condition(p, p_flip, prm.flip_margin, prm.advantage_risk_floor) and within_window(
-            self.risk_low_last, inp.now_s, prm.advantage_window_s)
+        cond = (advantage_condition(p, p_flip, prm.flip_margin, prm.advantage_risk_floor)
+                and within_window(self.risk_low_last, inp.now_s, prm.advantage_window_s)
+                and within_window(self.disturbance_high_last, inp.now_s, prm.advantage_window_s))
         self.advantage_since, self.advantage_last_stamp, held = debounce(
             self.advantage_since, self.advantage_last_stamp, stamp, cond)
         if not (self.armed and held_long_enough(held, prm.decision_hold_s)):

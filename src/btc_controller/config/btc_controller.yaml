@@ -74,8 +74,9 @@ controller_node:
       decision: paper
       flip_margin: 0.05
       decision_hold_s: 0.02
-      advantage_risk_floor: 0.8
+      advantage_risk_floor: 0.6
       advantage_window_s: 0.3
+      advantage_disturbance_gate_rad_s2: 200.0
       risk_enter: 0.8
       risk_rearm: 0.3
       risk_low_hold_s: 1.0

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from btc_common.rotations import euler_zyx_from_quat, tilt_angle_rad
-from btc_common.types import Setpoint
+from btc_common.types import RiskSample, Setpoint
 from btc_common.vehicle import load_vehicle_params
 from btc_controller.baselines import unidirectional_params
 from btc_controller.controller import BtcController
@@ -354,3 +354,33 @@ def test_odometry_loss_while_inverted_keeps_reversed_thrust():
     np.testing.assert_allclose(f.outputs[i].thrust_n, -hover_frac)  # descent on reversed rotors
     assert np.all(f.outputs[i].rotor_speed_rad_s < 0)
     assert_commands_valid(f)
+
+
+class _TwoOutputRisk(ConstantRisk):
+    """A 2-output sample every tick: 0 until ``from_s``, then one that says flipping wins, P(LOC | no flip) 0.9
+    and P(LOC | flip now) 0.1 (from then on only the disturbance gate stands between it and a flip)."""
+
+    def __init__(self, from_s: float):
+        super().__init__(0.0)
+        self.from_s = from_s
+
+    def sample(self, t_s: float) -> RiskSample:
+        return RiskSample(t_s, 0.9, 0.1) if t_s >= self.from_s else RiskSample(t_s, 0.0, 0.0)
+
+
+def test_the_disturbance_gate_waits_for_the_impact_the_observer_sees():
+    """advantage decision with advantage_disturbance_gate_rad_s2 = 100: the controller hands the supervisor its
+    ESO's |d|, so a risk that says "flip" from 0.2 s before Exp 2's hit flies NOMINAL until the hit and flips
+    there (50 N at the rotor: |d| far above 100 rad/s^2 within a tick or two of the onset)."""
+    sup = dataclasses.replace(CP.supervisor, decision="advantage", decision_hold_s=0.0,
+                              advantage_disturbance_gate_rad_s2=100.0)
+    cp = dataclasses.replace(CP, supervisor=sup)
+    f = fly(1.6, [EXP2.impulse(VP, 1.0)], risk=_TwoOutputRisk(0.8), cp=cp)
+    d_norm = np.array([np.linalg.norm(o.disturbance) for o in f.outputs])
+    before = f.modes[: f.at(1.0)]
+    print(f"\n|d| before the hit <= {d_norm[: f.at(1.0)].max():.2f} rad/s^2, after {d_norm[f.at(1.0):].max():.0f}")
+    assert d_norm[: f.at(1.0)].max() < 100.0 and np.all(before != Mode.FLIP)
+    first_flip = np.flatnonzero(f.modes == Mode.FLIP)[0]
+    first_high = np.flatnonzero(d_norm >= 100.0)[0]
+    assert first_flip == first_high + 1  # the tick after the state that carried |d| >= 100 (what the node sees)
+    assert f.t[first_flip] - 1.0 <= 0.05

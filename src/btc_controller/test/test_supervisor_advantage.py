@@ -23,7 +23,7 @@ from btc_controller.supervisor import Mode, Supervisor, SupervisorInput
 
 PRM = load_controller_params().supervisor
 ADV = dataclasses.replace(PRM, decision="advantage", flip_margin=0.2, decision_hold_s=0.03,
-                          advantage_risk_floor=0.5)
+                          advantage_risk_floor=0.5, advantage_disturbance_gate_rad_s2=0.0)  # the gate: GATED
 
 
 class Driver:
@@ -33,11 +33,12 @@ class Driver:
         self.sup = Supervisor(params)
         self.t = 0.0
 
-    def tick(self, p=0.0, p_flip=0.0, stamp=None, cos_tilt=1.0, z_error=None, rate_error=None):
+    def tick(self, p=0.0, p_flip=0.0, stamp=None, cos_tilt=1.0, z_error=None, rate_error=None, d=None):
         risk_flip = None if p is None or p_flip is None else p_flip
         stamp = None if p is None else (round(self.t - 0.01, 10) if stamp is None else stamp)
         out = self.sup.update(SupervisorInput(self.t, "", p, "" if p is not None else "risk stale", cos_tilt, 0.0,
-                                              z_error, rate_error, risk_flip=risk_flip, risk_stamp_s=stamp))
+                                              z_error, rate_error, risk_flip=risk_flip, risk_stamp_s=stamp,
+                                              disturbance_rad_s2=d))
         self.t = round(self.t + 0.01, 10)
         return out
 
@@ -61,7 +62,7 @@ def test_the_shipped_default_is_the_paper_decision_and_every_new_parameter_has_m
     specs = {f.name: f.metadata["btc_param"] for f in dataclasses.fields(SupervisorParams)}
     assert set(specs["decision"].choices) == set(DECISIONS)
     for name, unit in (("flip_margin", "1"), ("decision_hold_s", "s"), ("advantage_risk_floor", "1"),
-                       ("advantage_window_s", "s")):
+                       ("advantage_window_s", "s"), ("advantage_disturbance_gate_rad_s2", "rad/s^2")):
         s = specs[name]
         assert s.description and s.unit == unit and s.has_bounds, name
     values = dataclasses.asdict(PRM)
@@ -177,6 +178,37 @@ def test_paper_mode_ignores_p_flip():
         runs.append([(o.mode, o.eta, o.cause, o.risk_used) for o in outs])
     assert runs[0] == runs[1] == runs[2]
     assert runs[0][1][0] == Mode.FLIP and "learned risk 0.85 >= 0.80" in runs[0][1][2]
+
+
+GATED = dataclasses.replace(ADV, decision_hold_s=0.0, advantage_disturbance_gate_rad_s2=100.0)
+
+
+def test_the_disturbance_gate_lets_the_advantage_fire_only_within_the_window_of_an_impact():
+    d = Driver(GATED)
+    hover(d)
+    out = d.run(0.2, p=0.9, p_flip=0.1, d=60.0)  # a gust's |d| (impulse-free flights peak at 52 rad/s^2)
+    assert out.mode == Mode.NOMINAL
+    d.run(0.5, p=0.0, p_flip=0.0, d=0.0)
+    d.tick(p=0.1, p_flip=0.1, d=150.0)  # an impact's |d|, the risk not there yet
+    d.run(GATED.advantage_window_s - 0.01, p=0.1, p_flip=0.1, d=10.0)
+    assert d.tick(p=0.9, p_flip=0.1, d=10.0).mode == Mode.FLIP  # the last tick still inside the window
+    late = Driver(GATED)
+    hover(late)
+    late.tick(p=0.1, p_flip=0.1, d=150.0)
+    late.run(GATED.advantage_window_s + 0.01, p=0.1, p_flip=0.1, d=10.0)
+    assert late.run(0.1, p=0.9, p_flip=0.1, d=10.0).mode == Mode.NOMINAL  # the impact's window has passed
+    unknown = Driver(GATED)  # a controller that reports no |d| never opens the gate
+    hover(unknown)
+    assert unknown.run(0.2, p=0.9, p_flip=0.1, d=None).mode == Mode.NOMINAL
+    off = Driver(dataclasses.replace(GATED, advantage_disturbance_gate_rad_s2=0.0))
+    hover(off)
+    assert off.tick(p=0.9, p_flip=0.1, d=None).mode == Mode.FLIP  # gate 0: off
+
+
+def test_the_gate_does_not_touch_the_paper_rule():
+    d = Driver(dataclasses.replace(PRM, advantage_disturbance_gate_rad_s2=1e6))
+    hover(d)
+    assert d.tick(p=0.85, p_flip=None, d=0.0).mode == Mode.FLIP
 
 
 def test_snapshot_restore_carries_the_hold_state():

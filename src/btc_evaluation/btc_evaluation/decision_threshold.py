@@ -1,14 +1,15 @@
-"""Choose the advantage decision's flip_margin, advantage_risk_floor and decision_hold_s on validation (CLI).
+"""Choose the advantage decision's thresholds on validation (CLI): flip_margin, advantage_risk_floor,
+decision_hold_s and advantage_disturbance_gate_rad_s2.
 
     choose_decision_threshold --data data/frontend/decision_v3 --model src/btc_frontend/models/gru_decision.pt \
       --free-data data/frontend/free_val
 
-Each candidate (margin, floor, hold) replays the 2-output model's trace on the decision data's validation (or
+Each candidate (margin, floor, hold, gate) replays the 2-output model's trace on the decision data's validation (or
 test) episodes through the supervisor's advantage rule (:func:`first_firing`); a firing takes the outcome of the
 flip branch labelled there (:func:`outcome`). Counts are weighted by design_weight (:func:`score`). The choice:
 the most survived with false flips <= --false-flip-budget of the episodes where not flipping survives and, with
 --free-data, at most --free-flip-budget flips per hour in that set's impulse-free flights; ties to the largest
-margin, then floor, then hold (:func:`choose`).
+margin, then floor, then hold, then gate (:func:`choose`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 MARGINS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
 FLOORS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 HOLDS_S = (0.0, 0.01, 0.02, 0.03, 0.05)
+GATES_RAD_S2 = (0.0, 25.0, 50.0, 100.0, 200.0)
 TICK_S = 0.01
 
 
@@ -40,6 +42,7 @@ class EpisodeTrace:
     flip_known: np.ndarray
     impulse: bool
     weight: float = 1.0  # the episode's design_weight
+    disturbance: np.ndarray | None = None  # per row: |d| of the observer (the controller's state); None: unknown
 
 
 def risk_rows(eps, e: int, predictor, window_steps: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
@@ -72,8 +75,13 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
         no_flip_survived = bool(len(nf_lost) == 0 or nf_lost[0] == 0)
         out.append(EpisodeTrace(int(eps.meta["episode_id"][e]), p_nf, p_f, no_flip_survived,
                                 t["y_flip"][sl] == 0, t["mask_flip"][sl].copy(), eps.meta["kind"][e] == "impulse",
-                                float(eps.meta["design_weight"][e])))
+                                float(eps.meta["design_weight"][e]), disturbance_rows(eps, e)))
     return out
+
+
+def disturbance_rows(eps, e: int) -> np.ndarray:
+    """|d| per row of episode ``e``: the controller state's disturbance estimate the supervisor gates on."""
+    return np.linalg.norm(eps.ticks["d_rad_s2"][eps.episode_slice(int(e))], axis=1)
 
 
 def free_flight_traces(eps, predictor, window_steps: int, stride: int) -> tuple[list[EpisodeTrace], float]:
@@ -84,32 +92,39 @@ def free_flight_traces(eps, predictor, window_steps: int, stride: int) -> tuple[
         p_nf, p_f = risk_rows(eps, e, predictor, window_steps, stride)
         n = len(p_nf)
         out.append(EpisodeTrace(int(eps.meta["episode_id"][e]), p_nf, p_f, True, np.zeros(n, bool), np.zeros(n, bool),
-                                False))
+                                False, disturbance=disturbance_rows(eps, e)))
         times = eps.times(int(e))
         seconds += float(times[-1] - times[0])
     return out, seconds / 3600.0
 
 
 def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, rearm: float,
-                 window_s: float) -> int | None:
+                 window_s: float, gate_rad_s2: float = 0.0) -> int | None:
     """The row whose risk first fires the advantage rule (debounced, within the decision window), None: never.
 
     As the supervisor: the condition holds on a row when advantage_condition does and the risk was below
-    ``rearm`` at most ``window_s`` before (flip_decision.within_window). The supervisor starts armed
+    ``rearm`` at most ``window_s`` before (flip_decision.within_window), and so was a row whose |d| reached
+    ``gate_rad_s2`` (flip_decision.disturbance_reached: row r's |d| is what tick r + 1's supervisor reads, the
+    state tick r published, as its risk is row r's). The supervisor starts armed
     (Supervisor.reset) and disarms only when it fires, so its first firing needs no arming: re-arming matters
     only for a second flip, which the data set's held-NOMINAL parent flight cannot label.
     """
-    from btc_controller.flip_decision import advantage_condition, within_window
+    from btc_controller.flip_decision import advantage_condition, disturbance_reached, within_window
 
+    if gate_rad_s2 > 0.0 and tr.disturbance is None:
+        raise ValueError(f"episode {tr.episode_id}: a disturbance gate needs the trace's |d| rows")
     need = int(round(hold_s / TICK_S)) + 1  # consecutive fresh samples spanning hold_s
-    run, low_last = 0, None
+    run, low_last, high_last = 0, None, None
     for r in range(len(tr.p_no_flip)):
+        if disturbance_reached(None if tr.disturbance is None else float(tr.disturbance[r]), gate_rad_s2):
+            high_last = r * TICK_S
         p, pf = tr.p_no_flip[r], tr.p_flip[r]
         if np.isnan(p):
             continue
         if p < rearm:
             low_last = r * TICK_S
-        ok = advantage_condition(p, pf, margin, floor) and within_window(low_last, r * TICK_S, window_s)
+        ok = (advantage_condition(p, pf, margin, floor) and within_window(low_last, r * TICK_S, window_s)
+              and within_window(high_last, r * TICK_S, window_s))
         run = run + 1 if ok else 0
         if run >= need:
             return r
@@ -132,20 +147,21 @@ def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, 
 
 
 def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float, rearm: float, window_s: float,
-          branch_stride: int) -> dict:
+          branch_stride: int, gate_rad_s2: float = 0.0) -> dict:
     """Survived, flips, false flips (in an episode whose no-flip flight survives) and flips of unknown outcome,
     each weighted by the episode's design_weight (an adaptive data set's further draws weigh 1 / draws of their
     cell, so the sums are for the design)."""
     survived = flips = false = unknown = 0.0
     for tr in traces:
-        r = first_firing(tr, margin, floor, hold_s, rearm, window_s)
+        r = first_firing(tr, margin, floor, hold_s, rearm, window_s, gate_rad_s2)
         ok, known = outcome(tr, r, branch_stride)
         w = tr.weight
         survived += w * ok
         flips += w * (r is not None)
         false += w * (r is not None and tr.no_flip_survived)
         unknown += w * (r is not None and not known)
-    return {"flip_margin": margin, "advantage_risk_floor": floor, "decision_hold_s": hold_s, "survived": survived,
+    return {"flip_margin": margin, "advantage_risk_floor": floor, "decision_hold_s": hold_s,
+            "advantage_disturbance_gate_rad_s2": gate_rad_s2, "survived": survived,
             "flips": flips, "false_flips": false, "unknown_outcome_flips": unknown}
 
 
@@ -164,7 +180,8 @@ def choose(rows: list[dict], n_no_flip_survived: float, budget: float, free_budg
           and (free_budget is None or r["free_flips"] <= free_budget + 1e-9)]
     if not ok:
         raise SystemExit("no candidate meets the false-flip budgets")
-    return max(ok, key=lambda r: (r["survived"], r["flip_margin"], r["advantage_risk_floor"], r["decision_hold_s"]))
+    return max(ok, key=lambda r: (r["survived"], r["flip_margin"], r["advantage_risk_floor"], r["decision_hold_s"],
+                                  r.get("advantage_disturbance_gate_rad_s2", 0.0)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -185,8 +202,13 @@ def main(argv: list[str] | None = None) -> int:
                     "calls for, e.g. generate_dataset --out data/frontend/free_val --episodes 2000 --seed 7")
     ap.add_argument("--free-flip-budget", type=float, default=0.0,
                     help="with --free-data: flips per flight hour allowed there (default 0)")
+    ap.add_argument("--gates", type=float, nargs="+", default=list(GATES_RAD_S2), metavar="RAD_S2",
+                    help="candidate advantage_disturbance_gate_rad_s2 values (default: %(default)s; 0 = no gate)")
     ap.add_argument("--json", help="write the whole table and the choice here")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    gates = tuple(args.gates)
+    if any(not (g >= 0.0 and np.isfinite(g)) for g in gates):
+        ap.error(f"--gates must be finite and >= 0, got {list(gates)}")
     from btc_controller.params import load_controller_params
     from btc_frontend.dataset import load_episodes, split_episodes
     from btc_frontend.fast import FastRiskPredictor
@@ -208,8 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     traces = episode_traces(eps, episodes, FastRiskPredictor(loaded, threads=1), loaded.config.window_steps,
                             loaded.config.stride)
     sup = load_controller_params(args.controller_config).supervisor
-    rows = [score(traces, m, f, h, sup.risk_rearm, sup.advantage_window_s, stride)
-            for m, f, h in itertools.product(MARGINS, FLOORS, HOLDS_S)]
+    rows = [score(traces, m, f, h, sup.risk_rearm, sup.advantage_window_s, stride, g)
+            for m, f, h, g in itertools.product(MARGINS, FLOORS, HOLDS_S, gates)]
     b = bounds(traces)
     free_budget = None
     if args.free_data:
@@ -217,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
                                          loaded.config.window_steps, loaded.config.stride)
         for r in rows:
             r["free_flips"] = sum(first_firing(tr, r["flip_margin"], r["advantage_risk_floor"], r["decision_hold_s"],
-                                               sup.risk_rearm, sup.advantage_window_s) is not None for tr in free)
+                                               sup.risk_rearm, sup.advantage_window_s,
+                                               r["advantage_disturbance_gate_rad_s2"]) is not None for tr in free)
         free_budget = args.free_flip_budget * hours
         b.update(free_flights=len(free), free_hours=hours)
         print(f"free flights: {len(free)} impulse-free flights of {args.free_data}, {hours:.2f} h; "
@@ -226,13 +249,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.split}: {b['drawn_episodes']} episodes drawn, {b['episodes']:.1f} by design weight "
           f"({b['impulse_episodes']:.1f} with an impulse); no flip survives {b['no_flip_survived']:.1f}, best choice "
           f"{b['bound_survived']:.1f}; false-flip budget {args.false_flip_budget * b['no_flip_survived']:.1f}")
-    print("margin floor hold  survived flips false unknown free")
+    print("margin floor hold  gate  survived flips false unknown free")
     for r in sorted(rows, key=lambda r: (-r["survived"], r["false_flips"]))[:12]:
         print(f"{r['flip_margin']:6.2f} {r['advantage_risk_floor']:5.2f} {r['decision_hold_s']:4.2f} "
+              f"{r['advantage_disturbance_gate_rad_s2']:5.0f} "
               f"{r['survived']:9.1f} {r['flips']:5.1f} {r['false_flips']:5.1f} {r['unknown_outcome_flips']:7.1f} "
               f"{r.get('free_flips', '-'):>4}")
     print(f"choice: flip_margin {pick['flip_margin']}, advantage_risk_floor {pick['advantage_risk_floor']}, "
-          f"decision_hold_s {pick['decision_hold_s']}: survived {pick['survived']:.1f}/{b['episodes']:.1f}, "
+          f"decision_hold_s {pick['decision_hold_s']}, advantage_disturbance_gate_rad_s2 "
+          f"{pick['advantage_disturbance_gate_rad_s2']}: survived {pick['survived']:.1f}/{b['episodes']:.1f}, "
           f"{pick['flips']:.1f} flips, {pick['false_flips']:.1f} false")
     if args.json:
         Path(args.json).write_text(json.dumps({"split": args.split, "model": str(args.model), **b, "choice": pick,

@@ -96,7 +96,8 @@ def test_the_replayed_rule_debounces_and_fires_where_the_supervisor_flips():
     # its first firing (the replay once waited for 1 s below risk_rearm and never fired); the real Supervisor
     # flips on the same row, and neither fires when the window has passed.
     sup = dataclasses.replace(load_controller_params().supervisor, decision="advantage", flip_margin=0.2,
-                              advantage_risk_floor=0.6, decision_hold_s=0.02, advantage_window_s=0.1)
+                              advantage_risk_floor=0.6, decision_hold_s=0.02, advantage_window_s=0.1,
+                              advantage_disturbance_gate_rad_s2=0.0)
     assert sup.risk_rearm < 0.5 < sup.risk_low_hold_s
 
     def flip_row(p_nf, p_f):
@@ -114,6 +115,37 @@ def test_the_replayed_rule_debounces_and_fires_where_the_supervisor_flips():
         fired = first_firing(_trace(p_nf, p_f), sup.flip_margin, sup.advantage_risk_floor, sup.decision_hold_s,
                              sup.risk_rearm, sup.advantage_window_s)
         assert fired == expected and flip_row(p_nf, p_f) == fired
+
+
+def test_the_replayed_disturbance_gate_fires_on_the_row_the_supervisor_flips():
+    """Row r's |d| is what the supervisor reads at tick r + 1 with row r's risk: the gate opens on the same row
+    in the replay and in the Supervisor, and closes advantage_window_s later in both."""
+    sup = dataclasses.replace(load_controller_params().supervisor, decision="advantage", flip_margin=0.2,
+                              advantage_risk_floor=0.5, decision_hold_s=0.0, advantage_window_s=0.1,
+                              advantage_disturbance_gate_rad_s2=100.0)
+
+    def flip_row(p_nf, p_f, d):
+        supervisor = Supervisor(sup)
+        for r in range(len(p_nf)):
+            out = supervisor.update(SupervisorInput(round((r + 1) * 0.01, 10), "", p_nf[r], "", 1.0, 0.0,
+                                                    risk_flip=p_f[r], risk_stamp_s=round(r * 0.01, 10),
+                                                    disturbance_rad_s2=d[r]))
+            if out.phase == Mode.FLIP:
+                return r
+        return None
+
+    n = 60
+    p_nf, p_f = [0.1] * 20 + [0.2] * 20 + [0.9] * 20, [0.0] * n
+    for spike_row, expected in ((35, 40), (25, None), (45, 45)):  # |d| peak 5 rows before, 15 rows before, during
+        d = [10.0] * n
+        d[spike_row] = 150.0
+        tr = dataclasses.replace(_trace(p_nf, p_f), disturbance=np.asarray(d))
+        fired = first_firing(tr, sup.flip_margin, sup.advantage_risk_floor, sup.decision_hold_s, sup.risk_rearm,
+                             sup.advantage_window_s, sup.advantage_disturbance_gate_rad_s2)
+        assert fired == expected and flip_row(p_nf, p_f, d) == fired, spike_row
+    assert first_firing(_trace(p_nf, p_f), 0.2, 0.5, 0.0, 0.3, 0.1, 0.0) == 40  # gate 0: the rule alone
+    with pytest.raises(ValueError, match="needs the trace's"):
+        first_firing(_trace(p_nf, p_f), 0.2, 0.5, 0.0, 0.3, 0.1, 100.0)
 
 
 def test_a_firing_takes_the_outcome_of_the_branch_it_starts_or_the_next_labelled_one():
