@@ -46,7 +46,8 @@ def controller_config_with(choice: dict, out: Path) -> Path:
     sup = doc["controller_node"]["ros__parameters"]["supervisor"]
     for key in ("flip_margin", "advantage_risk_floor", "decision_hold_s"):
         sup[key] = float(choice[key])
-    sup["advantage_disturbance_gate_rad_s2"] = float(choice.get("advantage_disturbance_gate_rad_s2", 0.0))  # older files: none
+    # files written before the disturbance gate have none: 0, the gate off
+    sup["advantage_disturbance_gate_rad_s2"] = float(choice.get("advantage_disturbance_gate_rad_s2", 0.0))
     out.write_text(yaml.safe_dump(doc, sort_keys=False))
     return out
 
