@@ -108,27 +108,37 @@ def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, r
     state tick r published, as its risk is row r's). The supervisor starts armed
     (Supervisor.reset) and disarms only when it fires, so its first firing needs no arming: re-arming matters
     only for a second flip, which the data set's held-NOMINAL parent flight cannot label.
-    """
-    from btc_controller.flip_decision import advantage_condition, disturbance_reached, within_window
 
+    The rows are judged at once (numpy) with the supervisor's own arithmetic: the tests hold it to
+    btc_controller.supervisor.Supervisor on the same samples, row for row.
+    """
     if gate_rad_s2 > 0.0 and tr.disturbance is None:
         raise ValueError(f"episode {tr.episode_id}: a disturbance gate needs the trace's |d| rows")
-    need = int(round(hold_s / TICK_S)) + 1  # consecutive fresh samples spanning hold_s
-    run, low_last, high_last = 0, None, None
-    for r in range(len(tr.p_no_flip)):
-        if disturbance_reached(None if tr.disturbance is None else float(tr.disturbance[r]), gate_rad_s2):
-            high_last = r * TICK_S
-        p, pf = tr.p_no_flip[r], tr.p_flip[r]
-        if np.isnan(p):
-            continue
-        if p < rearm:
-            low_last = r * TICK_S
-        ok = (advantage_condition(p, pf, margin, floor) and within_window(low_last, r * TICK_S, window_s)
-              and within_window(high_last, r * TICK_S, window_s))
-        run = run + 1 if ok else 0
-        if run >= need:
-            return r
-    return None
+    p, pf = tr.p_no_flip, tr.p_flip
+    rows = np.arange(len(p))
+    fresh = ~np.isnan(p)  # rows with a risk sample; the others neither advance nor break a run
+    if gate_rad_s2 > 0.0:
+        reached = tr.disturbance >= gate_rad_s2  # flip_decision.disturbance_reached
+    else:
+        reached = np.ones(len(p), bool)
+    with np.errstate(invalid="ignore"):
+        low = fresh & (p < rearm)
+        cond = fresh & (p - pf >= margin) & (p >= floor)  # flip_decision.advantage_condition
+    cond &= _within_window(np.maximum.accumulate(np.where(low, rows, -1)), rows, window_s)
+    cond &= _within_window(np.maximum.accumulate(np.where(reached, rows, -1)), rows, window_s)
+    judged = np.flatnonzero(fresh)
+    held = cond[judged]
+    # length of the run of held samples ending at each judged sample
+    run = np.arange(len(held)) - np.maximum.accumulate(np.where(held, -1, np.arange(len(held))))
+    fired = np.flatnonzero(run >= int(round(hold_s / TICK_S)) + 1)  # consecutive fresh samples spanning hold_s
+    return int(judged[fired[0]]) if len(fired) else None
+
+
+def _within_window(last_rows: np.ndarray, rows: np.ndarray, window_s: float) -> np.ndarray:
+    """flip_decision.within_window per row: ``last_rows`` the row of the last event (-1: none yet)."""
+    from btc_controller.flip_decision import within_window
+
+    return (last_rows >= 0) & within_window(np.maximum(last_rows, 0) * TICK_S, rows * TICK_S, window_s)
 
 
 def outcome(tr: EpisodeTrace, r: int | None, branch_stride: int) -> tuple[bool, bool]:

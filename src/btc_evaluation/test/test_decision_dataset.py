@@ -192,3 +192,38 @@ def test_impulse_free_flights_bound_the_choice():
         full = ~np.isnan(tr.p_no_flip)
         assert np.all(np.isnan(tr.p_no_flip[:99])) and full[99:].all()  # a 1-s window: rows from 99 on
         assert np.all((tr.p_no_flip[full] >= 0) & (tr.p_no_flip[full] <= 1) & (tr.p_flip[full] >= 0))
+
+
+def test_the_replay_fires_on_the_supervisors_row_on_random_traces():
+    """first_firing against the real Supervisor on 300 random traces: spikes, slow rises, |d| bursts, every hold
+    of the search and gates on and off, after the hover rows a full window starts with (as every data set's
+    episode: the window fills before the hit). Same row or both never."""
+    from btc_evaluation.decision_threshold import HOLDS_S
+
+    rng = np.random.default_rng(5)
+    base = load_controller_params().supervisor
+    fired_somewhere = 0
+    for k in range(300):
+        n = int(rng.integers(40, 120))
+        p_nf = np.clip(np.cumsum(rng.normal(0.0, 0.12, n)) + rng.uniform(-0.3, 0.5), 0.0, 1.0)
+        p_nf[:5] = 0.0  # hover
+        p_f = np.clip(p_nf - rng.uniform(-0.2, 0.6), 0.0, 1.0)
+        d = rng.choice([10.0, 60.0, 150.0, 400.0], n, p=[0.85, 0.07, 0.05, 0.03])
+        sup = dataclasses.replace(base, decision="advantage", flip_margin=float(rng.choice([0.05, 0.2])),
+                                  advantage_risk_floor=float(rng.choice([0.3, 0.6])),
+                                  decision_hold_s=float(rng.choice(HOLDS_S)), advantage_window_s=0.1 + 0.1 * (k % 3),
+                                  advantage_disturbance_gate_rad_s2=float(rng.choice([0.0, 50.0, 200.0])))
+        supervisor, expected = Supervisor(sup), None
+        for r in range(n):
+            out = supervisor.update(SupervisorInput(
+                round((r + 1) * 0.01, 10), "", float(p_nf[r]), "", 1.0, 0.0, risk_flip=float(p_f[r]),
+                risk_stamp_s=round(r * 0.01, 10), disturbance_rad_s2=float(d[r])))
+            if out.phase == Mode.FLIP:
+                expected = r
+                break
+        tr = dataclasses.replace(_trace(p_nf, p_f), disturbance=d)
+        got = first_firing(tr, sup.flip_margin, sup.advantage_risk_floor, sup.decision_hold_s, sup.risk_rearm,
+                           sup.advantage_window_s, sup.advantage_disturbance_gate_rad_s2)
+        assert got == expected, (k, got, expected)
+        fired_somewhere += expected is not None
+    assert 50 < fired_somewhere < 250  # both outcomes well represented
