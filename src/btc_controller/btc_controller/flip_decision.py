@@ -25,8 +25,9 @@ _STAMP_EPS_S = 1e-9
 
 
 def advantage_condition(p_no_flip: float, p_flip: float, flip_margin: float, risk_floor: float) -> bool:
-    """P(LOC | no flip) - P(LOC | flip now) >= flip_margin and P(LOC | no flip) >= risk_floor."""
-    return p_no_flip - p_flip >= flip_margin and p_no_flip >= risk_floor
+    """P(LOC | no flip) - P(LOC | flip now) >= flip_margin and P(LOC | no flip) >= risk_floor (floats, or numpy
+    rows judged at once: decision_threshold's replay)."""
+    return (p_no_flip - p_flip >= flip_margin) & (p_no_flip >= risk_floor)
 
 
 def within_window(low_last_s: float | None, now_s: float, window_s: float) -> bool:
@@ -38,13 +39,13 @@ def within_window(low_last_s: float | None, now_s: float, window_s: float) -> bo
     return low_last_s is not None and now_s - low_last_s <= window_s + _STAMP_EPS_S
 
 
-def disturbance_reached(d_norm_rad_s2: float | None, gate_rad_s2: float) -> bool:
-    """|d| of the observer (the ESO's disturbance estimate of the three attitude channels) >= the gate.
+def disturbance_reached(d_norm_rad_s2, gate_rad_s2: float):
+    """|d| of the observer (the ESOs' disturbance estimate of the three attitude channels) >= the gate; a gate of
+    0 is off (always reached), an unknown |d| (None) never reaches one. ``d_norm_rad_s2`` may be numpy rows
+    (decision_threshold's replay): then an array, or True for gate 0.
 
-    Why a gate on |d|: the disturbance estimate is what an impact shows first and a gust hardly moves. In
-    2000 episodes of an independent generator run (468 impulse-free flights, 0.91 h, gusts and sensor noise)
-    |d| peaked at 52 rad/s^2; over the decision data's impacts its peak has p10 65 and p50 650 rad/s^2
-    (docs/design.md, "Supervisor modes"). A gate of 0 is off (always reached)."""
+    Why: an impact shows in |d| within a tick or two, a gust hardly moves it (docs/design.md, "Measurements
+    behind the defaults")."""
     return gate_rad_s2 <= 0.0 or (d_norm_rad_s2 is not None and d_norm_rad_s2 >= gate_rad_s2)
 
 

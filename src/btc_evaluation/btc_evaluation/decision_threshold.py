@@ -112,18 +112,16 @@ def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, r
     The rows are judged at once (numpy) with the supervisor's own arithmetic: the tests hold it to
     btc_controller.supervisor.Supervisor on the same samples, row for row.
     """
+    from btc_controller.flip_decision import advantage_condition, disturbance_reached
+
     if gate_rad_s2 > 0.0 and tr.disturbance is None:
         raise ValueError(f"episode {tr.episode_id}: a disturbance gate needs the trace's |d| rows")
     p, pf = tr.p_no_flip, tr.p_flip
     rows = np.arange(len(p))
     fresh = ~np.isnan(p)  # rows with a risk sample; the others neither advance nor break a run
-    if gate_rad_s2 > 0.0:
-        reached = tr.disturbance >= gate_rad_s2  # flip_decision.disturbance_reached
-    else:
-        reached = np.ones(len(p), bool)
-    with np.errstate(invalid="ignore"):
-        low = fresh & (p < rearm)
-        cond = fresh & (p - pf >= margin) & (p >= floor)  # flip_decision.advantage_condition
+    reached = np.broadcast_to(disturbance_reached(tr.disturbance, gate_rad_s2), p.shape)
+    low = fresh & (p < rearm)
+    cond = fresh & advantage_condition(p, pf, margin, floor)
     cond &= _within_window(np.maximum.accumulate(np.where(low, rows, -1)), rows, window_s)
     cond &= _within_window(np.maximum.accumulate(np.where(reached, rows, -1)), rows, window_s)
     judged = np.flatnonzero(fresh)
