@@ -100,8 +100,13 @@ def test_bridge_alone_frames_and_refusals(probe, tmp_path):
 def test_arm_forward_failsafe_and_disarm_through_the_standin(probe, tmp_path):
     standin = start_node(tmp_path, "btc_dynamics_sim", "px4_standin", "sim_node",
                          {"lockstep": True, "lockstep_timeout_s": 0.1, "publish_markers": False})
+    # shutdown_disarm_timeout_s: the bridge's disarm window has to outlast the test's own SIGCONT of the stand-in
+    # below, which waits for the probe to see two of the repeated sends. Seen once in CI with the 2 s default: 10
+    # sends, no ack, PX4 disarmed afterwards: the likely cause a probe slow to see the sends on a busy machine, so
+    # the stand-in resumed after the window had closed (the failure message now says how long it was stopped).
     bridge = start_node(tmp_path, "btc_hardware", "px4_bridge", "px4_bridge",
-                        {"use_sim_time": True, "command_source": "thrust", "clock_stall_timeout_s": 5.0})
+                        {"use_sim_time": True, "command_source": "thrust", "clock_stall_timeout_s": 5.0,
+                         "shutdown_disarm_timeout_s": 4.0})  # the most the parameter allows
     try:
         probe.answer_thrust_n = MG4
         wait_until(lambda: probe.answered, 30.0, "the first odometry answered")
@@ -170,19 +175,22 @@ def test_arm_forward_failsafe_and_disarm_through_the_standin(probe, tmp_path):
 
         before = len(disarms())
         os.kill(standin.pid, signal.SIGSTOP)
+        t_stop = time.monotonic()
         try:
             bridge.send_signal(signal.SIGINT)
             wait_until(lambda: len(disarms()) >= before + 2, 5.0, "the bridge repeating the unacknowledged disarm")
         finally:
             os.kill(standin.pid, signal.SIGCONT)
-        assert bridge.wait(5.0) == 0
+            stopped_s = time.monotonic() - t_stop
+        assert bridge.wait(10.0) == 0
         wait_until(lambda: probe.snapshot(probe.px4_status)[-1].arming_state == VehicleStatus.ARMING_STATE_DISARMED,
                    10.0, "PX4 disarmed by the bridge's shutdown")
         sends = disarms()[before:]
         confirmations = [c.confirmation for c in sends]  # MAVLink: 0 first, then the retransmissions counted
         assert confirmations[0] == 0 and confirmations == sorted(set(confirmations)), confirmations
         done = re.search(r"shutdown: disarm ACCEPTED after (\d+) send\(s\), (\d+) ms", bridge.output())
-        assert done and int(done.group(1)) >= max(2, len(sends)), bridge.output()[-600:]
+        assert done and int(done.group(1)) >= max(2, len(sends)), (f"stand-in stopped {stopped_s:.2f} s\n"
+                                                                    + bridge.output()[-600:])
         print(f"shutdown: the disarm acknowledged after {done.group(1)} sends, {done.group(2)} ms")
     finally:
         bridge.stop()
