@@ -83,12 +83,12 @@ from pathlib import Path
 choice = json.loads(Path(sys.argv[1]).read_text())["choice"]
 path = Path(sys.argv[2])
 text = path.read_text()
-KEYS = ("flip_margin", "advantage_risk_floor", "decision_hold_s", "advantage_disturbance_gate_rad_s2")
-for key in KEYS:  # the package YAML keeps its comments
+from btc_evaluation.decision_threshold import THRESHOLD_KEYS
+for key in THRESHOLD_KEYS:  # the package YAML keeps its comments
     text, n = re.subn(rf"^(\s+{key}:) .*$", rf"\g<1> {choice[key]}", text, count=1, flags=re.M)
     assert n == 1, key
 path.write_text(text)
-print("supervisor thresholds in", path, {k: choice[k] for k in KEYS})
+print("supervisor thresholds in", path, {k: choice[k] for k in THRESHOLD_KEYS})
 EOF
 
 echo "== 4/7 Exp 1 / Exp 2: the decision variable on the paper's experiments"

@@ -27,6 +27,8 @@ MARGINS = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
 FLOORS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 HOLDS_S = (0.0, 0.01, 0.02, 0.03, 0.05)
 GATES_RAD_S2 = (0.0, 25.0, 50.0, 100.0, 200.0)
+# The supervisor parameters a choice sets (the keys of score()'s rows that leave_one_out and make results write)
+THRESHOLD_KEYS = ("flip_margin", "advantage_risk_floor", "decision_hold_s", "advantage_disturbance_gate_rad_s2")
 TICK_S = 0.01
 
 

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .decision_threshold import THRESHOLD_KEYS
+
 # Held-out class -> (data set metadata field, safety_sweep arguments restricting the sweep to it).
 POINT_FRACTIONS = {"centre": "0", "arm": "0.33 0.67", "hub": "1.0", "tip": "1.1 1.2"}
 
@@ -39,15 +41,13 @@ def sweep_restriction(kind: str, name: str) -> list[str]:
 
 
 def controller_config_with(choice: dict, out: Path) -> Path:
-    """The package's btc_controller.yaml with the supervisor's advantage thresholds set to ``choice``."""
+    """The package's btc_controller.yaml with the supervisor's THRESHOLD_KEYS set to ``choice``."""
     from btc_controller.params import default_config_path
 
     doc = yaml.safe_load(Path(default_config_path()).read_text())
     sup = doc["controller_node"]["ros__parameters"]["supervisor"]
-    for key in ("flip_margin", "advantage_risk_floor", "decision_hold_s"):
+    for key in THRESHOLD_KEYS:
         sup[key] = float(choice[key])
-    # files written before the disturbance gate have none: 0, the gate off
-    sup["advantage_disturbance_gate_rad_s2"] = float(choice.get("advantage_disturbance_gate_rad_s2", 0.0))
     out.write_text(yaml.safe_dump(doc, sort_keys=False))
     return out
 

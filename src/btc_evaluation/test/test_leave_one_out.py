@@ -34,10 +34,12 @@ def test_the_restricted_sweep_flies_only_hits_of_the_class():
 
 
 def test_thresholds_reach_the_sweeps_controllers_and_its_design_hash(tmp_path):
-    choice = {"flip_margin": 0.3, "advantage_risk_floor": 0.4, "decision_hold_s": 0.02}
+    choice = {"flip_margin": 0.3, "advantage_risk_floor": 0.4, "decision_hold_s": 0.02,
+              "advantage_disturbance_gate_rad_s2": 50.0}
     path = controller_config_with(choice, tmp_path / "btc_controller.yaml")
     sup = load_controller_params(path).supervisor
     assert (sup.flip_margin, sup.advantage_risk_floor, sup.decision_hold_s) == (0.3, 0.4, 0.02)
+    assert sup.advantage_disturbance_gate_rad_s2 == 50.0
     sp = dataclasses.replace(sweep.load_sweep_params(), controllers=("mpc_adrc_uni",))
     mine = dataclasses.replace(sp, controller_config=str(path))
     assert process_state(mine.to_json())["cp"].supervisor.flip_margin == 0.3
