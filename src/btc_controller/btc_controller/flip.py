@@ -121,6 +121,17 @@ def signed_collective_thrust(f_d_world_n: np.ndarray, z_body_world: np.ndarray) 
     return float(f_d_world_n @ z_body_world)
 
 
+def tilt_kept_collective_thrust(f_d_world_n: np.ndarray, z_body_world: np.ndarray, cos_min: float) -> float:
+    """T = |F_d| c / max(c^2, cos_min^2), c = F_d . z_b / |F_d|: T z_b keeps |F_d| along F_d while |c| >= cos_min
+    (T = |F_d| / c), and inside T is linear in c through 0, continuous at |c| = cos_min. cos_min = 1 is
+    :func:`signed_collective_thrust`, whose force along F_d is |F_d| c^2: it vanishes as z_b passes 90 deg."""
+    f = float(math.sqrt(float(f_d_world_n @ f_d_world_n)))
+    if f == 0.0:
+        return 0.0
+    c = float(f_d_world_n @ z_body_world) / f
+    return f * c / max(c * c, cos_min * cos_min)
+
+
 @dataclass(slots=True)  # per-tick value: see btc_controller.controller_types
 class FlipOutput:
     thrust_n: float  # signed collective T
@@ -228,7 +239,11 @@ class FlipController:
         e_w = rate_error(rot, rot_d, w, w_d)
         moment = geometric_moment(e_r, e_w, w, self.inertia, self.k_r, self.k_w)
         z_b = rot[:, 2]
-        thrust = signed_collective_thrust(self.m * a_des, z_b)
+        f_d = self.m * a_des
+        if prm.collective_cos_min < 1.0:
+            thrust = tilt_kept_collective_thrust(f_d, z_b, prm.collective_cos_min)
+        else:
+            thrust = signed_collective_thrust(f_d, z_b)
         dz = z_b - z_bd
         return FlipOutput(
             thrust_n=thrust,

@@ -100,6 +100,10 @@ class FlipParams:
     heading_rate_max_rad_s: float = param("heading slew rate toward the setpoint yaw while INVERTED", "rad/s", gt=0)
     min_attitude_error: float = param("|e_R| floor beyond a 90 deg error (a flip from rest must start)", ONE, gt=0,
                                       le=1)
+    collective_cos_min: float = param("collective T = |F_d| c / max(c^2, value^2), c = cos(z_b, F_d): 1 is the "
+                                      "paper's projection T = F_d . z_b; below 1 the thrust along F_d is kept "
+                                      "while |c| >= value, and T falls linearly through 0 (the reversal) inside",
+                                      ONE, gt=0, le=1)
     nominal_recovery_enter_tilt_rad: float = param("NOMINAL attitude recovery: beyond this tilt this law (eta = +1) "
                                                    "rights the vehicle instead of the Euler-angle ADRC (pi: never)",
                                                    "rad", gt=0, le=math.pi)

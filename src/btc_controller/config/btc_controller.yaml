@@ -60,6 +60,7 @@ controller_node:
       chart_switch_c: 0.6
       heading_rate_max_rad_s: 1.0
       min_attitude_error: 0.5
+      collective_cos_min: 1.0
       nominal_recovery_enter_tilt_rad: 1.4
       nominal_recovery_exit_tilt_rad: 0.52
 

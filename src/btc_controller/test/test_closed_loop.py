@@ -262,6 +262,24 @@ def test_commanded_flips_from_rest_invert_and_return_upright():
     assert_commands_valid(f)
 
 
+def test_tilt_kept_collective_halves_the_altitude_a_commanded_flip_costs():
+    # The paper's collective F_d . z_b gives a force |F_d| cos^2 along F_d, none at 90 deg; keeping |F_d| along
+    # F_d down to cos 0.5 (60 deg) leaves only the band around 90 deg where the rotors reverse without lift.
+    losses = {}
+    for cos_min in (1.0, 0.5):
+        cp = dataclasses.replace(CP, flip=dataclasses.replace(CP.flip, collective_cos_min=cos_min))
+        f = fly(8.0, flip_commands=((2.0, -1), (5.0, +1)), cp=cp)
+        assert f.flip_replies[0][0] and f.flip_replies[1][0], f.flip_replies
+        inv = np.nonzero(f.cos_tilt[f.at(2.0):] < -0.99)[0]
+        assert inv.size and inv[0] * DT < 1.0 and f.modes[-1] == Mode.NOMINAL
+        losses[cos_min] = HOVER[2] - f.p[f.at(2.0):f.at(5.0), 2].min()
+        assert np.linalg.norm(f.p[-1] - HOVER) < 0.05
+        assert_commands_valid(f)
+    print(f"\naltitude lost by a commanded flip from rest: {losses[1.0]:.3f} m (paper's collective), "
+          f"{losses[0.5]:.3f} m (collective_cos_min 0.5)")
+    assert losses[0.5] < 0.5 * losses[1.0]
+
+
 # ---- bad input ---------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("field, value, cause", [

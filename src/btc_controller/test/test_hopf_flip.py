@@ -19,6 +19,7 @@ from btc_controller.flip import (
     rate_error,
     signed_collective_thrust,
     thrust_direction,
+    tilt_kept_collective_thrust,
 )
 from btc_controller.hopf import (
     CHART_N,
@@ -271,6 +272,30 @@ def test_algorithm1_thrust_direction_and_signed_thrust_at_hover():
     assert signed_collective_thrust(m * a_des, np.array([0, 0, -1.0])) == pytest.approx(-m * g)  # reversed
     # tilted 90 deg the projection vanishes: the thrust passes through zero during a flip
     assert signed_collective_thrust(m * a_des, np.array([1.0, 0, 0])) == pytest.approx(0.0)
+
+
+def test_tilt_kept_collective_keeps_the_force_along_f_d_until_cos_min_and_is_the_projection_at_1():
+    m, g = 1.4, 9.81
+    f_d = m * np.array([0.0, 0.0, g])
+    for tilt_deg in (0.0, 30.0, 59.0, 60.0, 61.0, 90.0, 120.0, 150.0, 180.0):
+        th = math.radians(tilt_deg)
+        z_b = np.array([math.sin(th), 0.0, math.cos(th)])
+        # cos_min = 1: the paper's projection, force along F_d = |F_d| cos^2
+        paper = signed_collective_thrust(f_d, z_b)
+        assert tilt_kept_collective_thrust(f_d, z_b, 1.0) == pytest.approx(paper, abs=1e-12)
+        t = tilt_kept_collective_thrust(f_d, z_b, 0.5)
+        c = math.cos(th)
+        if abs(c) >= 0.5:  # within 60 deg of upright or of inverted: T z_b . F_d/|F_d| = |F_d| (reversed: T < 0)
+            assert t * c == pytest.approx(m * g, rel=1e-12)
+        else:  # inside: linear in c through zero, T = |F_d| c / 0.25
+            assert t == pytest.approx(m * g * c / 0.25, abs=1e-9)
+    # continuous at |c| = cos_min from both sides, and odd in c (the reversal passes through 0 at 90 deg)
+    for c0 in (0.5, -0.5):
+        lo, hi = (tilt_kept_collective_thrust(f_d, np.array([math.sqrt(1 - c * c), 0.0, c]), 0.5)
+                  for c in (c0 - 1e-9, c0 + 1e-9))
+        assert lo == pytest.approx(hi, rel=1e-6)
+    assert tilt_kept_collective_thrust(f_d, np.array([1.0, 0.0, 0.0]), 0.5) == 0.0
+    assert tilt_kept_collective_thrust(np.zeros(3), np.array([0.0, 0.0, 1.0]), 0.5) == 0.0
 
 
 def test_desired_acceleration_limits_keep_z_bd_on_the_eta_hemisphere():
