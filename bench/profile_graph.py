@@ -33,6 +33,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=BENCH / "out")
     ap.add_argument("--tag", default="before")
     ap.add_argument("--set", nargs="*", default=[], help="NODE.PARAM=VALUE overrides (launch_graph --set)")
+    ap.add_argument("--native", action="store_true",
+                    help="py-spy --native: C/C++ frames too (rclpy, rmw, Fast DDS); pauses the process per sample")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -67,8 +69,9 @@ def main(argv=None) -> int:
             for name, proc in la.procs.items():
                 raw = args.out / f"graph_{name}_{args.tag}.raw"
                 spies[name] = (raw, subprocess.Popen(
-                    [spy, "record", "--nonblocking", "-r", str(args.rate), "-d", str(int(args.seconds)), "--format",
-                     "raw", "-o", str(raw), "--pid", str(proc.pid)], stdout=subprocess.DEVNULL,
+                    [spy, "record", *(["--native"] if args.native else ["--nonblocking"]), "-r", str(args.rate),
+                     "-d", str(int(args.seconds)), "--format", "raw", "-o", str(raw), "--pid", str(proc.pid)],
+                    stdout=subprocess.DEVNULL,
                     stderr=subprocess.DEVNULL))
             sim0, wall0 = clock["t"], time.perf_counter()
             while any(p.poll() is None for _, p in spies.values()):

@@ -146,6 +146,12 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
     elif name == "bench_flip_from_above":
         out.append((f"hits from above near the ground ({d['hits']}): survived no flip / flip at the onset / bound",
                     f"{d['no_flip']} / {d['flip_onset']} / {d['bound']}", ""))
+    elif name == "bench_logging":
+        for k, label in (("throttled_suppressed", "throttled warning, suppressed"),
+                         ("debug_below_threshold", "debug below the threshold")):
+            for impl, who in (("rclpy", "rclpy's logger"), ("fast", "FastLogger")):
+                r = d[f"{impl}_{k}"]
+                out.append((f"log call: {label}, {who}", f"{r['p50_us']:.1f} us", f"{r['p99_us']:.1f} us"))
     elif name == "bench_soak":
         m, ld = d["minutes"], d["load"]
         out.append((f"soak {m:.0f} min at {ld}x load: spurious FAILSAFE / DEGRADED entries",

@@ -21,6 +21,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import WriterError
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import load_node_parameters, run_node, typed_parameters
 from btc_common.param_spec import check_rule
 from btc_common.params_io import ParameterError
@@ -61,7 +62,7 @@ def subscription_qos(publishers: list[TopicEndpointInfo], depth: int) -> QoSProf
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-class Recorder(Node):
+class Recorder(FastLogging, Node):
     def __init__(self):
         super().__init__("recorder", automatically_declare_parameters_from_overrides=True)
         values = load_node_parameters(self, PACKAGE, "recorder", schema=RecorderParams)

@@ -18,6 +18,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import ReaderError
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import control_qos, load_node_parameters, run_node, typed_parameters
 from btc_common.odometry import stamp_to_ns
 from btc_common.param_spec import check_rule
@@ -28,7 +29,7 @@ from .params import PACKAGE, ReplayParams
 from .recorder_node import import_message
 
 
-class Replay(Node):
+class Replay(FastLogging, Node):
     def __init__(self):
         super().__init__("replay", automatically_declare_parameters_from_overrides=True)
         values = load_node_parameters(self, PACKAGE, "replay", schema=ReplayParams)

@@ -2,7 +2,7 @@
 
 A typed rclpy subscription converts every received message into a Python message object in C, field by field;
 for an Odometry that costs ~90 us of the ~280 us a received message costs the node, and publishing a message
-object ~45 us more than publishing its bytes (bench/bench_wire.py measures both on the machine at hand). The
+object ~45 us more than publishing its bytes (measured on the 2-core machine in commit 4957739). The
 nodes' per-tick topics therefore use raw subscriptions (``raw=True``: the CDR bytes as they travelled) decoded
 here, and publish the bytes encoded here: rosbags' generated CDR code is the same encoding in a tenth of the
 time. The objects have the message's field names (``msg.pose.pose.position.x``, ``msg.header.stamp.sec``), so

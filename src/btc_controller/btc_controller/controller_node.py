@@ -22,6 +22,7 @@ from rclpy.clock import ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos
 from btc_common.node_executors import DeferredCall
 from btc_common.odometry import odometry_frame_error, odometry_to_estimate, s_to_sec_nanosec, stamp_to_ns, stamp_to_s
@@ -41,7 +42,7 @@ def risk_sample_from_msg(msg) -> tuple[RiskSample | None, str]:
     return risk_sample(stamp_to_s(msg.header.stamp), msg.probability, msg.probability_flip)
 
 
-class ControllerNode(Node):
+class ControllerNode(FastLogging, Node):
     def __init__(self, **node_options):
         """``node_options``: rclpy Node keyword arguments (cli_args, context...: btc_bringup's graph_container)."""
         super().__init__("controller_node", automatically_declare_parameters_from_overrides=True, **node_options)

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -46,7 +47,7 @@ from .sim_markers import AirframeMarkers
 from .sim_stepping import SimStepping, impulse_request
 
 
-class SimNode(Node):
+class SimNode(FastLogging, Node):
     def __init__(self, **node_options):
         """``node_options``: rclpy Node keyword arguments (cli_args, context...: btc_bringup's graph_container)."""
         super().__init__("sim_node", automatically_declare_parameters_from_overrides=True, **node_options)

@@ -19,6 +19,7 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos, typed_parameters
 from btc_common.odometry import stamp_to_ns
 from btc_common.params_io import ParameterError
@@ -49,7 +50,7 @@ def shipped_model_path() -> Path:
     return Path(__file__).resolve().parents[1] / "models" / DEFAULT_MODEL
 
 
-class RiskNode(Node):
+class RiskNode(FastLogging, Node):
     def __init__(self, **node_options):
         """``node_options``: rclpy Node keyword arguments (cli_args, context...: btc_bringup's graph_container)."""
         super().__init__("risk_node", automatically_declare_parameters_from_overrides=True, **node_options)

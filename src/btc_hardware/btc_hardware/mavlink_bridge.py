@@ -19,6 +19,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -47,7 +48,7 @@ PACKAGE = "btc_hardware"
 NODE_KEY = "mavlink_bridge"
 
 
-class MavlinkBridge(Node):
+class MavlinkBridge(FastLogging, Node):
     def __init__(self):
         super().__init__(NODE_KEY, automatically_declare_parameters_from_overrides=True)
         values = load_node_parameters(self, PACKAGE, NODE_KEY, with_vehicle=True, schema=MavlinkBridgeParams)

@@ -20,6 +20,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -50,7 +51,7 @@ REJECTION_KINDS = (REJECT_STAMP, REJECT_POSE, REJECT_FRAME, REJECT_OUTLIER)
 LOG_THROTTLE_S = 1.0
 
 
-class MocapNode(Node):
+class MocapNode(FastLogging, Node):
     def __init__(self):
         super().__init__("mocap_node", automatically_declare_parameters_from_overrides=True)
         values = load_node_parameters(self, PACKAGE, "mocap_node", with_vehicle=True, schema=MocapNodeParams)

@@ -23,6 +23,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
+from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -71,7 +72,7 @@ RETRIES, RETRY_PERIOD_S = 5, 0.2  # a TEMPORARILY_REJECTED command is sent again
 SHUTDOWN_SPIN_S = 0.01  # the shutdown loop's executor wait (the ack, the next send)
 
 
-class Px4Bridge(Node):
+class Px4Bridge(FastLogging, Node):
     def __init__(self):
         super().__init__(NODE_KEY, automatically_declare_parameters_from_overrides=True)
         values = load_node_parameters(self, PACKAGE, NODE_KEY, with_vehicle=True, schema=Px4BridgeParams)
