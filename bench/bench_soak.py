@@ -4,10 +4,13 @@
     source tools/env.sh && python bench/bench_soak.py [--minutes 10] [--load 2] [--json F] [--no-figure]
 
 The graph of config/graph.yaml started with btc_bringup's Launcher, with sim_node.lockstep = false (the
-plant on a 100 Hz wall-clock timer, publishing /clock: sim time = real time) and
-controller_node.node.sync_risk = false, i.e. risk_node + controller_node as they run beside a real
-vehicle. ``--load N`` CPU-burning processes (busy loops, nice 0) run for the whole soak: 2 on this
-2-core machine is 2x load. No fault is injected, so after the first NOMINAL (the risk window full, ~1 s)
+plant on a 100 Hz wall-clock timer) and controller_node.node.sync_risk = false, i.e. risk_node +
+controller_node as they run beside a real vehicle. ``--clock system`` (the default) makes that literal: the
+sim stamps its outputs with the system clock (sim_node.stamp_clock system), publishes no /clock, and the
+flight nodes run on system time (use_sim_time false), as beside a vehicle's motion capture. ``--clock sim``:
+the sim publishes /clock (sim time = real time) and every node reads it, as the graph's default does.
+``--load N`` CPU-burning processes (busy loops, nice 0) run for the whole soak: 2 on this 2-core machine is
+2x load. No fault is injected, so after the first NOMINAL (the risk window full, ~1 s)
 every FAILSAFE or DEGRADED entry is spurious: the graph failed to ride through the machine's jitter.
 
 A probe node in the graph's namespace (one more process on the loaded machine: its own scheduling is in
@@ -90,7 +93,7 @@ def stats_ms(a) -> dict:
     return {"n": int(a.size), "p50_ms": pct(a, 50), "p99_ms": pct(a, 99), "max_ms": float(a.max())}
 
 
-def soak(minutes: float, log_dir: Path, flight_one_process: bool = False) -> dict:
+def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock: str = "system") -> dict:
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -105,6 +108,13 @@ def soak(minutes: float, log_dir: Path, flight_one_process: bool = False) -> dic
 
     graph = load_graph(default_graph_path()).with_parameters(
         {"sim_node": {"lockstep": False}, "controller_node": {"node.sync_risk": False}})
+    if clock == "system":  # no /clock: the sim is ready once odom is, the flight nodes on system time
+        graph = dataclasses.replace(graph.with_parameters(
+            {"sim_node": {"stamp_clock": "system"}, "risk_node": {"use_sim_time": False},
+             "controller_node": {"use_sim_time": False}}), use_sim_time=False)
+        graph = dataclasses.replace(graph, nodes=tuple(
+            dataclasses.replace(n, ready_topics=tuple(t for t in n.ready_topics if t != "/clock"))
+            for n in graph.nodes))
     if flight_one_process:  # risk_node + controller_node in one graph_container, the sim in its own process
         graph = dataclasses.replace(graph, one_process=True, nodes=tuple(
             dataclasses.replace(n, plugin="") if n.name == "sim_node" else n for n in graph.nodes))
@@ -255,6 +265,7 @@ def soak(minutes: float, log_dir: Path, flight_one_process: bool = False) -> dic
         "rss": rss_out,
         "cpu_ms_per_tick": cpu_ms_per_tick,
         "flight_one_process": one,
+        "clock": clock,
         # the same per 5-s window: p50 / p99 of the windows (with the sum of the two flight nodes per window)
         "cpu_ms_per_tick_windows": {
             **{name: {"p50": pct(w, 50), "p99": pct(w, 99), "n": len(w)} for name, w in cpu_windows.items()},
@@ -317,6 +328,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the results here (default bench/out/bench_soak.json); the figure "
                                    "goes next to it with the .png suffix")
     ap.add_argument("--no-figure", action="store_true", help="skip the PNG")
+    ap.add_argument("--clock", choices=("system", "sim"), default="system",
+                    help="system: stamps on the system clock, no /clock (as beside a vehicle; default); sim: /clock")
     ap.add_argument("--flight-one-process", action="store_true",
                     help="risk_node + controller_node in one graph_container process (the sim in its own)")
     args = ap.parse_args(argv)
@@ -332,7 +345,7 @@ def main(argv=None) -> int:
     loadavg0 = os.getloadavg()
     rclpy.init()
     try:
-        res = soak(args.minutes, log_dir, args.flight_one_process)
+        res = soak(args.minutes, log_dir, args.flight_one_process, args.clock)
     except Exception as exc:  # the graph could not run: report, exit 1
         print(f"soak failed: {exc}", file=sys.stderr)
         return 1
@@ -350,7 +363,8 @@ def main(argv=None) -> int:
                 f"max {d.get('max_ms', float('nan')):.1f} ms (n {d.get('n', 0)})")
 
     print(f"soak: {res['minutes']:.1f} min of the real-time graph at --load {args.load} ({os.cpu_count()} cores, "
-          f"load average {loadavg0[0]:.2f} -> {res['loadavg_end'][0]:.2f}), warm-up {res['warm_up_s']:.1f} s")
+          f"load average {loadavg0[0]:.2f} -> {res['loadavg_end'][0]:.2f}), warm-up {res['warm_up_s']:.1f} s, "
+          f"stamps on the {args.clock} clock, flight nodes in {'one process' if args.flight_one_process else 'two'}")
     print(f"  mode changes {res['mode_changes']}; spurious FAILSAFE entries {res['failsafe_entries']}, "
           f"DEGRADED entries {res['degraded_entries']} (target 0 and <= 2 in 10 min)")
     for kind in ("FAILSAFE", "DEGRADED"):

@@ -130,3 +130,13 @@ def test_an_airframe_file_given_to_a_node_that_does_not_use_it_is_validated_and_
     ros.spin_until(fut.done, 10.0, "get_parameters")
     assert fut.result().values[0].double_value == 1.6
     assert proc.alive(), proc.output()
+
+
+@pytest.mark.parametrize("parameters, named", [
+    ({"stamp_clock": "system", "lockstep": True}, "stamp_clock"),
+    ({"stamp_clock": "system", "use_sim_time": True}, "use_sim_time"),
+    ({"stamp_clock": "wall"}, "stamp_clock"),
+])
+def test_sim_node_refuses_system_stamps_it_cannot_keep(parameters, named):
+    # system stamps need a wall timer at real_time_factor 1 and the system clock (no /clock is published)
+    assert_one_line_exit_2(run_nodes(["sim_node"], parameters=parameters), named)

@@ -68,7 +68,8 @@ def estimate_to_odometry(est: StateEstimate, frame_world: str = FRAME_WORLD, fra
     vx, vy, vz = (float(c) for c in est.v_world_m_s)
     v_body = rotate_by_unit_quaternion(w, -x, -y, -z, vx, vy, vz)  # R^T v: the inverse rotation
     msg = Odometry() if out is None else out
-    msg.header.stamp.sec, msg.header.stamp.nanosec = s_to_sec_nanosec(est.stamp_s)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = (s_to_sec_nanosec(est.stamp_s) if est.stamp_ns is None
+                                                      else divmod(est.stamp_ns, 1_000_000_000))
     msg.header.frame_id = frame_world
     msg.child_frame_id = frame_body
     pose = msg.pose.pose
@@ -102,7 +103,7 @@ def odometry_to_estimate(msg: Odometry) -> StateEstimate:
     else:
         v_world = (math.nan, math.nan, math.nan)
     return StateEstimate(stamp_to_s(msg.header.stamp), (pose.position.x, pose.position.y, pose.position.z),
-                         v_world, q, (ang.x, ang.y, ang.z))
+                         v_world, q, (ang.x, ang.y, ang.z), stamp_to_ns(msg.header.stamp))
 
 
 def rotate_by_unit_quaternion(w: float, x: float, y: float, z: float, vx: float, vy: float,

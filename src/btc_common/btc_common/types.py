@@ -37,6 +37,10 @@ class StateEstimate:
     v_world_m_s: Sequence[float]
     q_wxyz: Sequence[float]
     w_body_rad_s: Sequence[float]
+    # The stamp exactly, in integer ns, when it came from a message (None: only stamp_s). Stamps on the system
+    # clock (~1.8e9 s) do not survive a round trip through float seconds (spacing ~240 ns): a node that stamps
+    # its output with the stamp it answered must use this one, or an exact-stamp pairing downstream fails.
+    stamp_ns: int | None = None
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from rclpy.node import Node
 from btc_common.fast_log import FastLogging
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos
 from btc_common.node_executors import DeferredCall
-from btc_common.odometry import odometry_frame_error, odometry_to_estimate, s_to_sec_nanosec, stamp_to_ns, stamp_to_s
+from btc_common.odometry import odometry_frame_error, odometry_to_estimate, stamp_to_ns, stamp_to_s
 from btc_common.params_io import dataclass_from_dict
 from btc_common.vehicle import vehicle_from_section
 from btc_common.wire import CONTROLLER_STATE, MOTOR_COMMANDS, ODOMETRY, RISK_ESTIMATE, Decoder, encode, new_message
@@ -157,7 +157,7 @@ class ControllerNode(FastLogging, Node):
             self.log(note)
         for tick in d.ticks:
             out = self.ctrl.step(tick.now_s, tick.estimate, tick.risk, tick.setpoint)
-            self.publish(tick.now_s, out)
+            self.publish(tick.stamp_ns, out)
             self.log(self.sched.mode_seen(tick.now_s, out.mode, out.mode_cause))
         if d.ticks:
             self.steady_timer.reset()  # the steady watchdog: a control period from this tick
@@ -174,10 +174,11 @@ class ControllerNode(FastLogging, Node):
             self.get_logger().info(line)
         super().destroy_node()
 
-    def publish(self, now_s: float, out: ControllerOutput) -> None:
-        """Motor command and controller state of a tick, encoded to CDR (btc_common.wire). Both messages are
-        built once and filled in place: every field is set on every tick."""
-        sec, nanosec = s_to_sec_nanosec(now_s)
+    def publish(self, stamp_ns: int, out: ControllerOutput) -> None:
+        """Motor command and controller state of a tick, stamped ``stamp_ns`` (Tick.stamp_ns: the answered
+        odometry's stamp exactly), encoded to CDR (btc_common.wire). Both messages are built once and filled in
+        place: every field is set on every tick."""
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         cmd, st = self._cmd, self._state
         cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nanosec
         cmd.header.frame_id = self.np.frame_body

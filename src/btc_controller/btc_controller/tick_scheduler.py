@@ -54,12 +54,14 @@ class SchedulerConfig:
 
 @dataclass(frozen=True)
 class Tick:
-    """One controller step to run now: ``controller.step(now_s, estimate, risk, setpoint)``."""
+    """One controller step to run now: ``controller.step(now_s, estimate, risk, setpoint)``; its outputs are
+    stamped ``stamp_ns``: the answered odometry's stamp exactly (now_s in ns for a tick on the clock)."""
 
     now_s: float
     estimate: StateEstimate | None
     risk: RiskSample | None
     setpoint: Setpoint | None
+    stamp_ns: int
 
 
 @dataclass
@@ -137,12 +139,16 @@ class TickScheduler:
 
     def _tick(self, d: Decision, est: StateEstimate | None, steady_ns: int, now_s: float | None = None,
               keep: bool = True) -> None:
-        now_s = est.stamp_s if now_s is None else now_s
+        if now_s is None:  # a tick on the estimate: its stamp exactly, when the message gave one
+            now_s = est.stamp_s
+            stamp_ns = est.stamp_ns if est.stamp_ns is not None else int(round(now_s * NS_PER_S))
+        else:
+            stamp_ns = int(round(now_s * NS_PER_S))
         if keep:
             self.last_estimate = est
         self.last_tick_stamp_s = now_s
         self.last_tick_steady_ns = steady_ns
-        d.ticks.append(Tick(now_s, est, self.risk, self.setpoint))
+        d.ticks.append(Tick(now_s, est, self.risk, self.setpoint, stamp_ns))
 
     def waiting_for_risk(self, stamp_s: float) -> bool:
         """sync_risk: the tick for odometry ``stamp_s`` waits for the risk of the tick before it."""

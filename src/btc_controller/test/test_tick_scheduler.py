@@ -111,6 +111,27 @@ def test_a_faster_stream_between_ticks_is_answered_by_the_watchdog_on_the_newest
     assert d.ticks[0].estimate.stamp_s == 1.007
 
 
+def test_ticks_carry_the_answered_stamp_exactly_on_the_system_clock():
+    # Beside a vehicle the stamps are system time (~1.8e9 s): float seconds are ~240 ns apart there, so a
+    # stamp rebuilt from now_s differs from the odometry's in most samples and an exact-stamp pairing
+    # downstream (the risk node pairs controller_state with odometry) would never pair.
+    dr = Driver(dataclasses.replace(CFG, odom_timeout_s=1e9))
+    base_ns = 1_798_092_000_123_456_789
+    rebuilt_differs = 0
+    for k in range(50):
+        stamp_ns = base_ns + k * 10_000_001  # arbitrary ns, as a motion-capture clock gives them
+        t_s = stamp_ns / 1e9
+        d = dr.s.on_odom(stamp_ns, ns(dr.steady_s), stamp_ns,
+                         dataclasses.replace(est(t_s), stamp_ns=stamp_ns))
+        dr.steady_s += 0.01
+        assert [t.stamp_ns for t in d.ticks] == [stamp_ns]
+        rebuilt_differs += int(round(d.ticks[0].now_s * 1e9)) != stamp_ns
+    assert rebuilt_differs > 10  # what the float round trip would have published instead
+    # a tick on the clock (stale odometry) is stamped with the clock's time
+    d = dr.s.on_watchdog(base_ns + 10**10, ns(dr.steady_s), base_ns + 10**10)
+    assert all(t.stamp_ns == int(round(t.now_s * 1e9)) for t in d.ticks)
+
+
 # ---- stamp policy -------------------------------------------------------------------------------------------
 
 def test_out_of_order_duplicate_old_and_future_samples_are_refused_and_never_become_the_reference():

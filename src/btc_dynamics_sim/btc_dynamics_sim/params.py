@@ -16,6 +16,7 @@ from btc_common.vehicle import Vec3, VehicleParams
 
 PACKAGE = "btc_dynamics_sim"
 ANGULAR_DRAG_FORMS = ("direct", "paper_eq2")
+STAMP_CLOCKS = ("sim", "system")  # sim_node.stamp_clock
 
 
 @params_dataclass
@@ -88,6 +89,13 @@ class SimNodeParams:
     lockstep_start_delay_s: float = param("lockstep: and this much more wall time (lets the graph match up)", "s",
                                           ge=0)
     real_time_factor: float = param("real-time mode: sim seconds per wall second", DIMENSIONLESS, gt=0)
+    stamp_clock: str = param(
+        "the outputs' stamps: sim (plant time, published on /clock) or system (the node's system clock when the "
+        "state goes out, no /clock: the flight nodes run on system time, as beside a real vehicle)",
+        choices=STAMP_CLOCKS, rule=rule(
+            "system: real-time mode (lockstep false) at real_time_factor 1",
+            lambda p, v: v == "sim" or (not p.lockstep and p.real_time_factor == 1.0),
+            lambda p, v: f"got lockstep {p.lockstep}, real_time_factor {p.real_time_factor:g}"))
     command_timeout_s: float = param("sim time without a valid command before the rotors are commanded to zero", "s",
                                      gt=0)
     initial_position_m: Vec3 = param("initial position in the world frame (ground at z = 0)", "m",

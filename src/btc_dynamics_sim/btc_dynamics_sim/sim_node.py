@@ -4,8 +4,11 @@ It owns sim time (/clock) and converts messages; sim_stepping.SimStepping judges
 never reaches the plant) and decides the steps. Real time: a wall timer advances the plant one odometry period per
 tick (scaled by real_time_factor) with the held command. Lockstep: the state at t_k is published and the plant
 advances to t_k+1 only after the command answering t_k arrived, re-published every lockstep_timeout_s until then
-(docs/design.md, "Tick contract"). Names are relative to the node's namespace. Topics and service:
-src/btc_dynamics_sim/README.md.
+(docs/design.md, "Tick contract"). ``stamp_clock: system`` (real time only): the outputs are stamped with the
+system clock, on a grid one odometry period apart from the node's start (a late timer tick is a missed frame),
+and /clock is not published, so the flight nodes run on system time as beside a real vehicle (impulse start
+stamps are read in that clock too). Names are relative to the node's namespace.
+Topics and service: src/btc_dynamics_sim/README.md.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import math
 import sys
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -31,6 +35,7 @@ from btc_common.node_common import (
     wall_time_s,
 )
 from btc_common.odometry import estimate_to_odometry, s_to_stamp, stamp_to_ns, stamp_to_s
+from btc_common.params_io import ParameterError
 from btc_common.rotations import quat_to_rot
 from btc_common.types import StateEstimate
 from btc_common.vehicle import VehicleParams
@@ -55,6 +60,9 @@ class SimNode(FastLogging, Node):
         self.vehicle: VehicleParams = vehicle_parameters(values)
         self.p: SimNodeParams = typed_parameters(values, SimNodeParams)
         if self.get_parameter("use_sim_time").value:
+            if self.p.stamp_clock == "system":  # its clock would wait for a /clock nobody publishes
+                raise ParameterError("use_sim_time", "stamp_clock system stamps with the system clock: use_sim_time "
+                                     "must be false")
             self.get_logger().warn("use_sim_time is ignored: sim_node is the source of /clock")
 
         self.plant = Plant(self.vehicle, physics_rate_hz=self.p.physics_rate_hz, model=self.p.plant_model)
@@ -73,7 +81,13 @@ class SimNode(FastLogging, Node):
         self.cmd_wire = Decoder(MOTOR_COMMANDS, lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
         cq = control_qos()
-        self.pub_clock = self.create_publisher(Clock, "/clock", cq)
+        # stamp_clock system: the outputs carry the system clock and /clock is not published. The state goes
+        # out on a grid of the system clock, one odometry period apart from the node's start (as a sensor's
+        # frames): stamp = stamp_offset_ns + plant time (on_realtime_tick keeps the plant on the grid).
+        self.system_stamps = self.p.stamp_clock == "system"
+        self.stamp_offset_ns = self.get_clock().now().nanoseconds if self.system_stamps else 0
+        self.period_ns = int(round(self.dt_s * 1e9))
+        self.pub_clock = None if self.system_stamps else self.create_publisher(Clock, "/clock", cq)
         self.pub_odom = self.create_publisher(Odometry, "odom", cq)
         self.pub_rotor = self.create_publisher(RotorState, "rotor_state", cq)
         self.pub_wrench = self.create_publisher(WrenchStamped, "ext_wrench", cq)
@@ -105,7 +119,8 @@ class SimNode(FastLogging, Node):
     def on_motor_cmd(self, msg) -> None:
         """btc_msgs/MotorCommands (a rosbags object from the raw subscription, or an rclpy message)."""
         reason, advance = self.stepping.on_command(np.array(msg.rotor_speed_rad_s, dtype=float),
-                                                   stamp_to_ns(msg.header.stamp), self.plant.state.t_s)
+                                                   stamp_to_ns(msg.header.stamp), self.plant.state.t_s,
+                                                   self.stamp_now_ns())
         if reason is not None:
             self.get_logger().warn(f"motor command rejected ({self.stepping.rejected}): {reason}; holding last valid",
                                    throttle_duration_sec=1.0)
@@ -123,13 +138,20 @@ class SimNode(FastLogging, Node):
 
     def schedule(self, msg: ImpulseMsg) -> tuple[bool, str]:
         f, r = msg.force_world_n, msg.point_body_m
-        impulse, text = impulse_request((f.x, f.y, f.z), (r.x, r.y, r.z), msg.duration_s, stamp_to_s(msg.start),
+        start_s = stamp_to_s(msg.start)
+        if self.system_stamps:  # a start in the stamps' clock -> plant time
+            start_s = (stamp_to_ns(msg.start) - self.stamp_offset_ns) / 1e9
+        impulse, text = impulse_request((f.x, f.y, f.z), (r.x, r.y, r.z), msg.duration_s, start_s,
                                         self.plant.state.t_s)
         if impulse is None:
             return False, text
         self.plant.schedule_impulse(impulse)
         self.get_logger().info(text)
         return True, text
+
+    def stamp_now_ns(self) -> int:
+        """Now in the stamps' time: plant time, or the system clock (stamp_clock system)."""
+        return self.get_clock().now().nanoseconds if self.system_stamps else int(round(self.plant.state.t_s * 1e9))
 
     # ---------------------------------------------------------------- stepping
     def held_command(self) -> np.ndarray:
@@ -144,6 +166,17 @@ class SimNode(FastLogging, Node):
         self.publish_state()
 
     def on_realtime_tick(self) -> None:
+        if not self.system_stamps:
+            self.advance()
+            return
+        # System stamps: the grid period the system clock is in now. A tick the timer delivers a period or more
+        # late is a frame missed: the plant still covers the periods (the same command held), then publishes.
+        k = (self.get_clock().now().nanoseconds - self.stamp_offset_ns) // self.period_ns
+        periods = k - int(round(self.plant.state.t_s * 1e9)) // self.period_ns
+        if periods < 1:
+            return
+        for _ in range(periods - 1):
+            self.plant.step(self.held_command(), self.dt_s)
         self.advance()
 
     def lockstep_listeners_ready(self) -> bool:
@@ -167,14 +200,21 @@ class SimNode(FastLogging, Node):
         place (_msgs): constructing an Odometry or a RotorState costs more than filling it, and publishing
         converts the message at once, so reusing it is safe."""
         st = self.plant.state
-        stamp = s_to_stamp(st.t_s)
+        if self.system_stamps:  # integer ns on the grid: system-clock stamps do not survive float seconds
+            stamp_ns = self.stamp_offset_ns + int(round(st.t_s * 1e9))
+            stamp_s = stamp_ns / 1e9
+            stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+        else:
+            stamp_ns, stamp_s = None, st.t_s
+            stamp = s_to_stamp(stamp_s)
         if self._msgs is None:
             self._msgs = (RotorState(), WrenchStamped())
         rs, w = self._msgs
-        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp.sec, stamp.nanosec
-        self.pub_clock.publish(encode(self._clock_msg, CLOCK))
+        if self.pub_clock is not None:
+            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = stamp.sec, stamp.nanosec
+            self.pub_clock.publish(encode(self._clock_msg, CLOCK))
 
-        est = StateEstimate(st.t_s, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s)
+        est = StateEstimate(stamp_s, st.p_world_m, st.v_world_m_s, st.q_wxyz, st.w_body_rad_s, stamp_ns)
         odom = estimate_to_odometry(est, self.p.frame_world, self.p.frame_body, out=self._odom_msg)
         self.pub_odom.publish(encode(odom, ODOMETRY))
         if self.p.lockstep:

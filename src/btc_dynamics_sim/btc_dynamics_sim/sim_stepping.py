@@ -44,8 +44,10 @@ class SimStepping:
         self.status_events: tuple | None = None  # (crashed, loss of control, ground contact) last published
         self.status_time_s = -math.inf
 
-    def on_command(self, speeds: np.ndarray, stamp_ns: int, t_s: float) -> tuple[str | None, bool]:
-        """A motor command at plant time ``t_s``: (why it was rejected or None, advance the plant now).
+    def on_command(self, speeds: np.ndarray, stamp_ns: int, t_s: float,
+                   now_ns: int | None = None) -> tuple[str | None, bool]:
+        """A motor command at plant time ``t_s``: (why it was rejected or None, advance the plant now). The
+        stamp policy judges ``stamp_ns`` against ``now_ns``, the stamps' clock (None: plant time).
 
         Only a valid command moves the stamp reference; in lockstep an invalid one still answers the state
         (the last valid command is held), so a bad controller cannot stall the graph.
@@ -53,7 +55,7 @@ class SimStepping:
         reason = validate_rotor_command(speeds, self.omega_max_rad_s)
         duplicate = False
         if reason is None:
-            verdict = self.cmd_gate.check(stamp_ns, int(round(t_s * 1e9)))
+            verdict = self.cmd_gate.check(stamp_ns, int(round(t_s * 1e9)) if now_ns is None else now_ns)
             duplicate = verdict.duplicate
             if not verdict.accepted and not duplicate:
                 reason = verdict.reason

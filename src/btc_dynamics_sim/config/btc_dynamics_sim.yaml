@@ -9,6 +9,7 @@ sim_node:
     lockstep_min_subscribers: 0
     lockstep_start_delay_s: 0.0
     real_time_factor: 1.0
+    stamp_clock: sim
     command_timeout_s: 0.5
     initial_position_m: [0.0, 0.0, 2.0]
     initial_yaw_rad: 0.0

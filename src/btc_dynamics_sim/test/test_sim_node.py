@@ -174,3 +174,20 @@ def test_mocap_node_estimates_velocity_and_flags_drops(ros, launch_node):
     inflated = [stamp_to_s(o.header.stamp) for o in odoms if o.pose.covariance[0] > 1e-6 * 1.5]
     assert any(abs(t - 1.63) < 1e-6 for t in inflated), inflated  # the frame after the gap is down-weighted
     assert any("frame 'odom'" in s.message for s in statuses)
+
+
+def test_system_stamps_carry_the_system_clock_and_no_clock_is_published(ros, launch_node):
+    # stamp_clock system: odometry stamped with the system clock when it goes out, as a vehicle's sensor would;
+    # /clock has no publisher, so a flight node on system time is not woken by it.
+    sim = launch_node("btc_dynamics_sim", "sim_node", parameters={"stamp_clock": "system"})
+    got: list[tuple[float, float]] = []  # (stamp, system time on arrival)
+    ros.node.create_subscription(Odometry, "/btc/odom", lambda m: got.append((stamp_to_s(m.header.stamp),
+                                                                             time.time())), control_qos())
+    ros.spin_until(lambda: len(got) >= 100, 30.0, f"100 odometry samples\n{sim.output()}")
+    stamps = np.array([s for s, _ in got])
+    lag = np.array([a - s for s, a in got])
+    assert np.all(np.diff(stamps) > 0)
+    assert np.all(lag > -0.005) and np.median(lag) < 0.05, lag  # stamped at publication, on the system clock
+    assert np.median(np.diff(stamps)) == pytest.approx(DT, abs=0.003)  # the 100 Hz wall timer
+    assert ros.node.get_publishers_info_by_topic("/clock") == []
+    assert ros.node.count_publishers("/btc/odom") == 1
