@@ -5,10 +5,12 @@
 
 The graph of config/graph.yaml started with btc_bringup's Launcher, with sim_node.lockstep = false (the
 plant on a 100 Hz wall-clock timer) and controller_node.node.sync_risk = false, i.e. risk_node +
-controller_node as they run beside a real vehicle. ``--clock system`` (the default) makes that literal: the
-sim stamps its outputs with the system clock (sim_node.stamp_clock system), publishes no /clock, and the
-flight nodes run on system time (use_sim_time false), as beside a vehicle's motion capture. ``--clock sim``:
-the sim publishes /clock (sim time = real time) and every node reads it, as the graph's default does.
+controller_node as they run beside a real vehicle. ``--clock sim`` (the default): the sim publishes /clock
+(sim time = real time) and every node reads it, as the graph does; a late sim timer stretches sim time.
+``--clock system``: the sim stamps its outputs with the system clock (sim_node.stamp_clock system), publishes
+no /clock, and the flight nodes run on system time (use_sim_time false), as beside a vehicle's motion capture;
+a late sim timer then delivers two states at once and the controller (keep-last 1) ticks the newer: the
+sim's own lateness shows as skipped ticks.
 ``--load N`` CPU-burning processes (busy loops, nice 0) run for the whole soak: 2 on this 2-core machine is
 2x load. No fault is injected, so after the first NOMINAL (the risk window full, ~1 s)
 every FAILSAFE or DEGRADED entry is spurious: the graph failed to ride through the machine's jitter.
@@ -93,7 +95,7 @@ def stats_ms(a) -> dict:
     return {"n": int(a.size), "p50_ms": pct(a, 50), "p99_ms": pct(a, 99), "max_ms": float(a.max())}
 
 
-def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock: str = "system") -> dict:
+def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock: str = "sim") -> dict:
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -328,8 +330,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the results here (default bench/out/bench_soak.json); the figure "
                                    "goes next to it with the .png suffix")
     ap.add_argument("--no-figure", action="store_true", help="skip the PNG")
-    ap.add_argument("--clock", choices=("system", "sim"), default="system",
-                    help="system: stamps on the system clock, no /clock (as beside a vehicle; default); sim: /clock")
+    ap.add_argument("--clock", choices=("sim", "system"), default="sim",
+                    help="sim: /clock, sim time = real time (default); system: stamps on the system clock, no "
+                         "/clock, flight nodes on system time (as beside a vehicle)")
     ap.add_argument("--flight-one-process", action="store_true",
                     help="risk_node + controller_node in one graph_container process (the sim in its own)")
     args = ap.parse_args(argv)

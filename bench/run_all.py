@@ -146,6 +146,10 @@ def rows_for(name: str, d: dict) -> list[tuple[str, str, str]]:
     elif name == "bench_flip_from_above":
         out.append((f"hits from above near the ground ({d['hits']}): survived no flip / flip at the onset / bound",
                     f"{d['no_flip']} / {d['flip_onset']} / {d['bound']}", ""))
+    elif name == "bench_dds":
+        for t, r in d["transports"].items():
+            out.append((f"DDS floor ({t}, {d['readers']} readers): CPU per publish / per received message",
+                        f"{r['publisher']['process_us_per_msg']:.0f} / {r['reader_us_per_msg']:.0f} us", ""))
     elif name == "bench_logging":
         for k, label in (("throttled_suppressed", "throttled warning, suppressed"),
                          ("debug_below_threshold", "debug below the threshold")):

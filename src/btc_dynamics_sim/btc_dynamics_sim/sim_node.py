@@ -5,7 +5,8 @@ never reaches the plant) and decides the steps. Real time: a wall timer advances
 tick (scaled by real_time_factor) with the held command. Lockstep: the state at t_k is published and the plant
 advances to t_k+1 only after the command answering t_k arrived, re-published every lockstep_timeout_s until then
 (docs/design.md, "Tick contract"). ``stamp_clock: system`` (real time only): the outputs are stamped with the
-system clock, on a grid one odometry period apart from the node's start (a late timer tick is a missed frame),
+system clock, on a grid one odometry period apart from the node's start (a late timer tick publishes the states
+it owes at once),
 and /clock is not published, so the flight nodes run on system time as beside a real vehicle (impulse start
 stamps are read in that clock too). Names are relative to the node's namespace.
 Topics and service: src/btc_dynamics_sim/README.md.
@@ -170,14 +171,11 @@ class SimNode(FastLogging, Node):
             self.advance()
             return
         # System stamps: the grid period the system clock is in now. A tick the timer delivers a period or more
-        # late is a frame missed: the plant still covers the periods (the same command held), then publishes.
+        # late publishes every state it owes, at once (a sensor's frames queued behind a busy CPU): the stream
+        # keeps one sample per period, late rather than missing.
         k = (self.get_clock().now().nanoseconds - self.stamp_offset_ns) // self.period_ns
-        periods = k - int(round(self.plant.state.t_s * 1e9)) // self.period_ns
-        if periods < 1:
-            return
-        for _ in range(periods - 1):
-            self.plant.step(self.held_command(), self.dt_s)
-        self.advance()
+        for _ in range(k - int(round(self.plant.state.t_s * 1e9)) // self.period_ns):
+            self.advance()
 
     def lockstep_listeners_ready(self) -> bool:
         return self.pub_odom.get_subscription_count() >= self.p.lockstep_min_subscribers
