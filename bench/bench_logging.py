@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""What a node's log call costs: rclpy's logger against btc_common.fast_log.FastLogger, per call.
+"""What a node's log call costs: rclpy's logger against btc_common.node_logging.FastLogger, per call.
 
     source tools/env.sh && python bench/bench_logging.py [--calls 2000] [--json bench/out/bench_logging.json]
 
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     import rclpy
     from rclpy.node import Node
 
-    from btc_common.fast_log import FastLogger
+    from btc_common.node_logging import FastLogger
 
     rclpy.init()
     node = Node("bench_logging")

@@ -21,8 +21,8 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import WriterError
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import load_node_parameters, run_node, typed_parameters
+from btc_common.node_logging import FastLogging
 from btc_common.param_spec import check_rule
 from btc_common.params_io import ParameterError
 

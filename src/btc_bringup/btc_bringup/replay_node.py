@@ -18,8 +18,8 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import ReaderError
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import control_qos, load_node_parameters, run_node, typed_parameters
+from btc_common.node_logging import FastLogging
 from btc_common.odometry import stamp_to_ns
 from btc_common.param_spec import check_rule
 from btc_common.params_io import ParameterError

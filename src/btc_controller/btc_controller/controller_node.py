@@ -22,9 +22,9 @@ from rclpy.clock import ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos
 from btc_common.node_executors import DeferredCall
+from btc_common.node_logging import FastLogging
 from btc_common.odometry import odometry_frame_error, odometry_to_estimate, stamp_to_ns, stamp_to_s
 from btc_common.params_io import dataclass_from_dict
 from btc_common.vehicle import vehicle_from_section

@@ -25,7 +25,6 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -35,6 +34,7 @@ from btc_common.node_common import (
     vehicle_parameters,
     wall_time_s,
 )
+from btc_common.node_logging import FastLogging
 from btc_common.odometry import estimate_to_odometry, s_to_stamp, stamp_to_ns, stamp_to_s
 from btc_common.params_io import ParameterError
 from btc_common.rotations import quat_to_rot

@@ -19,8 +19,8 @@ import numpy as np
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import control_qos, load_node_parameters, run_node, status_qos, typed_parameters
+from btc_common.node_logging import FastLogging
 from btc_common.odometry import stamp_to_ns
 from btc_common.params_io import ParameterError
 from btc_common.wire import CONTROLLER_STATE, ODOMETRY, RISK_ESTIMATE, Decoder, encode, new_message

@@ -19,7 +19,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -28,6 +27,7 @@ from btc_common.node_common import (
     typed_parameters,
     vehicle_parameters,
 )
+from btc_common.node_logging import FastLogging
 from btc_common.odometry import stamp_to_ns
 from btc_hardware.bridge_safety import BridgeSafety
 from btc_hardware.bridge_signing import BridgeSigning

@@ -20,7 +20,6 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -29,6 +28,7 @@ from btc_common.node_common import (
     typed_parameters,
     vehicle_parameters,
 )
+from btc_common.node_logging import FastLogging
 from btc_common.odometry import estimate_to_odometry, stamp_to_ns, stamp_to_s
 from btc_common.stamp_policy import StampGate
 from btc_common.types import StateEstimate

@@ -23,7 +23,6 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
-from btc_common.fast_log import FastLogging
 from btc_common.node_common import (
     control_qos,
     load_node_parameters,
@@ -32,6 +31,7 @@ from btc_common.node_common import (
     typed_parameters,
     vehicle_parameters,
 )
+from btc_common.node_logging import FastLogging
 from btc_common.odometry import ns_to_stamp, stamp_to_ns
 from btc_common.stamp_policy import StampGate
 from btc_hardware.mavlink_commands import convert_command

@@ -1,4 +1,4 @@
-"""btc_common.fast_log: rclpy's output and throttle semantics, the call site and count of what it suppressed."""
+"""btc_common.node_logging: rclpy's output and throttle semantics, the call site and count of what it suppressed."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ pytestmark = pytest.mark.integration  # rclpy's logging (rcutils) is initialised
 def _probe_node():
     from rclpy.node import Node
 
-    from btc_common.fast_log import FastLogger, FastLogging
+    from btc_common.node_logging import FastLogger, FastLogging
 
     class Probe(FastLogging, Node):
         pass
@@ -21,7 +21,7 @@ def _probe_node():
 
 
 def test_throttle_prints_the_first_call_of_a_site_then_counts_until_its_period_passed(ros, capfd):
-    from btc_common.fast_log import FastLogger
+    from btc_common.node_logging import FastLogger
 
     node = _probe_node()
     now = [100.0]
