@@ -247,37 +247,25 @@ def test_exp2_without_flipping_loses_control():
 
 
 def test_commanded_flips_from_rest_invert_and_return_upright():
-    # No impact to start the rotation: the flip law must leave the 180-degree saddle by itself.
-    f = fly(8.0, flip_commands=((2.0, -1), (5.0, +1)))
-    assert f.flip_replies[0][0] and f.flip_replies[1][0], f.flip_replies
-    inv = np.nonzero(f.cos_tilt[f.at(2.0):] < -0.99)[0]
-    up = np.nonzero(f.cos_tilt[f.at(5.0):] > 0.99)[0]
-    loss = HOVER[2] - f.p[:, 2].min()
-    print(f"\ncommanded flips from rest: inverted (cos < -0.99) after {inv[0] * DT:.2f} s, upright again after "
-          f"{up[0] * DT:.2f} s, altitude loss {loss:.3f} m")
-    assert inv[0] * DT < 1.0 and up[0] * DT < 1.0
-    assert f.modes[f.at(4.9)] == Mode.INVERTED and f.modes[-1] == Mode.NOMINAL
-    assert loss < 1.0 and not f.plant.outcome.ground_contact
-    assert np.linalg.norm(f.p[-1] - HOVER) < 0.05
-    assert_commands_valid(f)
-
-
-def test_tilt_kept_collective_halves_the_altitude_a_commanded_flip_costs():
-    # The paper's collective F_d . z_b gives a force |F_d| cos^2 along F_d, none at 90 deg; keeping |F_d| along
-    # F_d down to cos 0.5 (60 deg) leaves only the band around 90 deg where the rotors reverse without lift.
-    losses = {}
+    # No impact to start the rotation: the flip law must leave the 180-degree saddle by itself. The paper's
+    # collective F_d . z_b (a force |F_d| cos^2 along F_d, none at 90 deg) and flip.collective_cos_min 0.5
+    # (|F_d| kept along F_d to 60 deg): the second loses less than half the altitude.
+    loss = {}
     for cos_min in (1.0, 0.5):
         cp = dataclasses.replace(CP, flip=dataclasses.replace(CP.flip, collective_cos_min=cos_min))
         f = fly(8.0, flip_commands=((2.0, -1), (5.0, +1)), cp=cp)
         assert f.flip_replies[0][0] and f.flip_replies[1][0], f.flip_replies
         inv = np.nonzero(f.cos_tilt[f.at(2.0):] < -0.99)[0]
-        assert inv.size and inv[0] * DT < 1.0 and f.modes[-1] == Mode.NOMINAL
-        losses[cos_min] = HOVER[2] - f.p[f.at(2.0):f.at(5.0), 2].min()
+        up = np.nonzero(f.cos_tilt[f.at(5.0):] > 0.99)[0]
+        loss[cos_min] = HOVER[2] - f.p[f.at(2.0):f.at(5.0), 2].min()
+        print(f"\ncommanded flips from rest, collective_cos_min {cos_min}: inverted (cos < -0.99) after "
+              f"{inv[0] * DT:.2f} s, upright again after {up[0] * DT:.2f} s, altitude loss {loss[cos_min]:.3f} m")
+        assert inv[0] * DT < 1.0 and up[0] * DT < 1.0
+        assert f.modes[f.at(4.9)] == Mode.INVERTED and f.modes[-1] == Mode.NOMINAL
+        assert HOVER[2] - f.p[:, 2].min() < 1.0 and not f.plant.outcome.ground_contact
         assert np.linalg.norm(f.p[-1] - HOVER) < 0.05
         assert_commands_valid(f)
-    print(f"\naltitude lost by a commanded flip from rest: {losses[1.0]:.3f} m (paper's collective), "
-          f"{losses[0.5]:.3f} m (collective_cos_min 0.5)")
-    assert losses[0.5] < 0.5 * losses[1.0]
+    assert loss[0.5] < 0.5 * loss[1.0]
 
 
 # ---- bad input ---------------------------------------------------------------------------------------
