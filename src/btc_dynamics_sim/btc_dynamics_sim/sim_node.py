@@ -6,10 +6,9 @@ tick (scaled by real_time_factor) with the held command. Lockstep: the state at 
 advances to t_k+1 only after the command answering t_k arrived, re-published every lockstep_timeout_s until then
 (docs/design.md, "Tick contract"). ``stamp_clock: system`` (real time only): the outputs are stamped with the
 system clock, on a grid one odometry period apart from the node's start (a late timer tick publishes the states
-it owes at once),
-and /clock is not published, so the flight nodes run on system time as beside a real vehicle (impulse start
-stamps are read in that clock too). Names are relative to the node's namespace.
-Topics and service: src/btc_dynamics_sim/README.md.
+it owes at once), and /clock is not published, so the flight nodes run on system time as beside a real vehicle
+(impulse start stamps are read in that clock too). Names are relative to the node's namespace. Topics and
+service: src/btc_dynamics_sim/README.md.
 """
 
 from __future__ import annotations
