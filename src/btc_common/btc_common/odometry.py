@@ -69,7 +69,7 @@ def estimate_to_odometry(est: StateEstimate, frame_world: str = FRAME_WORLD, fra
     v_body = rotate_by_unit_quaternion(w, -x, -y, -z, vx, vy, vz)  # R^T v: the inverse rotation
     msg = Odometry() if out is None else out
     msg.header.stamp.sec, msg.header.stamp.nanosec = (s_to_sec_nanosec(est.stamp_s) if est.stamp_ns is None
-                                                      else divmod(est.stamp_ns, 1_000_000_000))
+                                                      else divmod(est.stamp_ns, _NS_PER_S))
     msg.header.frame_id = frame_world
     msg.child_frame_id = frame_body
     pose = msg.pose.pose

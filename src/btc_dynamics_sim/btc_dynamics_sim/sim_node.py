@@ -17,7 +17,6 @@ import math
 import sys
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -34,7 +33,7 @@ from btc_common.node_common import (
     wall_time_s,
 )
 from btc_common.node_logging import FastLogging
-from btc_common.odometry import estimate_to_odometry, s_to_stamp, stamp_to_ns, stamp_to_s
+from btc_common.odometry import estimate_to_odometry, ns_to_stamp, s_to_stamp, stamp_to_ns, stamp_to_s
 from btc_common.params_io import ParameterError
 from btc_common.rotations import quat_to_rot
 from btc_common.types import StateEstimate
@@ -149,9 +148,13 @@ class SimNode(FastLogging, Node):
         self.get_logger().info(text)
         return True, text
 
+    def plant_ns(self) -> int:
+        """Plant time in integer ns."""
+        return int(round(self.plant.state.t_s * 1e9))
+
     def stamp_now_ns(self) -> int:
         """Now in the stamps' time: plant time, or the system clock (stamp_clock system)."""
-        return self.get_clock().now().nanoseconds if self.system_stamps else int(round(self.plant.state.t_s * 1e9))
+        return self.get_clock().now().nanoseconds if self.system_stamps else self.plant_ns()
 
     # ---------------------------------------------------------------- stepping
     def held_command(self) -> np.ndarray:
@@ -173,7 +176,7 @@ class SimNode(FastLogging, Node):
         # late publishes every state it owes, at once (a sensor's frames queued behind a busy CPU): the stream
         # keeps one sample per period, late rather than missing.
         k = (self.get_clock().now().nanoseconds - self.stamp_offset_ns) // self.period_ns
-        for _ in range(k - int(round(self.plant.state.t_s * 1e9)) // self.period_ns):
+        for _ in range(k - self.plant_ns() // self.period_ns):
             self.advance()
 
     def lockstep_listeners_ready(self) -> bool:
@@ -198,9 +201,9 @@ class SimNode(FastLogging, Node):
         converts the message at once, so reusing it is safe."""
         st = self.plant.state
         if self.system_stamps:  # integer ns on the grid: system-clock stamps do not survive float seconds
-            stamp_ns = self.stamp_offset_ns + int(round(st.t_s * 1e9))
+            stamp_ns = self.stamp_offset_ns + self.plant_ns()
             stamp_s = stamp_ns / 1e9
-            stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+            stamp = ns_to_stamp(stamp_ns)
         else:
             stamp_ns, stamp_s = None, st.t_s
             stamp = s_to_stamp(stamp_s)
