@@ -2,9 +2,10 @@
 """The middleware's floor: CPU per publish and per received message, rclpy over Fast DDS, per transport.
 
     source tools/env.sh && python bench/bench_dds.py [--messages 2000] [--readers 2] [--rate 200]
-        [--transports DEFAULT SHM UDPv4] [--json bench/out/bench_dds.json]
+        [--transports DEFAULT SHM UDPv4] [--reliability reliable best_effort reader_best_effort] [--json bench/out/bench_dds.json]
 
-One publisher process sends the CDR bytes of a nav_msgs/Odometry (reliable, keep-last 10) at --rate Hz to
+One publisher process sends the CDR bytes of a nav_msgs/Odometry (keep-last 10, reliable, best effort, or best-effort readers of a
+reliable writer: --reliability) at --rate Hz to
 --readers subscriber processes (raw subscriptions, the EventsExecutor as the nodes spin it). Each process
 reports its own CPU time over the messages (time.process_time: every thread, Fast DDS's included), so the
 figures are what a node pays per message before any work of its own. One run per Fast DDS builtin transport
@@ -14,6 +15,7 @@ figures are what a node pays per message before any work of its own. One run per
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -24,16 +26,27 @@ from pathlib import Path
 OUT = Path(__file__).resolve().parent / "out"
 
 
-def publisher(n: int, rate: float, readers: int) -> dict:
+def bench_qos(reliability: str, role: str):
+    """status_qos() (reliable, keep-last 10), best effort where ``reliability`` says so: best_effort on both
+    sides, reader_best_effort on the readers only (a reliable writer serves each best-effort reader so)."""
+    from rclpy.qos import ReliabilityPolicy
+
+    from btc_common.node_common import status_qos
+
+    qos = status_qos()
+    if reliability == "best_effort" or (reliability == "reader_best_effort" and role == "sub"):
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return qos
+
+
+def publisher(n: int, rate: float, readers: int, reliability: str) -> dict:
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.serialization import serialize_message
 
-    from btc_common.node_common import status_qos
-
     rclpy.init()
     node = rclpy.create_node(f"bench_dds_pub_{os.getpid()}")
-    pub = node.create_publisher(Odometry, "bench_dds", status_qos())
+    pub = node.create_publisher(Odometry, "bench_dds", bench_qos(reliability, "pub"))
     data = serialize_message(Odometry())
     deadline = time.monotonic() + 60.0
     while pub.get_subscription_count() < readers:
@@ -58,12 +71,10 @@ def publisher(n: int, rate: float, readers: int) -> dict:
     return {"process_us_per_msg": 1e6 * (c1 - c0) / n, "publish_call_us": 1e6 * in_publish / n}
 
 
-def subscriber(n: int) -> dict:
+def subscriber(n: int, reliability: str) -> dict:
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.experimental import EventsExecutor
-
-    from btc_common.node_common import status_qos
 
     rclpy.init()
     node = rclpy.create_node(f"bench_dds_sub_{os.getpid()}")
@@ -74,11 +85,17 @@ def subscriber(n: int) -> dict:
             got["c0"] = time.process_time()
         got["n"] += 1
 
-    node.create_subscription(Odometry, "bench_dds", on_msg, status_qos(), raw=True)
+    node.create_subscription(Odometry, "bench_dds", on_msg, bench_qos(reliability, "sub"), raw=True)
     ex = EventsExecutor()
     ex.add_node(node)
     deadline = time.monotonic() + 120.0
+    # best effort may lose a few: stop at the publisher's last message (n) or 3 s after the previous one
+    last = {"n": -1, "t": time.monotonic()}
     while got["n"] < n and time.monotonic() < deadline:
+        if got["n"] != last["n"]:
+            last.update(n=got["n"], t=time.monotonic())
+        elif got["n"] > 0 and time.monotonic() - last["t"] > 3.0:
+            break
         ex.spin_once(timeout_sec=0.1)
     c1 = time.process_time()
     node.destroy_node()
@@ -87,9 +104,9 @@ def subscriber(n: int) -> dict:
     return {"received": got["n"], "process_us_per_msg": 1e6 * (c1 - got["c0"]) / k}
 
 
-def one_transport(transport: str, n: int, rate: float, readers: int) -> dict:
+def one_transport(transport: str, n: int, rate: float, readers: int, reliability: str) -> dict:
     env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": transport}
-    me = [sys.executable, __file__]
+    me = [sys.executable, __file__, "--reliability", reliability]
     subs = [subprocess.Popen([*me, "--role", "sub", "--messages", str(n)], env=env, stdout=subprocess.PIPE,
                              text=True) for _ in range(readers)]
     pub = subprocess.run([*me, "--role", "pub", "--messages", str(n), "--rate", str(rate), "--readers",
@@ -109,25 +126,30 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=200.0, help="publication rate, Hz (default 200)")
     ap.add_argument("--transports", nargs="+", default=["DEFAULT", "SHM", "UDPv4"],
                     help="FASTDDS_BUILTIN_TRANSPORTS values to run (default DEFAULT SHM UDPv4)")
+    ap.add_argument("--reliability", nargs="+", choices=("reliable", "best_effort", "reader_best_effort"), default=["reliable"],
+                    help="QoS reliability of both sides, each value a run per transport (default reliable)")
     ap.add_argument("--json", type=Path, default=OUT / "bench_dds.json", help="where to write the figures")
     ap.add_argument("--role", choices=("pub", "sub"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.messages < 10 or args.readers < 1 or args.rate <= 0:
         ap.error("--messages >= 10, --readers >= 1 and --rate > 0")
     if args.role == "pub":
-        print(json.dumps(publisher(args.messages, args.rate, args.readers)))
+        print(json.dumps(publisher(args.messages, args.rate, args.readers, args.reliability[0])))
         return 0
     if args.role == "sub":
-        print(json.dumps(subscriber(args.messages)))
+        print(json.dumps(subscriber(args.messages, args.reliability[0])))
         return 0
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     out = {"messages": args.messages, "readers": args.readers, "rate_hz": args.rate, "transports": {}}
-    for t in args.transports:
-        r = one_transport(t, args.messages, args.rate, args.readers)
-        out["transports"][t] = r
-        print(f"{t:<8} publisher {r['publisher']['process_us_per_msg']:7.1f} us/msg (in publish() "
-              f"{r['publisher']['publish_call_us']:6.1f} us), each reader {r['reader_us_per_msg']:7.1f} us/msg")
+    for t, rel in itertools.product(args.transports, args.reliability):
+        r = one_transport(t, args.messages, args.rate, args.readers, rel)
+        key = t if rel == "reliable" else f"{t} {rel}"
+        out["transports"][key] = r
+        lost = args.messages - min(o["received"] for o in r["readers"])
+        print(f"{key:<20} publisher {r['publisher']['process_us_per_msg']:7.1f} us/msg (in publish() "
+              f"{r['publisher']['publish_call_us']:6.1f} us), each reader {r['reader_us_per_msg']:7.1f} us/msg, "
+              f"lost {lost}")
     out["load_average"] = os.getloadavg()[0]
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=1))

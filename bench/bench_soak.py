@@ -2,6 +2,7 @@
 """Soak: the real-time node graph for minutes under CPU load; does it ride through jitter?
 
     source tools/env.sh && python bench/bench_soak.py [--minutes 10] [--load 2] [--json F] [--no-figure]
+        [--clock sim|system] [--flight-one-process] [--best-effort-inputs]
 
 The graph of config/graph.yaml started with btc_bringup's Launcher, with sim_node.lockstep = false (the
 plant on a 100 Hz wall-clock timer) and controller_node.node.sync_risk = false, i.e. risk_node +
@@ -10,7 +11,8 @@ controller_node as they run beside a real vehicle. ``--clock sim`` (the default)
 ``--clock system``: the sim stamps its outputs with the system clock (sim_node.stamp_clock system), publishes
 no /clock, and the flight nodes run on system time (use_sim_time false), as beside a vehicle's motion capture;
 a late sim timer then delivers two states at once and the controller (keep-last 1) ticks the newer: the
-sim's own lateness shows as skipped ticks.
+sim's own lateness shows as skipped ticks. ``--best-effort-inputs``: the flight nodes subscribe best effort
+(risk_node.best_effort_input, controller_node.node.best_effort_input); the writers and the probe stay reliable.
 ``--load N`` CPU-burning processes (busy loops, nice 0) run for the whole soak: 2 on this 2-core machine is
 2x load. No fault is injected, so after the first NOMINAL (the risk window full, ~1 s)
 every FAILSAFE or DEGRADED entry is spurious: the graph failed to ride through the machine's jitter.
@@ -95,7 +97,8 @@ def stats_ms(a) -> dict:
     return {"n": int(a.size), "p50_ms": pct(a, 50), "p99_ms": pct(a, 99), "max_ms": float(a.max())}
 
 
-def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock: str = "sim") -> dict:
+def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock: str = "sim",
+         best_effort_inputs: bool = False) -> dict:
     import rclpy
     from nav_msgs.msg import Odometry
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -117,6 +120,9 @@ def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock:
         graph = dataclasses.replace(graph, nodes=tuple(
             dataclasses.replace(n, ready_topics=tuple(t for t in n.ready_topics if t != "/clock"))
             for n in graph.nodes))
+    if best_effort_inputs:  # the flight nodes' subscriptions best effort (the writers and this probe stay reliable)
+        graph = graph.with_parameters({"risk_node": {"best_effort_input": True},
+                                       "controller_node": {"node.best_effort_input": True}})
     if flight_one_process:  # risk_node + controller_node in one graph_container, the sim in its own process
         graph = dataclasses.replace(graph, one_process=True, nodes=tuple(
             dataclasses.replace(n, plugin="") if n.name == "sim_node" else n for n in graph.nodes))
@@ -335,6 +341,9 @@ def main(argv=None) -> int:
                          "/clock, flight nodes on system time (as beside a vehicle)")
     ap.add_argument("--flight-one-process", action="store_true",
                     help="risk_node + controller_node in one graph_container process (the sim in its own)")
+    ap.add_argument("--best-effort-inputs", action="store_true",
+                    help="risk_node and controller_node subscribe best effort (best_effort_input, "
+                         "node.best_effort_input); the writers and the probe stay reliable")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -348,14 +357,14 @@ def main(argv=None) -> int:
     loadavg0 = os.getloadavg()
     rclpy.init()
     try:
-        res = soak(args.minutes, log_dir, args.flight_one_process, args.clock)
+        res = soak(args.minutes, log_dir, args.flight_one_process, args.clock, args.best_effort_inputs)
     except Exception as exc:  # the graph could not run: report, exit 1
         print(f"soak failed: {exc}", file=sys.stderr)
         return 1
     finally:
         rclpy.try_shutdown()
         stop_load(load)
-    res.update(load=args.load, cpu_count=os.cpu_count(), loadavg_start=loadavg0, loadavg_end=os.getloadavg(),
+    res.update(load=args.load, best_effort_inputs=args.best_effort_inputs, cpu_count=os.cpu_count(), loadavg_start=loadavg0, loadavg_end=os.getloadavg(),
                domain=os.environ["ROS_DOMAIN_ID"])
     js.write_text(json.dumps(res, indent=1))
     if not args.no_figure:
@@ -367,7 +376,8 @@ def main(argv=None) -> int:
 
     print(f"soak: {res['minutes']:.1f} min of the real-time graph at --load {args.load} ({os.cpu_count()} cores, "
           f"load average {loadavg0[0]:.2f} -> {res['loadavg_end'][0]:.2f}), warm-up {res['warm_up_s']:.1f} s, "
-          f"stamps on the {args.clock} clock, flight nodes in {'one process' if args.flight_one_process else 'two'}")
+          f"stamps on the {args.clock} clock, flight nodes in {'one process' if args.flight_one_process else 'two'}, "
+          f"their inputs {'best effort' if args.best_effort_inputs else 'reliable'}")
     print(f"  mode changes {res['mode_changes']}; spurious FAILSAFE entries {res['failsafe_entries']}, "
           f"DEGRADED entries {res['degraded_entries']} (target 0 and <= 2 in 10 min)")
     for kind in ("FAILSAFE", "DEGRADED"):

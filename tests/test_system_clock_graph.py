@@ -1,4 +1,5 @@
-"""The graph on the system clock, as beside a real vehicle: stamps of ~1.8e9 s pass every node exactly.
+"""The graph on the system clock, as beside a real vehicle: stamps of ~1.8e9 s pass every node exactly; and
+with the flight nodes' inputs best effort.
 
 sim_node in real time with ``stamp_clock: system`` (no /clock), risk_node and controller_node on system time
 (use_sim_time false). Float seconds are ~240 ns apart at such stamps, so a node that rebuilt its output's stamp
@@ -40,3 +41,29 @@ def test_flight_nodes_on_the_system_clock_pair_exactly_and_fly_nominal(ros, laun
     assert sum(int(round((t / 1e9) * 1e9)) != t for t in odom_ns) > len(odom_ns) // 4
     assert all(stamp_to_ns(r.header.stamp) in odom_ns for r in risks[-50:])  # risk stamped t_k of its window
     assert states[-1].mode == ControllerState.NOMINAL and not states[-1].risk_from_rule, states[-1].mode_cause
+
+
+def _reliability(ros, topic: str, subscriptions: bool) -> dict[str, str]:
+    infos = (ros.node.get_subscriptions_info_by_topic if subscriptions else ros.node.get_publishers_info_by_topic)(topic)
+    return {i.node_name: i.qos_profile.reliability.name for i in infos}
+
+
+def test_best_effort_inputs_take_reliable_writers_and_fly_nominal(ros, launch_node):
+    """best_effort_input on both flight nodes: their subscriptions are best effort, every writer stays reliable
+    (this probe's reliable readers still match), and the risk still pairs and flies NOMINAL."""
+    launch_node("btc_dynamics_sim", "sim_node", parameters={"stamp_clock": "system"})
+    launch_node("btc_frontend", "risk_node", parameters={"use_sim_time": False, "best_effort_input": True})
+    launch_node("btc_controller", "controller_node", parameters={"use_sim_time": False, "node.sync_risk": False,
+                                                                 "node.best_effort_input": True})
+    states = ros.collect(ControllerState, "/btc/controller_state", 1000)
+    risks = ros.collect(RiskEstimate, "/btc/risk", 1000)
+    ros.spin_until(lambda: len(risks) >= 50 and any(s.mode == ControllerState.NOMINAL for s in states[-20:]), 120.0,
+                   "50 risk estimates and NOMINAL with best-effort inputs")
+    assert states[-1].mode == ControllerState.NOMINAL and not states[-1].risk_from_rule, states[-1].mode_cause
+    probe = ros.node.get_name()
+    assert _reliability(ros, "/btc/odom", True) == {"risk_node": "BEST_EFFORT", "controller_node": "BEST_EFFORT"}
+    assert _reliability(ros, "/btc/risk", True) == {"controller_node": "BEST_EFFORT", probe: "RELIABLE"}
+    assert _reliability(ros, "/btc/controller_state", True) == {"risk_node": "BEST_EFFORT", probe: "RELIABLE"}
+    for topic, writer in (("/btc/odom", "sim_node"), ("/btc/risk", "risk_node"),
+                          ("/btc/controller_state", "controller_node"), ("/btc/motor_cmd", "controller_node")):
+        assert _reliability(ros, topic, False) == {writer: "RELIABLE"}, topic

@@ -59,11 +59,14 @@ class ControllerNode(FastLogging, Node):
         self.risk_wire = Decoder(RISK_ESTIMATE, lambda text: self.get_logger().warn(text, throttle_duration_sec=1.0))
 
         # The per-tick topics travel as CDR bytes (raw subscriptions, bytes published): btc_common.wire.
-        cq = control_qos()
-        self.pub_cmd = self.create_publisher(MotorCommands, "motor_cmd", cq)
+        # The writers stay reliable (a recorder or a test that asks for reliable gets every sample); the inputs
+        # are best effort when node.best_effort_input says so (a reliable writer then serves this reader
+        # without acknowledgements).
+        self.pub_cmd = self.create_publisher(MotorCommands, "motor_cmd", control_qos())
         self.pub_state = self.create_publisher(ControllerState, "controller_state", status_qos())
-        self.create_subscription(Odometry, "odom", self.odom_wire.into(self.on_odom), cq, raw=True)
-        self.create_subscription(RiskEstimate, "risk", self.risk_wire.into(self.on_risk), cq, raw=True)
+        in_qos = control_qos(best_effort=self.np.best_effort_input)
+        self.create_subscription(Odometry, "odom", self.odom_wire.into(self.on_odom), in_qos, raw=True)
+        self.create_subscription(RiskEstimate, "risk", self.risk_wire.into(self.on_risk), in_qos, raw=True)
         self.create_subscription(PoseStamped, "setpoint", self.on_setpoint, status_qos())
         self.create_service(CommandFlip, "command_flip", self.on_command_flip)
         if self.get_parameter("use_sim_time").value:

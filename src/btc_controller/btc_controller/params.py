@@ -200,6 +200,8 @@ class ControllerNodeParams:
                                       ge=1)
     risk_expected_after_s: float = param("sim time after the first odometry before any risk is expected (the risk "
                                          "node's 1-s window fills)", "s", ge=0)
+    best_effort_input: bool = param("subscribe odometry and risk best effort (real-time links; the writers stay "
+                                    "reliable, so reliable readers still match)")
     frame_world: str = param("world frame id (REP-105 map)", min_len=1)
     frame_body: str = param("body frame id (REP-105 base_link)", min_len=1)
     future_tolerance_s: float = param("stamp policy: odometry, risk and setpoints stamped further ahead of the node "

@@ -9,6 +9,7 @@ controller_node:
       risk_sync_timeout_s: 0.5
       risk_sync_max_misses: 3
       risk_expected_after_s: 1.0
+      best_effort_input: false
       frame_world: map
       frame_body: base_link
       future_tolerance_s: 0.1
