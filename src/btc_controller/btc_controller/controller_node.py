@@ -189,7 +189,9 @@ class ControllerNode(FastLogging, Node):
         cmd.thrust_n[:] = out.thrust_n
         cmd.normalized[:] = out.normalized
         cmd.mode = int(out.mode)
-        self.pub_cmd.publish(encode(cmd, MOTOR_COMMANDS))
+        cmd_bytes = encode(cmd, MOTOR_COMMANDS)
+        if not self.np.sync_risk:
+            self.pub_cmd.publish(cmd_bytes)  # real time: the motors first
 
         st.header.stamp.sec, st.header.stamp.nanosec = sec, nanosec
         st.header.frame_id = self.np.frame_world
@@ -213,6 +215,8 @@ class ControllerNode(FastLogging, Node):
         st.step_time_s = float(out.step_time_s)
         st.mpc_ok = bool(out.mpc_ok)
         self.pub_state.publish(encode(st, CONTROLLER_STATE))
+        if self.np.sync_risk:  # lockstep: the next tick waits for this state's risk, so the state went out first
+            self.pub_cmd.publish(cmd_bytes)
 
 
 def main(args=None):
