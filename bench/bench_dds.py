@@ -2,14 +2,15 @@
 """The middleware's floor: CPU per publish and per received message, rclpy over Fast DDS, per transport.
 
     source tools/env.sh && python bench/bench_dds.py [--messages 2000] [--readers 2] [--rate 200]
-        [--transports DEFAULT SHM UDPv4] [--reliability reliable best_effort reader_best_effort] [--json bench/out/bench_dds.json]
+        [--transports DEFAULT SHM UDPv4] [--reliability reliable best_effort reader_best_effort]
+        [--json bench/out/bench_dds.json]
 
-One publisher process sends the CDR bytes of a nav_msgs/Odometry (keep-last 10, reliable, best effort, or best-effort readers of a
-reliable writer: --reliability) at --rate Hz to
---readers subscriber processes (raw subscriptions, the EventsExecutor as the nodes spin it). Each process
-reports its own CPU time over the messages (time.process_time: every thread, Fast DDS's included), so the
-figures are what a node pays per message before any work of its own. One run per Fast DDS builtin transport
-(FASTDDS_BUILTIN_TRANSPORTS). Not a test: the numbers drift with the machine's load; compare within a run.
+One publisher process sends the CDR bytes of a nav_msgs/Odometry (keep-last 10; reliable, best effort, or
+best-effort readers of a reliable writer: --reliability) at --rate Hz to --readers subscriber processes (raw
+subscriptions, the EventsExecutor as the nodes spin it). Each process reports its own CPU time over the
+messages (time.process_time: every thread, Fast DDS's included), so the figures are what a node pays per
+message before any work of its own. One run per Fast DDS builtin transport (FASTDDS_BUILTIN_TRANSPORTS) and
+reliability. Not a test: the numbers drift with the machine's load; compare within a run.
 """
 
 from __future__ import annotations
@@ -98,8 +99,6 @@ def subscriber(n: int, reliability: str) -> dict:
             break
         ex.spin_once(timeout_sec=0.1)
     c1 = time.process_time()
-    node.destroy_node()
-    rclpy.try_shutdown()
     k = max(got["n"] - 1, 1)
     return {"received": got["n"], "process_us_per_msg": 1e6 * (c1 - got["c0"]) / k}
 
@@ -109,9 +108,15 @@ def one_transport(transport: str, n: int, rate: float, readers: int, reliability
     me = [sys.executable, __file__, "--reliability", reliability]
     subs = [subprocess.Popen([*me, "--role", "sub", "--messages", str(n)], env=env, stdout=subprocess.PIPE,
                              text=True) for _ in range(readers)]
-    pub = subprocess.run([*me, "--role", "pub", "--messages", str(n), "--rate", str(rate), "--readers",
-                          str(readers)], env=env, stdout=subprocess.PIPE, text=True, timeout=600)
-    outs = [json.loads(p.communicate(timeout=180)[0].strip().splitlines()[-1]) for p in subs]
+    try:
+        pub = subprocess.run([*me, "--role", "pub", "--messages", str(n), "--rate", str(rate), "--readers",
+                              str(readers)], env=env, stdout=subprocess.PIPE, text=True, timeout=600)
+        outs = [json.loads(p.communicate(timeout=180)[0].strip().splitlines()[-1]) for p in subs]
+    finally:  # a reader that did not finish must not stay behind, burning CPU under every later benchmark
+        for p in subs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     if pub.returncode:
         raise SystemExit(f"{transport}: the publisher failed (exit {pub.returncode})")
     p = json.loads(pub.stdout.strip().splitlines()[-1])
@@ -126,8 +131,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=200.0, help="publication rate, Hz (default 200)")
     ap.add_argument("--transports", nargs="+", default=["DEFAULT", "SHM", "UDPv4"],
                     help="FASTDDS_BUILTIN_TRANSPORTS values to run (default DEFAULT SHM UDPv4)")
-    ap.add_argument("--reliability", nargs="+", choices=("reliable", "best_effort", "reader_best_effort"), default=["reliable"],
-                    help="QoS reliability of both sides, each value a run per transport (default reliable)")
+    ap.add_argument("--reliability", nargs="+", choices=("reliable", "best_effort", "reader_best_effort"),
+                    default=["reliable"], help="best_effort: both sides; reader_best_effort: the readers only; each "
+                                               "value a run per transport (default reliable)")
     ap.add_argument("--json", type=Path, default=OUT / "bench_dds.json", help="where to write the figures")
     ap.add_argument("--role", choices=("pub", "sub"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -137,8 +143,10 @@ def main(argv=None) -> int:
         print(json.dumps(publisher(args.messages, args.rate, args.readers, args.reliability[0])))
         return 0
     if args.role == "sub":
-        print(json.dumps(subscriber(args.messages, args.reliability[0])))
-        return 0
+        print(json.dumps(subscriber(args.messages, args.reliability[0])), flush=True)
+        # The reader's figures are out: leave without rclpy's teardown. A best-effort reader's teardown
+        # (EventHandler.__exit__ under the EventsExecutor) spun at 70 % CPU for 38 min once, under later runs.
+        os._exit(0)
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     out = {"messages": args.messages, "readers": args.readers, "rate_hz": args.rate, "transports": {}}

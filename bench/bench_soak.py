@@ -12,7 +12,8 @@ controller_node as they run beside a real vehicle. ``--clock sim`` (the default)
 no /clock, and the flight nodes run on system time (use_sim_time false), as beside a vehicle's motion capture;
 a late sim timer then delivers two states at once and the controller (keep-last 1) ticks the newer: the
 sim's own lateness shows as skipped ticks. ``--best-effort-inputs``: the flight nodes subscribe best effort
-(risk_node.best_effort_input, controller_node.node.best_effort_input); the writers and the probe stay reliable.
+(risk_node.best_effort_input, controller_node.node.best_effort_input) and so does the probe on odom and motor_cmd
+(on controller_state and risk, which it counts ticks and gaps on, it stays reliable); every writer stays reliable.
 ``--load N`` CPU-burning processes (busy loops, nice 0) run for the whole soak: 2 on this 2-core machine is
 2x load. No fault is injected, so after the first NOMINAL (the risk window full, ~1 s)
 every FAILSAFE or DEGRADED entry is spurious: the graph failed to ride through the machine's jitter.
@@ -120,7 +121,7 @@ def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock:
         graph = dataclasses.replace(graph, nodes=tuple(
             dataclasses.replace(n, ready_topics=tuple(t for t in n.ready_topics if t != "/clock"))
             for n in graph.nodes))
-    if best_effort_inputs:  # the flight nodes' subscriptions best effort (the writers and this probe stay reliable)
+    if best_effort_inputs:  # the flight nodes' subscriptions best effort (the writers stay reliable)
         graph = graph.with_parameters({"risk_node": {"best_effort_input": True},
                                        "controller_node": {"node.best_effort_input": True}})
     if flight_one_process:  # risk_node + controller_node in one graph_container, the sim in its own process
@@ -155,8 +156,10 @@ def soak(minutes: float, log_dir: Path, flight_one_process: bool = False, clock:
         node = rclpy.create_node("bench_soak_probe", namespace=graph.namespace)
         try:
             # Odometry first: when both are ready in one wake-up, the executor takes them in creation order.
-            node.create_subscription(Odometry, "odom", on_odom, control_qos(), raw=True)
-            node.create_subscription(MotorCommands, "motor_cmd", on_cmd, control_qos(), raw=True)
+            # With best-effort inputs the probe reads odom and motor_cmd best effort too (as onboard, where no
+            # reliable reader is on them); controller_state and risk stay reliable: the counts come from them.
+            node.create_subscription(Odometry, "odom", on_odom, control_qos(best_effort_inputs), raw=True)
+            node.create_subscription(MotorCommands, "motor_cmd", on_cmd, control_qos(best_effort_inputs), raw=True)
             node.create_subscription(ControllerState, "controller_state", on_state, deep, raw=True)
             node.create_subscription(RiskEstimate, "risk", on_risk, deep, raw=True)
             pids = {name: launcher.procs[name].pid for name in NODES}
@@ -343,7 +346,7 @@ def main(argv=None) -> int:
                     help="risk_node + controller_node in one graph_container process (the sim in its own)")
     ap.add_argument("--best-effort-inputs", action="store_true",
                     help="risk_node and controller_node subscribe best effort (best_effort_input, "
-                         "node.best_effort_input); the writers and the probe stay reliable")
+                         "node.best_effort_input), the probe on odom and motor_cmd too; the writers stay reliable")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 50))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -364,8 +367,8 @@ def main(argv=None) -> int:
     finally:
         rclpy.try_shutdown()
         stop_load(load)
-    res.update(load=args.load, best_effort_inputs=args.best_effort_inputs, cpu_count=os.cpu_count(), loadavg_start=loadavg0, loadavg_end=os.getloadavg(),
-               domain=os.environ["ROS_DOMAIN_ID"])
+    res.update(load=args.load, best_effort_inputs=args.best_effort_inputs, cpu_count=os.cpu_count(),
+               loadavg_start=loadavg0, loadavg_end=os.getloadavg(), domain=os.environ["ROS_DOMAIN_ID"])
     js.write_text(json.dumps(res, indent=1))
     if not args.no_figure:
         figure(res, js.with_suffix(".png"))

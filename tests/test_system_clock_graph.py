@@ -44,7 +44,8 @@ def test_flight_nodes_on_the_system_clock_pair_exactly_and_fly_nominal(ros, laun
 
 
 def _reliability(ros, topic: str, subscriptions: bool) -> dict[str, str]:
-    infos = (ros.node.get_subscriptions_info_by_topic if subscriptions else ros.node.get_publishers_info_by_topic)(topic)
+    node = ros.node
+    infos = (node.get_subscriptions_info_by_topic if subscriptions else node.get_publishers_info_by_topic)(topic)
     return {i.node_name: i.qos_profile.reliability.name for i in infos}
 
 
@@ -52,9 +53,10 @@ def test_best_effort_inputs_take_reliable_writers_and_fly_nominal(ros, launch_no
     """best_effort_input on both flight nodes: their subscriptions are best effort, every writer stays reliable
     (this probe's reliable readers still match), and the risk still pairs and flies NOMINAL."""
     launch_node("btc_dynamics_sim", "sim_node", parameters={"stamp_clock": "system"})
-    launch_node("btc_frontend", "risk_node", parameters={"use_sim_time": False, "best_effort_input": True})
-    launch_node("btc_controller", "controller_node", parameters={"use_sim_time": False, "node.sync_risk": False,
-                                                                 "node.best_effort_input": True})
+    risk = launch_node("btc_frontend", "risk_node", parameters={"use_sim_time": False, "best_effort_input": True})
+    ctrl = launch_node("btc_controller", "controller_node", parameters={"use_sim_time": False,
+                                                                        "node.sync_risk": False,
+                                                                        "node.best_effort_input": True})
     states = ros.collect(ControllerState, "/btc/controller_state", 1000)
     risks = ros.collect(RiskEstimate, "/btc/risk", 1000)
     ros.spin_until(lambda: len(risks) >= 50 and any(s.mode == ControllerState.NOMINAL for s in states[-20:]), 120.0,
@@ -67,3 +69,6 @@ def test_best_effort_inputs_take_reliable_writers_and_fly_nominal(ros, launch_no
     for topic, writer in (("/btc/odom", "sim_node"), ("/btc/risk", "risk_node"),
                           ("/btc/controller_state", "controller_node"), ("/btc/motor_cmd", "controller_node")):
         assert _reliability(ros, topic, False) == {writer: "RELIABLE"}, topic
+    # and they stop on SIGINT as any node does (exit 0, not the SIGTERM / SIGKILL that follow a hang)
+    assert ctrl.stop() == 0, ctrl.output()
+    assert risk.stop() == 0, risk.output()

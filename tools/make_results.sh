@@ -112,6 +112,8 @@ python -m btc_evaluation.sweep --out out/results/sweep --gusts --sensor-noise ${
 mkdir -p "$RES/sweep" && cp out/results/sweep/summary.md out/results/sweep/sweep.json "$RES/sweep/"
 cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
 python bench/bench_nothing_survives.py --sweep out/results/sweep --fly 40 --json "$RES/sweep/nothing_survives.json"
+python bench/bench_decision_latency.py --sweep out/results/sweep --json "$RES/sweep/decision_latency.json" \
+  --figure "$RES/sweep/decision_latency.png"
 python -m btc_evaluation.sweep --out out/results/airframe_heavy --gusts --sensor-noise \
   --vehicle-config docs/results/airframe_heavy/vehicle.yaml --episodes "${AIRFRAME_EPISODES:-360}"
 cp out/results/airframe_heavy/summary.md "$RES/airframe_heavy/summary.md"

@@ -176,11 +176,14 @@ def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float
 
 
 def bounds(traces: list[EpisodeTrace]) -> dict:
+    """Design-weighted totals of the traces, and the episodes the choice can tell rules apart on: those where only
+    flipping survives, drawn and weighted (an adaptive set's further draws of one cell weigh 1 / draws each)."""
     n = sum(t.weight for t in traces)
     no_flip = sum(t.weight * t.no_flip_survived for t in traces)
-    best = sum(t.weight * (t.no_flip_survived or bool(np.any(t.flip_known & t.flip_survived))) for t in traces)
+    only_flip = [t for t in traces if not t.no_flip_survived and bool(np.any(t.flip_known & t.flip_survived))]
     return {"episodes": n, "drawn_episodes": len(traces), "impulse_episodes": sum(t.weight * t.impulse for t in traces),
-            "no_flip_survived": no_flip, "bound_survived": best}
+            "no_flip_survived": no_flip, "bound_survived": no_flip + sum(t.weight for t in only_flip),
+            "only_flip_drawn": len(only_flip), "only_flip_weighted": sum(t.weight for t in only_flip)}
 
 
 def choose(rows: list[dict], n_no_flip_survived: float, budget: float, free_budget: float | None = None) -> dict:
@@ -258,7 +261,9 @@ def main(argv: list[str] | None = None) -> int:
     pick = choose(rows, b["no_flip_survived"], args.false_flip_budget, free_budget)
     print(f"{args.split}: {b['drawn_episodes']} episodes drawn, {b['episodes']:.1f} by design weight "
           f"({b['impulse_episodes']:.1f} with an impulse); no flip survives {b['no_flip_survived']:.1f}, best choice "
-          f"{b['bound_survived']:.1f}; false-flip budget {args.false_flip_budget * b['no_flip_survived']:.1f}")
+          f"{b['bound_survived']:.1f}; false-flip budget {args.false_flip_budget * b['no_flip_survived']:.1f}; only "
+          f"flipping survives in {b['only_flip_drawn']} drawn episodes, {b['only_flip_weighted']:.1f} by design weight "
+          "(what the candidates can differ on)")
     print("margin floor hold  gate  survived flips false unknown free")
     for r in sorted(rows, key=lambda r: (-r["survived"], r["false_flips"]))[:12]:
         print(f"{r['flip_margin']:6.2f} {r['advantage_risk_floor']:5.2f} {r['decision_hold_s']:4.2f} "

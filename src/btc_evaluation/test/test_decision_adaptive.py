@@ -93,6 +93,7 @@ def test_threshold_scores_count_each_episode_by_its_design_weight():
     traces = [trace(False, True, 0.25) for _ in range(4)] + [trace(True, True, 1.0)]
     b = bounds(traces)
     assert (b["episodes"], b["drawn_episodes"], b["no_flip_survived"], b["bound_survived"]) == (2.0, 5, 1.0, 2.0)
+    assert (b["only_flip_drawn"], b["only_flip_weighted"]) == (4, 1.0)  # four draws of one cell: one design episode
     fire = score(traces, 0.5, 0.8, 0.0, 0.3, 1.0, 1)
     assert (fire["survived"], fire["flips"], fire["false_flips"]) == (2.0, 2.0, 1.0)
     never = score(traces, 0.95, 0.8, 0.0, 0.3, 1.0, 1)
