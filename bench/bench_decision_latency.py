@@ -116,9 +116,8 @@ def main(argv: list[str] | None = None) -> int:
             k0 = int(round(ep.onset_s / TICK_S))
             t_row = np.round(rec[:, 2] / TICK_S).astype(int)
             d_row = np.linalg.norm(log.disturbance[: len(rec)], axis=1)
-            with np.errstate(invalid="ignore"):
-                model = np.array([bool(advantage_condition(p, pf, sup.flip_margin, sup.advantage_risk_floor))
-                                  if not math.isnan(p) else False for p, pf, _ in rec])
+            model = ~np.isnan(rec[:, 0]) & advantage_condition(rec[:, 0], rec[:, 1], sup.flip_margin,
+                                                                sup.advantage_risk_floor)  # rows at once, as the replay
             gate_reached = np.maximum.accumulate(
                 np.asarray(disturbance_reached(d_row, sup.advantage_disturbance_gate_rad_s2), bool)
                 & (t_row >= k0))
