@@ -37,6 +37,7 @@ from btc_common.stamp_policy import StampGate
 from btc_hardware.mavlink_commands import convert_command
 from btc_hardware.mavlink_link import LOG_THROTTLE_S
 from btc_hardware.px4_autopilot import AutopilotAnswers, ShutdownDisarm
+from btc_hardware.px4_bridge_messages import odometry_message, px4_in_qos, px4_out_qos
 from btc_hardware.px4_frames import (
     controller_quaternion_tolerance,
     odometry_ned_frd_to_enu_flu,
@@ -45,7 +46,6 @@ from btc_hardware.px4_frames import (
     ros_stamp_ns_from_arrival,
     ros_stamp_ns_synced,
 )
-from btc_hardware.px4_messages import odometry_message, px4_in_qos, px4_out_qos
 from btc_hardware.px4_motors import actuator_controls, disarmed_controls, reversible_flags
 from btc_hardware.px4_params import NODE_KEY, PACKAGE, Px4BridgeParams
 from btc_hardware.px4_safety import (
