@@ -139,11 +139,9 @@ class TickScheduler:
 
     def _tick(self, d: Decision, est: StateEstimate | None, steady_ns: int, now_s: float | None = None,
               keep: bool = True) -> None:
-        if now_s is None:  # a tick on the estimate: its stamp exactly, when the message gave one
-            now_s = est.stamp_s
-            stamp_ns = est.stamp_ns if est.stamp_ns is not None else int(round(now_s * NS_PER_S))
-        else:
-            stamp_ns = int(round(now_s * NS_PER_S))
+        exact_ns = est.stamp_ns if now_s is None else None  # a tick on the estimate: its stamp exactly, if given
+        now_s = est.stamp_s if now_s is None else now_s
+        stamp_ns = exact_ns if exact_ns is not None else int(round(now_s * NS_PER_S))
         if keep:
             self.last_estimate = est
         self.last_tick_stamp_s = now_s
