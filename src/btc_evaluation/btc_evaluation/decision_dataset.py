@@ -46,7 +46,7 @@ from btc_frontend.labels import decision_columns
 from .counterfactual import Counterfactual, training_labels
 from .generate_dataset import episodes_to_set, measured_rows
 from .params import SweepParams, load_sweep_params
-from .sweep.design import design_index, make_episode
+from .sweep.design import design_index, make_episode, make_neighbour_episode
 
 GENERATOR_NAME = "btc_evaluation.decision_dataset v1"
 WINDOW_S = 1.0  # the frontend's window (btc_frontend.yaml model.window_length_s): free labels start after it
@@ -71,11 +71,15 @@ class AdaptivePlan:
 
     A cell whose stage-1 episode has a row where only flipping survives gets ``only_flip_draws`` more draws;
     one whose no-flip flight failed, or survived a tumble past ``boundary_tilt_rad``, ``boundary_draws``.
+    With ``neighbourhood`` a further draw is of the cell's neighbourhood (sweep.design.make_neighbour_episode:
+    magnitude, duration and altitude uniform over the cell's interval of the grid), so the draws are new hits
+    near the boundary rather than the grid point again; the weights then undo the draws of that smoothed cell.
     """
 
     only_flip_draws: int = 0
     boundary_draws: int = 0
     boundary_tilt_rad: float = math.pi / 2
+    neighbourhood: bool = False
 
     def __post_init__(self):
         if not (self.only_flip_draws >= 0 and self.boundary_draws >= 0 and 0 < self.boundary_tilt_rad <= math.pi):
@@ -84,6 +88,13 @@ class AdaptivePlan:
     @property
     def active(self) -> bool:
         return self.only_flip_draws > 0 or self.boundary_draws > 0
+
+    def config(self) -> dict:
+        """The generator stamp's entry (without ``neighbourhood`` when off: data sets made before it keep theirs)."""
+        d = dataclasses.asdict(self)
+        if not self.neighbourhood:
+            del d["neighbourhood"]
+        return d
 
     def extra_draws(self, eps) -> np.ndarray:
         """Further draws per episode of a stage-1 set (0 for impulse-free episodes)."""
@@ -173,13 +184,18 @@ def _worker_init(sp_json: str) -> None:
 
 
 def _run_shard(shard_path: str, episode_ids: list[int], plan: dict, config_json: str,
-               cells: list | None = None, weights: list | None = None) -> dict:
+               cells: list | None = None, weights: list | None = None, neighbourhood: bool = False) -> dict:
     sp, vp, plant, ctrl = _WORKER["sp"], _WORKER["vp"], _WORKER["plant"], _WORKER["controller"]
     t0 = time.time()
     lp = LabelPlan(**plan)
     cells = cells or [None] * len(episode_ids)
-    results = [decision_episode(sp, make_episode(sp, vp, i, None if c is None else tuple(c)), ctrl, plant, lp)
-               for i, c in zip(episode_ids, cells, strict=True)]
+
+    def episode(i, c):
+        if c is None:
+            return make_episode(sp, vp, i)
+        return (make_neighbour_episode if neighbourhood else make_episode)(sp, vp, i, tuple(c))
+
+    results = [decision_episode(sp, episode(i, c), ctrl, plant, lp) for i, c in zip(episode_ids, cells, strict=True)]
     for (_, meta), w in zip(results, weights or [1.0] * len(results), strict=True):
         meta["design_weight"] = float(w)
     save_episodes(shard_path, episodes_to_set(results, config_json))  # every tick array, labels included
@@ -204,7 +220,7 @@ def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | 
               "design": json.loads(sp.to_json()), "labels": dataclasses.asdict(plan),
               "controller": dataclass_to_dict(btc_params(load_controller_params())), "tick_period_s": TICK_PERIOD_S}
     if adaptive.active:
-        config["adaptive"] = dataclasses.asdict(adaptive)
+        config["adaptive"] = adaptive.config()
     config_json = json.dumps(config, sort_keys=True)
     stamp = shard_dir / "generator.json"
     if stamp.exists() and stamp.read_text() != config_json:
@@ -226,7 +242,7 @@ def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | 
         stage2 = [(shard_dir / f"shard_a{j:05d}.npz", ids[j * shard_size:(j + 1) * shard_size].tolist(),
                    cells[j * shard_size:(j + 1) * shard_size], weights[j * shard_size:(j + 1) * shard_size])
                   for j in range(math.ceil(len(parents) / shard_size))]
-        _run_shards(stage2, sp, plan, config_json, workers, quiet, stats, "adaptive draws")
+        _run_shards(stage2, sp, plan, config_json, workers, quiet, stats, "adaptive draws", adaptive.neighbourhood)
         reweight_stage1(first, base, extra)
         stats["adaptive_draws"] = int(len(parents))
     stats["seconds"] = time.time() - t0
@@ -240,7 +256,7 @@ def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | 
 
 
 def _run_shards(shards: list, sp: SweepParams, plan: LabelPlan, config_json: str, workers: int, quiet: bool,
-                stats: dict, desc: str) -> None:
+                stats: dict, desc: str, neighbourhood: bool = False) -> None:
     """Fly the shards not yet on disk on a process pool, adding their counts to ``stats``."""
     todo = [(str(p), ids, cells, w) for p, ids, cells, w in shards if not p.exists()]
     if not todo:
@@ -249,7 +265,7 @@ def _run_shards(shards: list, sp: SweepParams, plan: LabelPlan, config_json: str
     with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, initargs=(sp.to_json(),)) as pool, \
             tqdm(total=total, initial=total - sum(len(i) for _, i, _, _ in todo), unit="episode", disable=quiet,
                  desc=desc) as bar:
-        futures = [pool.submit(_run_shard, path, ids, dataclasses.asdict(plan), config_json, cells, w)
+        futures = [pool.submit(_run_shard, path, ids, dataclasses.asdict(plan), config_json, cells, w, neighbourhood)
                    for path, ids, cells, w in todo]
         for fut in as_completed(futures):
             r = fut.result()
@@ -301,6 +317,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "--boundary-tilt-rad")
     ap.add_argument("--boundary-tilt-rad", type=float, default=AdaptivePlan.boundary_tilt_rad,
                     help="tilt of a 'hard' no-flip survival (default: %(default).4f)")
+    ap.add_argument("--neighbourhood", action="store_true",
+                    help="adaptive stage: draw the cell's neighbourhood (magnitude, duration and altitude uniform over "
+                         "the cell's interval of the grid) instead of its grid point again")
     ap.add_argument("--config", default=None, help="btc_evaluation.yaml to read the safety_sweep design from")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
     ap.add_argument("--shard-size", type=int, default=20, help="episodes per shard file (the unit of resuming)")
@@ -316,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--replicates, --episodes, --shard-size and --workers must be >= 1")
     try:
         plan = LabelPlan(args.window_s, args.stride_ticks, args.free_stride_ticks)
-        adaptive = AdaptivePlan(args.only_flip_draws, args.boundary_draws, args.boundary_tilt_rad)
+        adaptive = AdaptivePlan(args.only_flip_draws, args.boundary_draws, args.boundary_tilt_rad, args.neighbourhood)
     except ValueError as exc:
         raise SystemExit(str(exc)) from exc
     sp = design_params(args.seed, args.replicates, not args.no_gusts, not args.no_sensor_noise, args.config)

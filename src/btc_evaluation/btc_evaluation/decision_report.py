@@ -5,7 +5,9 @@
 Window classes (a labelled row of an impulse episode, counterfactual.training_labels): ``only_flip`` =
 not flipping fails and the flip started there survives; ``hard_no_flip`` = not flipping survives a tumble
 past 90 deg (the episode's peak tilt); ``neither`` = nothing survives; ``either`` = both survive. Episodes
-are counted as drawn and by design weight (an adaptive data set draws some cells more often).
+are counted as drawn and by design weight (an adaptive data set draws some cells more often). Magnitudes and
+altitudes are grouped by their cell's grid value (the nearest in the data set's design: neighbourhood draws
+fall between them).
 """
 
 from __future__ import annotations
@@ -42,14 +44,25 @@ def _order(key: str) -> tuple:
         return (1, 0.0, key)
 
 
+def nearest_grid_value(values: np.ndarray, grid) -> np.ndarray:
+    """Each value's nearest grid value (the cell a neighbourhood draw belongs to); no grid: the values."""
+    if not grid:
+        return np.asarray(values, dtype=float)
+    g = np.asarray(sorted(float(x) for x in grid))
+    v = np.asarray(values, dtype=float)
+    return g[np.argmin(np.abs(v[:, None] - g[None, :]), axis=1)]
+
+
 def composition(eps) -> dict:
     """Totals and breakdowns (direction, point, magnitude, altitude) of episodes and window classes."""
     cls = window_classes(eps)
     episode_of_row = np.repeat(np.arange(eps.n_episodes), np.diff(eps.offsets))
     per_episode = {c: np.bincount(episode_of_row[m], minlength=eps.n_episodes) for c, m in cls.items()}
     w = eps.meta["design_weight"]
+    design = json.loads(eps.config_json or "{}").get("design", {})
     keys = {"direction": eps.meta["impulse_direction"], "point": eps.meta["impulse_point_kind"],
-            "magnitude_n": eps.meta["impulse_magnitude_n"], "altitude_m": eps.meta["hover_altitude_m"]}
+            "magnitude_n": nearest_grid_value(eps.meta["impulse_magnitude_n"], design.get("magnitudes_n")),
+            "altitude_m": nearest_grid_value(eps.meta["hover_altitude_m"], design.get("hover_altitudes_m"))}
     out = {"episodes": int(eps.n_episodes), "episodes_by_weight": float(w.sum()),
            "windows": {c: int(v.sum()) for c, v in per_episode.items()}, "by": {}}
     for name, values in keys.items():

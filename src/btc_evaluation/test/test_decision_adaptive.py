@@ -10,7 +10,7 @@ import pytest
 
 from btc_common.vehicle import load_vehicle_params
 from btc_evaluation.decision_dataset import AdaptivePlan, LabelPlan, design_params, generate
-from btc_evaluation.sweep.design import design_index, make_episode
+from btc_evaluation.sweep.design import cell_interval, design_index, make_episode, make_neighbour_episode
 from btc_frontend.dataset import EpisodeSet, empty_meta, load_episodes
 
 VP = load_vehicle_params()
@@ -59,6 +59,44 @@ def test_a_cell_drawn_again_keeps_its_grid_values_and_draws_anew():
         make_episode(sp, VP, sp.n_episodes)
     with pytest.raises(ValueError):
         make_episode(sp, VP, 0, cell=(99,) * len(sp.grid_shape))
+
+
+def test_cell_interval_is_halfway_to_the_neighbours_inside_the_grid():
+    assert cell_interval((0.0, 20.0, 40.0, 150.0), 1) == (10.0, 30.0)
+    assert cell_interval((0.0, 20.0, 40.0, 150.0), 3) == (95.0, 150.0)  # one-sided at the grid's ends
+    assert cell_interval((0.02, 0.2), 0) == pytest.approx((0.02, 0.11))
+    assert cell_interval((3.0, 1.0, 2.0), 1) == (1.0, 1.5)  # the grid's order, not the list's
+    assert cell_interval((1.5,), 0) == (1.5, 1.5)
+
+
+def test_a_neighbour_draw_moves_only_magnitude_duration_and_altitude_inside_the_cell():
+    sp = design_params(1, 1, True, True, None)
+    for e in range(12):
+        cell = design_index(sp, e)
+        eid = sp.n_episodes + 100 + e
+        ep, nb = make_episode(sp, VP, eid, cell), make_neighbour_episode(sp, VP, eid, cell)
+        if ep.magnitude_n == 0.0:
+            assert nb == ep  # no neighbourhood of hits for the impulse-free group
+            continue
+        im, _, _, idu, _, ial, _ = cell
+        lo, hi = cell_interval(sp.magnitudes_n, im)
+        assert lo <= nb.magnitude_n <= hi and nb.magnitude_n != ep.magnitude_n
+        assert cell_interval(sp.durations_s, idu)[0] <= nb.impulse_duration_s <= cell_interval(sp.durations_s, idu)[1]
+        assert cell_interval(sp.hover_altitudes_m, ial)[0] <= nb.hover_altitude_m <= cell_interval(
+            sp.hover_altitudes_m, ial)[1]
+        # the force keeps its direction and scales to the new magnitude
+        np.testing.assert_allclose(np.array(nb.force_world_n) * ep.magnitude_n, np.array(ep.force_world_n)
+                                   * nb.magnitude_n, rtol=1e-12, atol=1e-9)
+        assert np.linalg.norm(nb.force_world_n) == pytest.approx(nb.magnitude_n)
+        same = ("point_fraction", "direction", "impulse_start_s", "arm", "yaw_rad", "point_body_m", "gusts",
+                "noise_seed", "point_class")
+        assert [getattr(nb, f) for f in same] == [getattr(ep, f) for f in same]
+        # the flight is the new impulse's end plus the design's time after it, in whole ticks
+        assert nb.duration_s >= nb.impulse_start_s + nb.impulse_duration_s + sp.time_after_impulse_s - 1e-9
+        assert nb.duration_s - (nb.impulse_start_s + nb.impulse_duration_s + sp.time_after_impulse_s) < 0.01
+        assert make_neighbour_episode(sp, VP, eid, cell) == nb  # a fixed function of (seed, id, cell)
+    assert AdaptivePlan().config() == {"only_flip_draws": 0, "boundary_draws": 0, "boundary_tilt_rad": math.pi / 2}
+    assert AdaptivePlan(neighbourhood=True).config()["neighbourhood"] is True
 
 
 @pytest.mark.slow
@@ -120,3 +158,10 @@ def test_composition_counts_window_classes_per_breakdown():
     assert (above["episodes"], above["episodes_by_weight"], above["only_flip"], above["hard_no_flip"]) == (2, 1.0, 1, 1)
     assert comp["by"]["direction"]["free"]["episodes"] == 1 and comp["episodes_by_weight"] == 4.0
     assert "| above | 2 | 1.0 | 1 | 1 | 0 | 0 |" in markdown(comp, "x")
+    # neighbourhood draws fall between grid values: grouped by the nearest one of the data set's design
+    eps.meta["impulse_magnitude_n"][:] = [96.0, 104.9, 20.0, 151.0, np.nan]
+    eps.meta["hover_altitude_m"][:] = [1.2, 1.0, 2.6, 3.0, 2.0]
+    eps.config_json = '{"design": {"magnitudes_n": [0, 20, 100, 150], "hover_altitudes_m": [1, 2, 3]}}'
+    by = composition(eps)["by"]
+    assert list(by["magnitude_n"]) == ["20", "100", "150", "free"] and by["magnitude_n"]["100"]["episodes"] == 2
+    assert {k: v["episodes"] for k, v in by["altitude_m"].items()} == {"1": 2, "3": 2, "free": 1}

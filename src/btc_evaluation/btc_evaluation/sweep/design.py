@@ -11,7 +11,7 @@ propeller disc along the arm. Every controller flies identical episodes on any e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -111,6 +111,37 @@ def make_episode(sp: SweepParams, vp, episode_id: int, cell: tuple[int, ...] | N
     return Episode(episode_id, float(mag), float(frac), kind, float(dur), float(start), float(alt), rep, arm, yaw,
                    tuple(float(f) for f in force), point, float(total), tuple(gusts), noise_seed,
                    fraction_point_class(float(frac), math.hypot(point[0], point[1]), ip))
+
+
+def cell_interval(values, index: int) -> tuple[float, float]:
+    """The interval of grid value ``values[index]`` on a continuous axis: halfway to each neighbouring grid value
+    (one-sided at the grid's ends, so it stays inside the design's range; a single value: that value)."""
+    v = sorted(float(x) for x in values)
+    x = float(values[index])
+    i = v.index(x)
+    lo = x if i == 0 else 0.5 * (v[i - 1] + x)
+    hi = x if i == len(v) - 1 else 0.5 * (x + v[i + 1])
+    return lo, hi
+
+
+def make_neighbour_episode(sp: SweepParams, vp, episode_id: int, cell: tuple[int, ...]) -> Episode:
+    """A draw of ``cell``'s neighbourhood: make_episode(sp, vp, episode_id, cell) with the impulse magnitude,
+    its duration and the hover altitude drawn uniformly from their cell_interval (a separate generator seeded
+    with (seed, episode_id, 0x4E42), so the cell's own draws are make_episode's). The force keeps its direction;
+    the flight is the new impulse's end plus the time after; gusts and the noise seed stay the cell draw's.
+    The decision data set's adaptive stage (decision_dataset.AdaptivePlan.neighbourhood) draws new hits near the
+    boundary with it instead of the same grid points again."""
+    ep = make_episode(sp, vp, episode_id, cell)
+    im, _, _, idu, _, ial, _ = cell
+    rng = np.random.default_rng([sp.seed, episode_id, 0x4E42])
+    mag = float(rng.uniform(*cell_interval(sp.magnitudes_n, im)))
+    dur = float(rng.uniform(*cell_interval(sp.durations_s, idu)))
+    alt = float(rng.uniform(*cell_interval(sp.hover_altitudes_m, ial)))
+    if ep.magnitude_n <= 0.0:
+        return ep  # the impulse-free group has no neighbourhood of hits
+    force = tuple(float(f) * mag / ep.magnitude_n for f in ep.force_world_n)
+    return replace(ep, magnitude_n=mag, impulse_duration_s=dur, hover_altitude_m=alt, force_world_n=force,
+                   duration_s=float(episode_duration_s(ep.impulse_start_s, dur, sp.time_after_impulse_s)))
 
 
 def episode_noise(sp: SweepParams, ep: Episode) -> np.ndarray | None:
