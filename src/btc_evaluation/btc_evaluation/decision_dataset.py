@@ -71,9 +71,9 @@ class AdaptivePlan:
 
     A cell whose stage-1 episode has a row where only flipping survives gets ``only_flip_draws`` more draws;
     one whose no-flip flight failed, or survived a tumble past ``boundary_tilt_rad``, ``boundary_draws``.
-    With ``neighbourhood`` a further draw is of the cell's neighbourhood (sweep.design.make_neighbour_episode:
-    magnitude, duration and altitude uniform over the cell's interval of the grid), so the draws are new hits
-    near the boundary rather than the grid point again; the weights then undo the draws of that smoothed cell.
+    With ``neighbourhood`` the cell gets as many draws again of its neighbourhood (sweep.design.
+    make_neighbour_episode: magnitude, duration and altitude uniform over the cell's interval of the grid): new
+    hits near the boundary beside the grid point's; every draw of the cell then weighs 1 / (1 + its draws).
     """
 
     only_flip_draws: int = 0
@@ -236,15 +236,21 @@ def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | 
         base = load_episodes_from(first)
         extra = adaptive.extra_draws(base)
         parents = np.repeat(np.arange(base.n_episodes), extra)
-        ids = sp.n_episodes + np.arange(len(parents))  # beyond the design's own ids
         cells = [design_index(sp, int(base.meta["episode_id"][i])) for i in parents]
-        weights = [1.0 / (1 + extra[i]) for i in parents]
-        stage2 = [(shard_dir / f"shard_a{j:05d}.npz", ids[j * shard_size:(j + 1) * shard_size].tolist(),
-                   cells[j * shard_size:(j + 1) * shard_size], weights[j * shard_size:(j + 1) * shard_size])
-                  for j in range(math.ceil(len(parents) / shard_size))]
-        _run_shards(stage2, sp, plan, config_json, workers, quiet, stats, "adaptive draws", adaptive.neighbourhood)
-        reweight_stage1(first, base, extra)
-        stats["adaptive_draws"] = int(len(parents))
+        # the grid point again ("a" shards), then as many of the neighbourhood ("n"); ids beyond the design's own
+        rounds = (("a", False, "adaptive draws"),) + ((("n", True, "neighbourhood draws"),) if adaptive.neighbourhood
+                                                     else ())
+        draws = extra * len(rounds)
+        weights = [1.0 / (1 + draws[i]) for i in parents]
+        for r, (prefix, neighbourhood, desc) in enumerate(rounds):
+            ids = sp.n_episodes + r * len(parents) + np.arange(len(parents))
+            shards = [(shard_dir / f"shard_{prefix}{j:05d}.npz", ids[j * shard_size:(j + 1) * shard_size].tolist(),
+                       cells[j * shard_size:(j + 1) * shard_size], weights[j * shard_size:(j + 1) * shard_size])
+                      for j in range(math.ceil(len(parents) / shard_size))]
+            _run_shards(shards, sp, plan, config_json, workers, quiet, stats, desc, neighbourhood)
+            reweight_shards([p for p, *_ in shards], np.asarray(weights))  # shards resumed from another plan
+        reweight_shards(first, 1.0 / (1 + draws))
+        stats["adaptive_draws"] = int(len(parents) * len(rounds))
     stats["seconds"] = time.time() - t0
     if single_file:
         save_episodes(out, load_episodes(shard_dir))
@@ -281,14 +287,14 @@ def load_episodes_from(files: list[Path]):
     return EpisodeSet.concatenate([load_episode_file(f) for f in files])
 
 
-def reweight_stage1(files: list[Path], base, extra: np.ndarray) -> None:
-    """Give each stage-1 episode the weight 1 / draws of its cell (rewrites only the shards that change)."""
+def reweight_shards(files: list[Path], weights: np.ndarray) -> None:
+    """Give the shards' episodes, in order, these design weights (rewrites only the shards that change)."""
     from btc_frontend.dataset import load_episode_file
 
     i0 = 0
     for f in files:
         shard = load_episode_file(f)
-        w = 1.0 / (1 + extra[i0:i0 + shard.n_episodes])
+        w = np.asarray(weights[i0:i0 + shard.n_episodes], dtype=float)
         i0 += shard.n_episodes
         if not np.array_equal(shard.meta["design_weight"], w):
             shard.meta["design_weight"] = w
@@ -318,8 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--boundary-tilt-rad", type=float, default=AdaptivePlan.boundary_tilt_rad,
                     help="tilt of a 'hard' no-flip survival (default: %(default).4f)")
     ap.add_argument("--neighbourhood", action="store_true",
-                    help="adaptive stage: draw the cell's neighbourhood (magnitude, duration and altitude uniform over "
-                         "the cell's interval of the grid) instead of its grid point again")
+                    help="adaptive stage: as many draws again of each such cell's neighbourhood (magnitude, duration "
+                         "and altitude uniform over the cell's interval of the grid)")
     ap.add_argument("--config", default=None, help="btc_evaluation.yaml to read the safety_sweep design from")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all cores)")
     ap.add_argument("--shard-size", type=int, default=20, help="episodes per shard file (the unit of resuming)")

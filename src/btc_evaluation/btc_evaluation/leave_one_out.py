@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
     ap.add_argument("--free-data", help="impulse-free flights that bound the thresholds' flips, as for the shipped "
                                         "thresholds (decision_threshold --free-data; e.g. data/frontend/free_val)")
+    ap.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
+                    help="sweep only these variants (default: the sweep's, every variant; e.g. btc_decision when the "
+                         "others' rows of the same class and episodes are already at hand)")
     ap.add_argument("--reuse-model", action="store_true",
                     help="keep <out>/model.pt from an earlier run of the same hold-out instead of training again")
     args = ap.parse_args(sys.argv[1:] if argv is None else argv)
@@ -106,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
            "--decision-model", str(model), "--controller-config", str(cfg), *sweep_restriction(kind, name)]
     cmd += ["--episodes", str(args.episodes)] if args.episodes else []
     cmd += ["--workers", str(args.workers)] if args.workers else []
+    cmd += ["--controllers", *args.controllers] if args.controllers else []
     print(" ".join(cmd), flush=True)
     return subprocess.call(cmd)
 

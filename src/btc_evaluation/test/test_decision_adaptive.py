@@ -100,19 +100,27 @@ def test_a_neighbour_draw_moves_only_magnitude_duration_and_altitude_inside_the_
 
 
 @pytest.mark.slow
-def test_weights_sum_to_the_design_episode_count(tmp_path):
-    # 150 N from above at the hub from 1 m: not flipping fails, so every cell is drawn again.
-    sp = dataclasses.replace(design_params(1, 1, False, False, None), magnitudes_n=(150.0,), point_fractions=(1.0,),
-                             directions=("above",), durations_s=(0.1,), start_times_s=(1.5,), hover_altitudes_m=(1.0,),
-                             replicates=2, time_after_impulse_s=1.5)
+@pytest.mark.parametrize("neighbourhood", [False, True])
+def test_weights_sum_to_the_design_episode_count(tmp_path, neighbourhood):
+    # 140 and 150 N from above at the hub from 1 m: not flipping fails, so every cell is drawn again.
+    sp = dataclasses.replace(design_params(1, 1, False, False, None), magnitudes_n=(140.0, 150.0),
+                             point_fractions=(1.0,), directions=("above",), durations_s=(0.1,), start_times_s=(1.5,),
+                             hover_altitudes_m=(1.0,), replicates=1, time_after_impulse_s=1.5)
     st = generate(tmp_path / "d", sp, LabelPlan(window_s=0.05, stride_ticks=5), None, 1, 1, quiet=True,
-                  adaptive=AdaptivePlan(only_flip_draws=2, boundary_draws=1))
+                  adaptive=AdaptivePlan(only_flip_draws=2, boundary_draws=1, neighbourhood=neighbourhood))
     eps = load_episodes(tmp_path / "d")
     assert st["adaptive_draws"] == eps.n_episodes - 2 >= 2
     w = eps.meta["design_weight"]
     assert w.sum() == pytest.approx(2.0)
     cells = [design_index(sp, int(i)) if i < sp.n_episodes else None for i in eps.meta["episode_id"]]
-    assert all(c is not None for c in cells[:2]) and set(w[:2]) <= {1 / 2, 1 / 3}
+    assert all(c is not None for c in cells[:2])
+    assert set(w[:2]) <= ({1 / 3, 1 / 5} if neighbourhood else {1 / 2, 1 / 3})
+    assert len(set(eps.meta["episode_id"])) == eps.n_episodes  # every draw its own id
+    mags = eps.meta["impulse_magnitude_n"]
+    on_grid = np.isin(mags, sp.magnitudes_n)
+    # the grid points again; with the neighbourhood as many draws again inside [140, 150] off the grid values
+    assert on_grid.sum() == (2 + st["adaptive_draws"] // 2 if neighbourhood else eps.n_episodes)
+    assert np.all((mags >= 140.0) & (mags <= 150.0))
 
 
 def test_threshold_scores_count_each_episode_by_its_design_weight():
