@@ -1,24 +1,16 @@
 """The flip decision's data set: sweep-design episodes, their BTC flight held NOMINAL, counterfactual labels (CLI).
 
-    generate_decision_dataset --out data/frontend/decision_v2 --seed 1 --replicates 1
+    generate_decision_dataset --out data/frontend/decision_v3 --seed 1 --only-flip-draws 10 --boundary-draws 3
     generate_decision_dataset --out /tmp/d.npz --episodes 24 --single-file
 
-Episodes come from the safety sweep's factorial design (sweep.design.make_episode; its impacts version,
-by default 2: hits from every direction, points out to the propeller tip) with gusts and sensor
-noise on, under another seed than the evaluation (the sweep's default seed is 0, this tool's 1), so the
-frontend is trained on the noisy input it meets in the sweep and on the node graph. Per episode:
-- rows: the BTC flight held NOMINAL (counterfactual.Counterfactual.no_flip, ConstantRisk(0)), row k =
-  (the estimate the controller saw at t_k, i.e. the plant state plus the episode's sensor-noise row k, the
-  ESO disturbance d_k, eta_k): what risk_node windows on the graph. Rows end where the parent flight ended
-  (a crash) or at the planned duration;
-- decision labels (labels.decision_columns; branch k labels row k - 1): impulse episodes are branched at
-  the onset, onset + stride, ... up to onset + ``window_s`` (counterfactual.training_labels): y_no_flip =
-  the parent did not survive, y_flip = the flip started at k did not survive; impulse-free episodes (the
-  design's 0 N group: gusts and noise only) label y_no_flip every ``free_stride_ticks`` ticks from the
-  first full window on (their flight survives: what the decision must learn not to flip on), y_flip
-  unknown. Rows before an impulse's onset carry no label (their no-flip outcome is decided by a hit they
-  cannot see).
-Every episode is a fixed function of (design, seed, episode id); shards resume as in generate_dataset.
+Episodes: the safety sweep's design (sweep.design.make_episode) with gusts and sensor noise, seed 1 (the sweep
+evaluates seed 0), then an adaptive stage of further draws where the choice matters (AdaptivePlan). Rows: the
+BTC flight held NOMINAL (Counterfactual.no_flip), row k = what risk_node windows at t_k (the noisy estimate, the
+ESO d_k, eta_k), up to a crash or the planned end. Labels (labels.decision_columns; branch k labels row k - 1):
+impulse episodes are branched every ``stride_ticks`` from the onset to onset + ``window_s``
+(counterfactual.training_labels: y_no_flip = the parent failed, y_flip = the flip at k failed); impulse-free
+episodes label y_no_flip every ``free_stride_ticks`` from the first full window (y_flip unknown); rows before
+an onset carry none. Every episode is a fixed function of (design, seed, episode id); shards resume.
 """
 
 from __future__ import annotations
@@ -238,8 +230,9 @@ def generate(out: str | Path, sp: SweepParams, plan: LabelPlan, episodes: int | 
         parents = np.repeat(np.arange(base.n_episodes), extra)
         cells = [design_index(sp, int(base.meta["episode_id"][i])) for i in parents]
         # the grid point again ("a" shards), then as many of the neighbourhood ("n"); ids beyond the design's own
-        rounds = (("a", False, "adaptive draws"),) + ((("n", True, "neighbourhood draws"),) if adaptive.neighbourhood
-                                                     else ())
+        rounds = [("a", False, "adaptive draws")]
+        if adaptive.neighbourhood:
+            rounds.append(("n", True, "neighbourhood draws"))
         draws = extra * len(rounds)
         weights = [1.0 / (1 + draws[i]) for i in parents]
         for r, (prefix, neighbourhood, desc) in enumerate(rounds):

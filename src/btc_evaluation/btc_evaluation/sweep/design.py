@@ -130,15 +130,15 @@ def make_neighbour_episode(sp: SweepParams, vp, episode_id: int, cell: tuple[int
     with (seed, episode_id, 0x4E42), so the cell's own draws are make_episode's). The force keeps its direction;
     the flight is the new impulse's end plus the time after; gusts and the noise seed stay the cell draw's.
     The decision data set's adaptive stage (decision_dataset.AdaptivePlan.neighbourhood) draws new hits near the
-    boundary with it instead of the same grid points again."""
+    boundary with it, beside the grid point's own draws."""
     ep = make_episode(sp, vp, episode_id, cell)
+    if ep.magnitude_n <= 0.0:
+        return ep  # the impulse-free group has no neighbourhood of hits
     im, _, _, idu, _, ial, _ = cell
     rng = np.random.default_rng([sp.seed, episode_id, 0x4E42])
     mag = float(rng.uniform(*cell_interval(sp.magnitudes_n, im)))
     dur = float(rng.uniform(*cell_interval(sp.durations_s, idu)))
     alt = float(rng.uniform(*cell_interval(sp.hover_altitudes_m, ial)))
-    if ep.magnitude_n <= 0.0:
-        return ep  # the impulse-free group has no neighbourhood of hits
     force = tuple(float(f) * mag / ep.magnitude_n for f in ep.force_world_n)
     return replace(ep, magnitude_n=mag, impulse_duration_s=dur, hover_altitude_m=alt, force_world_n=force,
                    duration_s=float(episode_duration_s(ep.impulse_start_s, dur, sp.time_after_impulse_s)))
