@@ -4,12 +4,13 @@ decision_hold_s and advantage_disturbance_gate_rad_s2.
     choose_decision_threshold --data data/frontend/decision_v3 --model src/btc_frontend/models/gru_decision.pt \
       --free-data data/frontend/free_val
 
-Each candidate (margin, floor, hold, gate) replays the 2-output model's trace on the decision data's validation (or
-test) episodes through the supervisor's advantage rule (:func:`first_firing`); a firing takes the outcome of the
-flip branch labelled there (:func:`outcome`). Counts are weighted by design_weight (:func:`score`). The choice:
-the most survived with false flips <= --false-flip-budget of the episodes where not flipping survives and, with
---free-data, at most --free-flip-budget flips per hour in that set's impulse-free flights; ties to the largest
-margin, then floor, then hold, then gate (:func:`choose`).
+Each candidate (margin, floor, hold, gate) replays the 2-output model's trace on the decision data's validation
+(or test; --split all: every episode of a data set the model never trained on) episodes through the supervisor's
+advantage rule (:func:`first_firing`); a firing takes the outcome of the flip branch labelled there
+(:func:`outcome`). Counts are weighted by design_weight (:func:`score`). The choice: the most survived with false
+flips <= --false-flip-budget of the episodes where not flipping survives and, with --free-data, at most
+--free-flip-budget flips per hour in that set's impulse-free flights; ties to the largest margin, then floor,
+then hold, then gate (:func:`choose`).
 """
 
 from __future__ import annotations
@@ -98,6 +99,16 @@ def free_flight_traces(eps, predictor, window_steps: int, stride: int) -> tuple[
         times = eps.times(int(e))
         seconds += float(times[-1] - times[0])
     return out, seconds / 3600.0
+
+
+def split_episode_indices(eps, split: str, split_seed: int, fractions: tuple[float, float, float]) -> np.ndarray:
+    """Episode indices of ``split``: "val" / "test" of the training split (btc_frontend.dataset.split_episodes), or
+    "all": every episode (a validation design the model never trained on, e.g. the design under another seed)."""
+    from btc_frontend.dataset import split_episodes
+
+    if split == "all":
+        return np.arange(eps.n_episodes)
+    return split_episodes(eps, split_seed, fractions)[split]
 
 
 def first_firing(tr: EpisodeTrace, margin: float, floor: float, hold_s: float, rearm: float,
@@ -203,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="decision data set (generate_decision_dataset --out)")
     ap.add_argument("--model", required=True, help="2-output model file (train --outputs 2)")
-    ap.add_argument("--split", choices=("val", "test"), default="val", help="episodes to choose on (default: val)")
+    ap.add_argument("--split", choices=("val", "test", "all"), default="val",
+                    help="episodes to choose on (default: val; all: every episode of --data, for a data set the model "
+                         "never trained on, e.g. generate_decision_dataset --seed 2)")
     ap.add_argument("--false-flip-budget", type=float, default=0.02,
                     help="false flips per episode where not flipping survives (default 0.02)")
     ap.add_argument("--branch-stride", type=int, default=None,
@@ -223,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     if any(not (g >= 0.0 and np.isfinite(g)) for g in gates):
         ap.error(f"--gates must be finite and >= 0, got {list(gates)}")
     from btc_controller.params import load_controller_params
-    from btc_frontend.dataset import load_episodes, split_episodes
+    from btc_frontend.dataset import load_episodes
     from btc_frontend.fast import FastRiskPredictor
     from btc_frontend.model_file import load_model_file
     from btc_frontend.params import load_train_params
@@ -239,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         meta = json.loads(eps.config_json) if eps.config_json else {}
         stride = int(meta.get("labels", {}).get("stride_ticks", 1))
     tp = load_train_params()
-    episodes = split_episodes(eps, tp.split_seed, tuple(tp.split_fractions))[args.split]
+    episodes = split_episode_indices(eps, args.split, tp.split_seed, tuple(tp.split_fractions))
     traces = episode_traces(eps, episodes, FastRiskPredictor(loaded, threads=1), loaded.config.window_steps,
                             loaded.config.stride)
     sup = load_controller_params(args.controller_config).supervisor

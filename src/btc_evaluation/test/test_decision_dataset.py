@@ -194,6 +194,21 @@ def test_impulse_free_flights_bound_the_choice():
         assert np.all((tr.p_no_flip[full] >= 0) & (tr.p_no_flip[full] <= 1) & (tr.p_flip[full] >= 0))
 
 
+def test_a_split_is_the_training_split_or_every_episode():
+    from pathlib import Path
+
+    from btc_evaluation.decision_threshold import split_episode_indices
+    from btc_frontend.dataset import load_episodes, split_episodes
+
+    eps = load_episodes(Path(__file__).resolve().parents[2] / "btc_frontend" / "test" / "data" / "test_episodes.npz")
+    fractions = (0.5, 0.25, 0.25)
+    parts = split_episodes(eps, 0, fractions)
+    for name in ("val", "test"):
+        np.testing.assert_array_equal(split_episode_indices(eps, name, 0, fractions), parts[name])
+    np.testing.assert_array_equal(split_episode_indices(eps, "all", 0, fractions), np.arange(eps.n_episodes))
+    assert sum(len(v) for v in parts.values()) == eps.n_episodes > len(parts["val"])
+
+
 def test_the_replay_fires_on_the_supervisors_row_on_random_traces():
     """first_firing against the real Supervisor on 300 random traces: spikes, slow rises, |d| bursts, every hold
     of the search and gates on and off, after the hover rows a full window starts with (as every data set's
