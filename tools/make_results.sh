@@ -17,6 +17,7 @@ cd "$(dirname "$0")/.."
 RES=docs/results
 FRONTEND_DATA=${FRONTEND_DATA:-data/frontend/v3}
 DATA=${DECISION_DATA:-data/frontend/decision_v3}
+VAL_DATA=${DECISION_VAL_DATA:-data/frontend/decision_val2}
 MODEL=src/btc_frontend/models/gru_decision.pt
 SWEEP_EPISODES=${SWEEP_EPISODES:-}
 FRONTEND_EPISODES=${FRONTEND_EPISODES:-1500}
@@ -71,11 +72,17 @@ m = train_decision(sys.argv[1], sys.argv[2], p, command="make results")
 Path(sys.argv[3]).write_text(json.dumps(m, indent=1, default=float))
 EOF
 
-echo "== 3/7 the advantage rule's margin / floor / hold / disturbance gate on validation, and the test split"
+echo "== 3/7 the advantage rule's margin / floor / hold / disturbance gate on a validation design, and the test split"
 # impulse-free flights (the generator's held-NOMINAL flights with gusts, seed 7): 0 flips allowed there
 python -m btc_evaluation.generate_dataset --out data/frontend/free_val --episodes 2000 --seed 7
-python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split val --free-data data/frontend/free_val \
+# validation: a design of its own (seed 2, stage 1: 1440 episodes, 37 where only flipping survives), which the model
+# never trained on; the data set's own validation split holds ~4 such design episodes (kept as a record)
+python -m btc_evaluation.decision_dataset --out "$VAL_DATA" --seed 2 --stride-ticks 2 \
+  ${DECISION_EPISODES:+--episodes $DECISION_EPISODES}
+python -m btc_evaluation.decision_threshold --data "$VAL_DATA" --model "$MODEL" --split all --free-data data/frontend/free_val \
   --json "$RES/decision_threshold_val.json"
+python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split val --free-data data/frontend/free_val \
+  --json "$RES/decision_threshold_val_split.json"
 python -m btc_evaluation.decision_threshold --data "$DATA" --model "$MODEL" --split test --json "$RES/decision_threshold_test.json"
 python - "$RES/decision_threshold_val.json" src/btc_controller/config/btc_controller.yaml <<'EOF'
 import json, re, sys

@@ -75,7 +75,7 @@ controller_node:
       flip_enabled: true
       decision: paper
       flip_margin: 0.05
-      decision_hold_s: 0.02
+      decision_hold_s: 0.03
       advantage_risk_floor: 0.6
       advantage_window_s: 0.3
       advantage_disturbance_gate_rad_s2: 200.0
