@@ -3,8 +3,9 @@
     leave_one_out --data data/frontend/decision_v3 --hold-out direction=above --out out/loo/above
 
 Steps: the decision data set without the held-out class (impulse-free episodes stay), the 2-output model
-trained on it (train_decision), its margin / floor / hold chosen on that set's validation split
-(decision_threshold; with --free-data also under the impulse-free flip budget, as the shipped thresholds), then
+trained on it (train_decision), its margin / floor / hold chosen on that set's validation split, or with
+--validation-data on every episode of a validation design of its own without the class, as the shipped thresholds
+(decision_threshold; with --free-data also under the impulse-free flip budget), then
 the safety sweep restricted to the held-out class (every variant and the bound) with that model and those
 thresholds: hits of a kind the decision never saw.
 """
@@ -31,6 +32,11 @@ def held_out_episodes(eps, kind: str, name: str) -> np.ndarray:
     """Indices of the episodes of class ``name`` (kind 'direction' or 'point')."""
     field = {"direction": "impulse_direction", "point": "impulse_point_kind"}[kind]
     return np.flatnonzero(eps.meta[field] == name)
+
+
+def without_class(eps, kind: str, name: str):
+    """The episode set without the episodes of class ``name`` (impulse-free episodes stay)."""
+    return eps.subset(np.setdiff1d(np.arange(eps.n_episodes), held_out_episodes(eps, kind, name)))
 
 
 def sweep_restriction(kind: str, name: str) -> list[str]:
@@ -64,6 +70,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="sweep processes (default: all cores)")
     ap.add_argument("--free-data", help="impulse-free flights that bound the thresholds' flips, as for the shipped "
                                         "thresholds (decision_threshold --free-data; e.g. data/frontend/free_val)")
+    ap.add_argument("--validation-data",
+                    help="choose the thresholds on this decision data set without the held-out class (every episode: "
+                         "decision_threshold --split all), e.g. data/frontend/decision_val2; default: --data's "
+                         "validation split")
     ap.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
                     help="sweep only these variants (default: the sweep's, every variant; e.g. btc_decision when the "
                          "others' rows of the same class and episodes are already at hand)")
@@ -87,10 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     held = held_out_episodes(eps, kind, name)
     if held.size == 0:
         raise SystemExit(f"{args.data}: no episode of {kind} class '{name}'")
-    keep = np.setdiff1d(np.arange(eps.n_episodes), held)
+    train = without_class(eps, kind, name)
     data = out / "train_data.npz"
-    save_episodes(data, eps.subset(keep))
-    print(f"{args.hold_out}: {held.size} of {eps.n_episodes} episodes held out, training on {keep.size}", flush=True)
+    save_episodes(data, train)
+    print(f"{args.hold_out}: {held.size} of {eps.n_episodes} episodes held out, training on {train.n_episodes}",
+          flush=True)
     model = out / "model.pt"
     p = dataclasses.replace(load_train_params(), outputs=2)
     if args.max_epochs:
@@ -101,7 +112,15 @@ def main(argv: list[str] | None = None) -> int:
         info = train_decision(data, model, p, quiet=True, command=f"leave_one_out --hold-out {args.hold_out}")
         (out / "train.json").write_text(json.dumps(info, indent=1, default=float))
     free = ["--free-data", args.free_data] if args.free_data else []
-    decision_threshold.main(["--data", str(data), "--model", str(model), "--split", "val", *free,
+    choose_on, split = data, "val"
+    if args.validation_data:
+        choose_on, split = out / "validation_data.npz", "all"
+        val = load_episodes(args.validation_data)
+        val_kept = without_class(val, kind, name)
+        save_episodes(choose_on, val_kept)
+        print(f"thresholds chosen on {val_kept.n_episodes} of {val.n_episodes} episodes of {args.validation_data} "
+              f"(without {args.hold_out})", flush=True)
+    decision_threshold.main(["--data", str(choose_on), "--model", str(model), "--split", split, *free,
                              "--json", str(out / "threshold_val.json")])
     choice = json.loads((out / "threshold_val.json").read_text())["choice"]
     cfg = controller_config_with(choice, out / "btc_controller.yaml")

@@ -9,7 +9,7 @@ import numpy as np
 from btc_common.vehicle import load_vehicle_params
 from btc_controller.params import load_controller_params
 from btc_evaluation import sweep
-from btc_evaluation.leave_one_out import controller_config_with, held_out_episodes, sweep_restriction
+from btc_evaluation.leave_one_out import controller_config_with, held_out_episodes, sweep_restriction, without_class
 from btc_evaluation.sweep.chunk import process_state
 from btc_evaluation.sweep.cli import build_parser, params_from_args
 from btc_frontend.dataset import EpisodeSet, empty_meta
@@ -22,6 +22,19 @@ def test_held_out_episodes_are_those_of_the_class():
     eps = EpisodeSet({}, np.arange(5), meta)
     np.testing.assert_array_equal(held_out_episodes(eps, "direction", "above"), [0, 2])
     np.testing.assert_array_equal(held_out_episodes(eps, "point", "tip"), [0])
+
+
+def test_without_class_keeps_every_other_episode_whole():
+    """The training set and a --validation-data design lose exactly the class's episodes, ticks and all."""
+    meta = empty_meta(4)
+    meta["episode_id"][:] = [10, 11, 12, 13]
+    meta["impulse_direction"][:] = ["above", "below", "above", ""]
+    ticks = {"t_s": np.arange(9, dtype=float)}
+    eps = EpisodeSet(ticks, np.array([0, 2, 5, 6, 9]), meta)
+    kept = without_class(eps, "direction", "above")
+    assert kept.n_episodes == 2
+    np.testing.assert_array_equal(kept.meta["episode_id"], [11, 13])
+    np.testing.assert_array_equal(kept.ticks["t_s"], [2.0, 3.0, 4.0, 6.0, 7.0, 8.0])
 
 
 def test_the_restricted_sweep_flies_only_hits_of_the_class():
