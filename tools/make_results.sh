@@ -121,6 +121,9 @@ cp -r out/results/sweep/figures "$RES/sweep/" 2>/dev/null || true
 python bench/bench_nothing_survives.py --sweep out/results/sweep --fly 40 --json "$RES/sweep/nothing_survives.json"
 python bench/bench_decision_latency.py --sweep out/results/sweep --json "$RES/sweep/decision_latency.json" \
   --figure "$RES/sweep/decision_latency.png"
+mkdir -p "$RES/bound_luck"
+python bench/bench_bound_luck.py --sweep out/results/sweep --replicates 8 --json "$RES/bound_luck/bound_luck.json" \
+  --figure "$RES/bound_luck/bound_luck.png"
 python -m btc_evaluation.sweep --out out/results/airframe_heavy --gusts --sensor-noise \
   --vehicle-config docs/results/airframe_heavy/vehicle.yaml --episodes "${AIRFRAME_EPISODES:-360}"
 cp out/results/airframe_heavy/summary.md "$RES/airframe_heavy/summary.md"
@@ -137,7 +140,8 @@ cp bench/out/bench_false_flips.json "$RES/false_flips.json"
 echo "== 7/7 leave one class out: the decision trained without hits from above / rotor-tip strikes, swept on them"
 for h in direction=above point=tip; do
   python -m btc_evaluation.leave_one_out --data "$DATA" --hold-out "$h" --out "out/loo/${h#*=}" \
-    --free-data data/frontend/free_val --episodes "${LOO_EPISODES:-240}" ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS}
+    --validation-data "$VAL_DATA" --free-data data/frontend/free_val --episodes "${LOO_EPISODES:-240}" \
+    ${TRAIN_EPOCHS:+--max-epochs $TRAIN_EPOCHS}
   mkdir -p "$RES/loo/${h#*=}" && cp "out/loo/${h#*=}/sweep/summary.md" "out/loo/${h#*=}/threshold_val.json" "$RES/loo/${h#*=}/"
 done
 echo "results in $RES"
