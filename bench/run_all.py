@@ -35,7 +35,7 @@ EXTRA_ARGS = {"bench_soak": ["--minutes", "10"], "bench_false_flips": ["--hours"
 
 
 # analyses of a finished sweep, not benchmarks: `make results` runs them on the sweep it made
-NOT_BENCHMARKS = {"bench_nothing_survives", "bench_decision_latency"}
+NOT_BENCHMARKS = {"bench_nothing_survives", "bench_decision_latency", "bench_bound_luck"}
 
 
 def run(script: Path, timeout_s: float) -> tuple[dict | None, float, str]:
