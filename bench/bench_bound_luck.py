@@ -123,7 +123,8 @@ def figure(per_episode: dict[int, dict], path: Path) -> None:
     ax.set_xlim(-0.03, 1.03)
     ax.set_ylim(-0.03, 1.03)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if per_episode:
+        ax.legend(fontsize=8)
     ax.set_title("episodes where the choice matters, re-flown under new noise")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
