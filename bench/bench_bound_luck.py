@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -61,16 +60,6 @@ def episodes_that_matter(rows: dict[int, dict[str, dict]]) -> dict[int, str]:
     return out
 
 
-def replicate_episode(sp, vp, ep, rep: int):
-    """The episode's hit with the gusts and the sensor-noise seed re-drawn for replicate ``rep`` (>= 1)."""
-    from btc_dynamics_sim.impacts import sample_gusts
-
-    rng = np.random.default_rng([sp.seed, ep.episode_id, 0x1C4, rep])
-    gusts = sample_gusts(rng, sp.impacts, vp.arm_length_m, ep.duration_s) if sp.gusts else ()
-    noise_seed = int(rng.integers(1, 2**31 - 1)) if sp.sensor_noise else 0
-    return dataclasses.replace(ep, gusts=tuple(gusts), noise_seed=noise_seed)
-
-
 def fly_replicate(st, ep, window_s: float, stride_ticks: int, controllers, plant, learned) -> dict:
     """No flip, every flip tick of the decision window, and btc_decision on one replicate."""
     from btc_evaluation.counterfactual import Counterfactual
@@ -90,16 +79,19 @@ def fly_replicate(st, ep, window_s: float, stride_ticks: int, controllers, plant
 
 def summarise(per_episode: dict[int, dict]) -> dict:
     """The four sums of the module doc over the episodes (each episode's mean over its replicates)."""
+    from btc_evaluation.counterfactual import replicate_bounds
+
     realised = blind = never = decision = 0.0
     for e in per_episode.values():
         reps = e["replicates"]
         nf = np.array([r["no_flip"] for r in reps], float)
-        fl = np.array([r["flip"] for r in reps], float)  # (replicates, flip ticks)
-        realised += float(np.mean(np.maximum(nf, fl.max(axis=1) if fl.size else 0.0)))
-        blind += float(max(nf.mean(), fl.mean(axis=0).max() if fl.size else 0.0))
+        fl = np.array([r["flip"] for r in reps], float).reshape(len(reps), -1)  # (replicates, flip ticks)
+        r_bound, b_bound = replicate_bounds(nf, fl)
+        realised += r_bound
+        blind += b_bound
         never += float(nf.mean())
         decision += float(np.mean([r["btc_decision"] for r in reps]))
-        e["p_no_flip"], e["p_best_flip"] = float(nf.mean()), float(fl.mean(axis=0).max()) if fl.size else 0.0
+        e["p_no_flip"], e["p_best_flip"] = float(nf.mean()), float(fl.mean(axis=0).max()) if fl.shape[1] else 0.0
     return {"episodes": len(per_episode), "per_realisation_bound": realised, "noise_blind_bound": blind,
             "never_flip": never, "btc_decision": decision}
 
@@ -149,7 +141,7 @@ def main(argv=None) -> int:
     from btc_controller.baselines import build_controller
     from btc_dynamics_sim.plant import Plant
     from btc_evaluation.sweep.chunk import process_state
-    from btc_evaluation.sweep.design import make_episode
+    from btc_evaluation.sweep.design import make_episode, make_noise_replicate
     from btc_frontend.window import LearnedRiskSource
 
     cfg = json.loads((sweep / "sweep.json").read_text())["config"]
@@ -172,7 +164,7 @@ def main(argv=None) -> int:
             ep = make_episode(sp, vp, eid)
             reps = []
             for rep in range(1, args.replicates + 1):
-                reps.append(fly_replicate(st, replicate_episode(sp, vp, ep, rep), args.window_s, args.stride_ticks,
+                reps.append(fly_replicate(st, make_noise_replicate(sp, vp, ep, rep), args.window_s, args.stride_ticks,
                                           controllers, plant, learned))
                 bar.update()
             per_episode[eid] = {"why": why, "direction": ep.direction, "point_class": ep.point_class,

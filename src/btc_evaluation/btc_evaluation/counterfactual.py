@@ -197,6 +197,22 @@ def best_choice(cf: Counterfactual, stride_ticks: int = 1, scan_s: float = 1.0) 
     return cf.scan(stride_ticks, scan_s).bound_survived
 
 
+def replicate_bounds(no_flip_survived, flip_survived) -> tuple[float, float]:
+    """(per-realisation bound, noise-blind bound) of one hit flown under several replicates of its noise.
+
+    ``no_flip_survived``: (R,) per replicate; ``flip_survived``: (R, K) per replicate and flip tick (K may be 0).
+    Per realisation: the mean over the replicates of max(no flip, any flip) -- the sweep's bound, which knows the
+    noise to come. Noise-blind: the best mean over one choice for every replicate (never, or flip at tick k) --
+    the most a decision that knew the hit but not the noise could survive. The second is never above the first.
+    """
+    nf = np.asarray(no_flip_survived, dtype=float)
+    fl = np.asarray(flip_survived, dtype=float).reshape(len(nf), -1)
+    best_flip = fl.max(axis=1) if fl.shape[1] else np.zeros_like(nf)
+    realised = float(np.mean(np.maximum(nf, best_flip)))
+    blind = float(max(nf.mean(), fl.mean(axis=0).max() if fl.shape[1] else 0.0))
+    return realised, blind
+
+
 @dataclass(frozen=True)
 class Labels:
     """Counterfactual training labels of one episode: per branch tick, which choice survives."""

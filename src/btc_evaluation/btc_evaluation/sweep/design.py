@@ -144,6 +144,18 @@ def make_neighbour_episode(sp: SweepParams, vp, episode_id: int, cell: tuple[int
                    duration_s=float(episode_duration_s(ep.impulse_start_s, dur, sp.time_after_impulse_s)))
 
 
+def make_noise_replicate(sp: SweepParams, vp, ep: Episode, replicate: int) -> Episode:
+    """Episode ``ep``'s hit under other luck: the gusts and the sensor-noise seed re-drawn for ``replicate`` >= 1
+    (a generator seeded with (seed, episode_id, 0x1C4, replicate)); the hit, the altitude and the heading stay.
+    bench/bench_bound_luck.py re-flies the episodes where the choice matters with it."""
+    if replicate < 1:
+        raise ValueError(f"replicate must be >= 1 (0 is the episode itself), got {replicate}")
+    rng = np.random.default_rng([sp.seed, ep.episode_id, 0x1C4, replicate])
+    gusts = sample_gusts(rng, sp.impacts, vp.arm_length_m, ep.duration_s) if sp.gusts else ()
+    noise_seed = int(rng.integers(1, 2**31 - 1)) if sp.sensor_noise else 0
+    return replace(ep, gusts=tuple(gusts), noise_seed=noise_seed)
+
+
 def episode_noise(sp: SweepParams, ep: Episode) -> np.ndarray | None:
     """(n_ticks, 12) sensor noise of the episode on [p, v, attitude rotation vector, w], or None when off."""
     if not ep.noise_seed:
