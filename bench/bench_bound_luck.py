@@ -7,7 +7,8 @@ The sweep's bound is per episode *and per noise realisation*: it knows whether t
 gusts let the no-flip recovery through. A decision on board knows neither. For every episode of a sweep where the
 choice matters (the bound says flip, ``btc_decision`` flipped where not flipping survives, or ``btc_decision``
 was lost where the bound survives) this flies ``--replicates`` re-draws of the same hit with new gusts and a new
-sensor-noise seed (make_episode's draws, re-seeded per replicate), each with: the no-flip flight, the flip at every
+sensor-noise seed (sweep.design.make_noise_replicate; the sweep's own draw is not among them, since the episodes
+were picked by its outcome), each with: the no-flip flight, the flip at every
 ``--stride-ticks`` tick of the first ``--window-s`` after the onset (the decision window), and ``btc_decision``.
 It prints, over those episodes and replicates (mean survivals per episode, summed):
 
@@ -16,7 +17,7 @@ It prints, over those episodes and replicates (mean survivals per episode, summe
   its replicates -- the most a decision that knew the hit exactly, but not the noise to come, could reach,
 - never flipping, and ``btc_decision`` on the same replicates.
 
-Slow statistical work (bench/, never a test): about 1 s per replicate on one core.
+Slow statistical work (bench/, never a test): 1-2 s per replicate on one core.
 """
 
 from __future__ import annotations
@@ -63,18 +64,16 @@ def episodes_that_matter(rows: dict[int, dict[str, dict]]) -> dict[int, str]:
 def fly_replicate(st, ep, window_s: float, stride_ticks: int, controllers, plant, learned) -> dict:
     """No flip, every flip tick of the decision window, and btc_decision on one replicate."""
     from btc_evaluation.counterfactual import Counterfactual
-    from btc_evaluation.sweep.design import TICK_S
     from btc_evaluation.sweep.episode import run_episode
 
     sp = st["sp"]
     cf = Counterfactual(sp, ep, controllers["btc_oracle"], plant)
     nf = cf.no_flip().survived
-    ticks = [k for k in cf.scan_ticks(stride_ticks, window_s)]
+    ticks = list(cf.scan_ticks(stride_ticks, window_s))
     flips = [bool(cf.flip_now(k).survived) for k in ticks]
     dec = run_episode(sp, ep, "btc_decision", controllers["btc_decision"], plant, learned)
     return {"no_flip": bool(nf), "flip": flips, "flip_ticks_after_onset": [k - cf.onset_tick for k in ticks],
-            "btc_decision": bool(int(dec["survived"])), "btc_decision_flipped": bool(int(dec["flips"])),
-            "tick_s": TICK_S}
+            "btc_decision": bool(int(dec["survived"])), "btc_decision_flipped": bool(int(dec["flips"]))}
 
 
 def summarise(per_episode: dict[int, dict]) -> dict:
@@ -182,8 +181,11 @@ def main(argv=None) -> int:
         print(f"  {why} ({len(es)}): mean P(survive | never flip) {np.mean([e['p_no_flip'] for e in es]):.2f}, "
               f"best flip tick {np.mean([e['p_best_flip'] for e in es]):.2f}")
     if args.json:
+        from btc_evaluation.sweep.design import TICK_S
+
         Path(args.json).write_text(json.dumps({"sweep": str(sweep), "replicates": args.replicates,
                                                "window_s": args.window_s, "stride_ticks": args.stride_ticks,
+                                               "tick_s": TICK_S,
                                                **sums, "per_episode": per_episode}, indent=1))
     if args.figure:
         figure(per_episode, Path(args.figure))
