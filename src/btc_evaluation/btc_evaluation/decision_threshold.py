@@ -7,7 +7,8 @@ decision_hold_s and advantage_disturbance_gate_rad_s2.
 Each candidate (margin, floor, hold, gate) replays the 2-output model's trace on the decision data's validation
 (or test; --split all: every episode of a data set the model never trained on) episodes through the supervisor's
 advantage rule (:func:`first_firing`); a firing takes the outcome of the flip branch labelled there
-(:func:`outcome`). Counts are weighted by design_weight (:func:`score`). The choice: the most survived with false
+(:func:`outcome`). Counts are weighted by design_weight (:func:`score`), and so is each candidate's onset -> flip
+p50 over the episodes only a flip saves (the sweep's latency, replayed). The choice: the most survived with false
 flips <= --false-flip-budget of the episodes where not flipping survives and, with --free-data, at most
 --free-flip-budget flips per hour in that set's impulse-free flights; ties to the largest margin, then floor,
 then hold, then gate (:func:`choose`).
@@ -46,6 +47,7 @@ class EpisodeTrace:
     impulse: bool
     weight: float = 1.0  # the episode's design_weight
     disturbance: np.ndarray | None = None  # per row: |d| of the observer (the controller's state); None: unknown
+    onset_row: int | None = None  # the row of the hit's onset tick; None: no hit (or not known)
 
 
 def risk_rows(eps, e: int, predictor, window_steps: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
@@ -78,8 +80,16 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
         no_flip_survived = bool(len(nf_lost) == 0 or nf_lost[0] == 0)
         out.append(EpisodeTrace(int(eps.meta["episode_id"][e]), p_nf, p_f, no_flip_survived,
                                 t["y_flip"][sl] == 0, t["mask_flip"][sl].copy(), eps.meta["kind"][e] == "impulse",
-                                float(eps.meta["design_weight"][e]), disturbance_rows(eps, e)))
+                                float(eps.meta["design_weight"][e]), disturbance_rows(eps, e), onset_row(eps, e)))
     return out
+
+
+def onset_row(eps, e: int) -> int | None:
+    """The row of episode ``e``'s onset tick (its onset_s from the episode's first row), None without a hit."""
+    onset = float(eps.meta["onset_s"][e])
+    if not np.isfinite(onset):
+        return None
+    return int(round((onset - float(eps.times(int(e))[0])) / TICK_S))
 
 
 def disturbance_rows(eps, e: int) -> np.ndarray:
@@ -173,6 +183,7 @@ def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float
     each weighted by the episode's design_weight (an adaptive data set's further draws weigh 1 / draws of their
     cell, so the sums are for the design)."""
     survived = flips = false = unknown = 0.0
+    latencies, weights = [], []
     for tr in traces:
         r = first_firing(tr, margin, floor, hold_s, rearm, window_s, gate_rad_s2)
         ok, known = outcome(tr, r, branch_stride)
@@ -181,9 +192,28 @@ def score(traces: list[EpisodeTrace], margin: float, floor: float, hold_s: float
         flips += w * (r is not None)
         false += w * (r is not None and tr.no_flip_survived)
         unknown += w * (r is not None and not known)
+        if r is not None and tr.onset_row is not None and only_flip_survives(tr):
+            latencies.append((r + 1 - tr.onset_row) * TICK_S)  # row r's firing is the flip at tick r + 1
+            weights.append(w)
     return {"flip_margin": margin, "advantage_risk_floor": floor, "decision_hold_s": hold_s,
             "advantage_disturbance_gate_rad_s2": gate_rad_s2, "survived": survived,
-            "flips": flips, "false_flips": false, "unknown_outcome_flips": unknown}
+            "flips": flips, "false_flips": false, "unknown_outcome_flips": unknown,
+            "only_flip_flipped": float(sum(weights)), "latency_p50_s": weighted_median(latencies, weights)}
+
+
+def only_flip_survives(tr: EpisodeTrace) -> bool:
+    """Not flipping fails and some labelled flip survives: where the bound says flip."""
+    return not tr.no_flip_survived and bool(np.any(tr.flip_known & tr.flip_survived))
+
+
+def weighted_median(values, weights) -> float:
+    """The smallest value whose cumulative weight reaches half the total (NaN for none): the onset -> flip p50 of
+    the episodes only a flip saves, each counted by its design weight."""
+    if not values:
+        return float("nan")
+    order = np.argsort(values, kind="stable")
+    v, w = np.asarray(values, float)[order], np.asarray(weights, float)[order]
+    return float(v[np.searchsorted(np.cumsum(w), 0.5 * w.sum() - 1e-12)])
 
 
 def bounds(traces: list[EpisodeTrace]) -> dict:
@@ -191,7 +221,7 @@ def bounds(traces: list[EpisodeTrace]) -> dict:
     flipping survives, drawn and weighted (an adaptive set's further draws of one cell weigh 1 / draws each)."""
     n = sum(t.weight for t in traces)
     no_flip = sum(t.weight * t.no_flip_survived for t in traces)
-    only_flip = [t for t in traces if not t.no_flip_survived and bool(np.any(t.flip_known & t.flip_survived))]
+    only_flip = [t for t in traces if only_flip_survives(t)]
     return {"episodes": n, "drawn_episodes": len(traces), "impulse_episodes": sum(t.weight * t.impulse for t in traces),
             "no_flip_survived": no_flip, "bound_survived": no_flip + sum(t.weight for t in only_flip),
             "only_flip_drawn": len(only_flip), "only_flip_weighted": sum(t.weight for t in only_flip)}
@@ -277,16 +307,17 @@ def main(argv: list[str] | None = None) -> int:
           f"{b['bound_survived']:.1f}; false-flip budget {args.false_flip_budget * b['no_flip_survived']:.1f}; only "
           f"flipping survives in {b['only_flip_drawn']} drawn episodes, {b['only_flip_weighted']:.1f} by design weight "
           "(what the candidates can differ on)")
-    print("margin floor hold  gate  survived flips false unknown free")
+    print("margin floor hold  gate  survived flips false unknown free  p50 ms (only-flip flipped)")
     for r in sorted(rows, key=lambda r: (-r["survived"], r["false_flips"]))[:12]:
         print(f"{r['flip_margin']:6.2f} {r['advantage_risk_floor']:5.2f} {r['decision_hold_s']:4.2f} "
               f"{r['advantage_disturbance_gate_rad_s2']:5.0f} "
               f"{r['survived']:9.1f} {r['flips']:5.1f} {r['false_flips']:5.1f} {r['unknown_outcome_flips']:7.1f} "
-              f"{r.get('free_flips', '-'):>4}")
+              f"{r.get('free_flips', '-'):>4}  {r['latency_p50_s'] * 1e3:6.0f} ({r['only_flip_flipped']:.1f})")
     print(f"choice: flip_margin {pick['flip_margin']}, advantage_risk_floor {pick['advantage_risk_floor']}, "
           f"decision_hold_s {pick['decision_hold_s']}, advantage_disturbance_gate_rad_s2 "
           f"{pick['advantage_disturbance_gate_rad_s2']}: survived {pick['survived']:.1f}/{b['episodes']:.1f}, "
-          f"{pick['flips']:.1f} flips, {pick['false_flips']:.1f} false")
+          f"{pick['flips']:.1f} flips, {pick['false_flips']:.1f} false, onset -> flip p50 "
+          f"{pick['latency_p50_s'] * 1e3:.0f} ms where only a flip saves ({pick['only_flip_flipped']:.1f} flipped)")
     if args.json:
         Path(args.json).write_text(json.dumps({"split": args.split, "model": str(args.model), **b, "choice": pick,
                                                "budget": args.false_flip_budget, "free_budget": free_budget,

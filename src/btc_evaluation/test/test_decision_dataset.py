@@ -15,7 +15,7 @@ from btc_controller.supervisor import Mode, Supervisor, SupervisorInput
 from btc_dynamics_sim.plant import Plant
 from btc_evaluation.counterfactual import Counterfactual
 from btc_evaluation.decision_dataset import LabelPlan, decision_episode, design_params, measured_rows
-from btc_evaluation.decision_threshold import EpisodeTrace, first_firing, outcome
+from btc_evaluation.decision_threshold import EpisodeTrace, first_firing, outcome, score, weighted_median
 from btc_evaluation.sweep.design import make_episode
 
 VP = load_vehicle_params()
@@ -78,6 +78,29 @@ def _trace(p_nf, p_f, survived_flip=None, known=None, no_flip_survived=False):
     return EpisodeTrace(0, np.asarray(p_nf, float), np.asarray(p_f, float), no_flip_survived,
                         np.ones(n, bool) if survived_flip is None else np.asarray(survived_flip, bool),
                         np.ones(n, bool) if known is None else np.asarray(known, bool), True)
+
+
+def test_the_replayed_latency_is_onset_to_flip_where_only_a_flip_saves():
+    """A firing on row r is the flip at tick r + 1: onset row 100, firing on row 102 -> 30 ms. Episodes not flipping
+    survives, or that nothing saves, do not count; the p50 is weighted by design weight."""
+    calm = [0.0] * 100
+
+    def hit(rise_row: int, no_flip_survived=False, flip_survives=True, weight=1.0):
+        p = calm + [0.0] * (rise_row - 100) + [0.9] * (110 - rise_row)
+        t = _trace(p, [0.1] * 110, survived_flip=[flip_survives] * 110, no_flip_survived=no_flip_survived)
+        return dataclasses.replace(t, onset_row=100, weight=weight)
+
+    one = score([hit(102)], 0.2, 0.5, 0.0, 0.3, 0.3, 1)
+    assert one["latency_p50_s"] == pytest.approx(0.03) and one["only_flip_flipped"] == 1.0
+    others = score([hit(102), hit(101, no_flip_survived=True), hit(101, flip_survives=False)], 0.2, 0.5, 0.0,
+                   0.3, 0.3, 1)
+    assert others["latency_p50_s"] == pytest.approx(0.03) and others["only_flip_flipped"] == 1.0
+    # weighted: 10 ms (weight 1), 30 ms (weight 3): the p50 is 30 ms
+    both = score([hit(100), hit(102, weight=3.0)], 0.2, 0.5, 0.0, 0.3, 0.3, 1)
+    assert both["latency_p50_s"] == pytest.approx(0.03) and both["only_flip_flipped"] == 4.0
+    assert np.isnan(score([hit(102)], 0.95, 0.5, 0.0, 0.3, 0.3, 1)["latency_p50_s"])  # never fires
+    assert weighted_median([3.0, 1.0, 2.0], [1.0, 1.0, 1.0]) == 2.0
+    assert weighted_median([1.0, 2.0], [1.0, 1.0]) == 1.0  # the smallest whose cumulative weight reaches half
 
 
 def test_the_replayed_rule_debounces_and_fires_where_the_supervisor_flips():
