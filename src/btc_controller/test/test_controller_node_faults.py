@@ -205,7 +205,10 @@ def test_killing_the_sim_under_sim_time_gives_failsafe_published_repeatedly(ros,
     cmds = ros.collect(MotorCommands, "/btc/motor_cmd", 1000)
     states = ros.collect(ControllerState, "/btc/controller_state", 1000)
     clocks = ros.collect(Clock, "/clock", 1000)
-    ros.spin_until(lambda: odoms and stamp_to_s(odoms[-1].header.stamp) >= 1.0, 120.0, "1 s of lockstep sim time")
+    # Every stream this test reads afterwards must have reached the probe first: a subscription matched later
+    # than odometry's (discovery on a busy machine) would otherwise leave its list empty.
+    ros.spin_until(lambda: clocks and states and odoms and stamp_to_s(odoms[-1].header.stamp) >= 1.0, 120.0,
+                   "1 s of lockstep sim time, with /clock and controller_state received")
     sim.send_signal(signal.SIGKILL)  # /clock and odometry stop together
     ros.spin_until(lambda: not sim.alive(), 10.0, "the sim to die")
     n_before = len(states)
