@@ -23,7 +23,6 @@ Slow statistical work (bench/, never a test): 1-2 s per replicate on one core.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
@@ -36,27 +35,17 @@ for pkg in ("btc_common", "btc_dynamics_sim", "btc_controller", "btc_frontend", 
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 
-def load_rows(sweep: Path) -> dict[int, dict[str, dict]]:
-    """results.csv as {episode_id: {controller: row}}."""
-    rows: dict[int, dict[str, dict]] = {}
-    with open(sweep / "results.csv", newline="") as f:
-        for r in csv.DictReader(f):
-            rows.setdefault(int(r["episode_id"]), {})[r["controller"]] = r
-    return rows
-
-
-def episodes_that_matter(rows: dict[int, dict[str, dict]]) -> dict[int, str]:
-    """Episode id -> why it matters: the bound says flip, a needless flip of btc_decision, or btc_decision lost
-    where the bound survives."""
+def episodes_that_matter(res: dict[str, np.ndarray]) -> dict[int, str]:
+    """Episode id -> why it matters, from a sweep's results (btc_evaluation.sweep.read_results): the bound says
+    flip, a needless flip of btc_decision, or btc_decision lost where the bound survives."""
     out = {}
-    for eid, by in rows.items():
-        r = by.get("btc_decision") or next(iter(by.values()))
-        ref, bound = int(r["reference_survived"]), int(r["bound_survived"])
+    for i in np.flatnonzero(res["controller"] == "btc_decision"):
+        eid, ref, bound = int(res["episode_id"][i]), int(res["reference_survived"][i]), int(res["bound_survived"][i])
         if bound and not ref:
             out[eid] = "bound says flip"
-        elif "btc_decision" in by and int(r["flips"]) > 0 and ref:
+        elif int(res["flips"][i]) > 0 and ref:
             out[eid] = "needless flip"
-        elif "btc_decision" in by and bound and not int(r["survived"]):
+        elif bound and not int(res["survived"][i]):
             out[eid] = "lost where the bound survives"
     return out
 
@@ -139,6 +128,7 @@ def main(argv=None) -> int:
         ap.error(f"{sweep}: no results.csv / sweep.json (run python -m btc_evaluation.sweep --out {sweep})")
     from btc_controller.baselines import build_controller
     from btc_dynamics_sim.plant import Plant
+    from btc_evaluation.sweep import read_results
     from btc_evaluation.sweep.chunk import process_state
     from btc_evaluation.sweep.design import make_episode, make_noise_replicate
     from btc_frontend.window import LearnedRiskSource
@@ -152,7 +142,7 @@ def main(argv=None) -> int:
     plant = Plant(vp, physics_rate_hz=sp.physics_rate_hz)
     controllers = {n: build_controller(n, st["cp"], vp, st["se3"]) for n in ("btc_decision", "btc_oracle")}
     learned = LearnedRiskSource(*st["decision_predictor"])
-    which = episodes_that_matter(load_rows(sweep))
+    which = episodes_that_matter(read_results(sweep / "results.csv"))
     if args.max_episodes is not None:
         which = dict(sorted(which.items())[:args.max_episodes])
     print(f"{sweep}: {len(which)} episodes where the choice matters "

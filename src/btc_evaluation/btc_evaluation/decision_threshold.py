@@ -85,11 +85,9 @@ def episode_traces(eps, episodes, predictor, window_steps: int, stride: int) -> 
 
 
 def onset_row(eps, e: int) -> int | None:
-    """The row of episode ``e``'s onset tick (its onset_s from the episode's first row), None without a hit."""
-    onset = float(eps.meta["onset_s"][e])
-    if not np.isfinite(onset):
-        return None
-    return int(round((onset - float(eps.times(int(e))[0])) / TICK_S))
+    """The row of episode ``e``'s onset tick (EpisodeSet.onset from the episode's first row), None without a hit."""
+    onset = eps.onset(int(e))
+    return None if onset is None else int(round((onset - float(eps.times(int(e))[0])) / TICK_S))
 
 
 def disturbance_rows(eps, e: int) -> np.ndarray:
